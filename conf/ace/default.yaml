@@ -1,0 +1,21 @@
+# ACE (Approximate Clearance Evaluation, Otsu et al. 2020) parameters.
+# Wheel footprint: the part of the wheel that can touch the ground, a rectangle of
+# wheel_width × contact_length around the contact point, seen at any heading: a disk of radius
+# sqrt((w/2)^2 + (l/2)^2). The margin covers the contact point's motion over all suspension
+# states (a 20° bogie swing moves the contact ≈ 3 cm) and map registration error.
+wheel_contact_length: 0.25   # ±28° of the wheel's lower arc: 2·r·sin(28°)
+wheel_margin: 0.04
+# The belly pan is covered by disks centred on a body-frame grid of this spacing; each disk
+# covers its share of the pan (radius = spacing/√2 + belly_margin).
+belly_sample_spacing: 0.25
+belly_margin: 0.02
+# Cost of a passing pose: sum of weight · (bound / limit)^2 over the checked quantities,
+# so the cost grows smoothly as a pose approaches any limit (0 on flat ground, except
+# clearance whose usage is relative to its flat-ground value).
+cost_weights:
+  roll: 1.0
+  pitch: 1.0
+  tilt: 1.0
+  rocker: 0.5
+  bogie: 0.5
+  clearance: 1.0

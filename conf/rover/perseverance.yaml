@@ -1,0 +1,42 @@
+# Perseverance (Mars 2020) mobility model. Geometry: JPL's public m2020-urdf-models,
+# rover/m2020.urdf (SPEC §3). Body frame: x forward, y left, z up, origin on the ground
+# under the middle axle. Lengths in metres; keys ending _deg are degrees.
+name: perseverance
+
+wheel_radius: 0.263
+wheel_width: 0.33
+# Wheel centres in the body frame (x, y); all at z = wheel_radius on flat ground.
+wheels:
+  front: [1.185, 1.0625]
+  middle: [0.0, 1.1845]
+  rear: [-1.075, 1.0625]
+# Differential (rocker) pivot and bogie pivot (x, |y|, z).
+diff_pivot: [0.304, 0.7996, 0.893]
+bogie_pivot: [-0.450, 0.920, 0.663]
+
+# Belly pan: a rectangle under the body (our choice: it spans the chassis box between the
+# wheel pairs, inside the wheels' inner edges at |y| ≈ 0.90 m). Lowest chassis point
+# 0.60 m over flat ground (SPEC §3 gives 0.56-0.6 m).
+belly:
+  x_range: [-0.70, 0.90]
+  half_width: 0.55
+  height: 0.60
+
+# ACE limits. Sources: Curiosity flight limits (pitch/roll ±15°, tilt 30°, bogie 17°,
+# differential 7°); ENav's first tilt limit on Mars was 16°. ACE bounds are conservative
+# (worst case over each wheel's footprint box), so the limits sit towards the upper end of
+# that range to keep benign terrain (slope < 15°, CFA ≤ 7%) mostly drivable.
+limits:
+  roll_deg: 20.0        # between Curiosity's ±15° attitude limit and its 30° tilt limit
+  pitch_deg: 20.0
+  tilt_deg: 25.0        # below Curiosity's 30° tilt limit
+  rocker_deg: 10.0      # differential: Curiosity 7°; ACE's box bound overestimates it
+  bogie_deg: 20.0       # Curiosity 17°, widened for the same reason
+  min_clearance: 0.25   # belly pan over terrain (m): rocks up to ~0.35 m pass on flat ground
+  max_wheel_drop: null  # optional (m): z+ - z- within one wheel box; null = not checked
+
+# Lever that turns the left-right difference of the side-view pivot heights into roll:
+# wheel_plane (lateral position of the wheels' plane, ≈ 1.10 m: a side slope α reads roll ≈ α)
+# or diff_pivot (SPEC §4's literal 2 × 0.7996 m, which reads 1.38 α). See
+# mlnav/ace/kinematics.py:roll_separation.
+roll_lever: wheel_plane

@@ -1,0 +1,541 @@
+"""ACE — Approximate Clearance Evaluation (Otsu et al., JFR 2020), vectorized.
+
+For a pose (x, y, psi) ACE bounds the rover's state over every way its wheels could rest
+inside their footprint boxes, without a settling solver, and passes the pose iff every bound
+is inside its limit (SPEC §4). Three steps:
+
+1. **Footprints → wheel height bounds.** Each wheel's footprint is a square window of
+   ``(2h+1)²`` cells around the cell that contains its nominal contact point; the window is
+   large enough to hold a disk of the wheel's footprint radius (contact patch at any heading
+   + a margin for suspension motion and map error) wherever the point lies inside its cell.
+   The terrain min/max in it, plus the wheel radius, bound the wheel-centre height. The belly
+   pan is covered the same way by a grid of small disks. Unknown (NaN) or off-map cells in
+   any window fail the pose: no hole filling, unknown may hide a rock.
+2. **Interval propagation** through the rocker-bogie kinematics in closed form
+   (:func:`propagate_bounds`). Each state quantity is monotone in each wheel height over the
+   mechanical range, so its bound is attained at a known corner of the 2⁶ wheel-height box:
+   e.g. pitch⁺ takes front-wheel⁺, middle⁻, rear⁻ on both sides.
+3. Belly clearance lower bound and pass/fail against :class:`~mlnav.ace.rover.Limits`; a
+   passing pose gets a finite cost from how close its bounds are to the limits.
+
+Two front ends share steps 2–3 exactly:
+
+- :meth:`Ace.poses` — any (N, 3) array of poses on a grid (the planner's path checks);
+- :meth:`Ace.map` — the whole 8-heading ACE map of a grid, every cell centre at every
+  ψ_k = k·45°, from sliding-window min/max filters and shifted array views (no loop over
+  cells or poses). It equals :meth:`Ace.poses` at those poses (up to float32 rounding).
+
+:mod:`mlnav.ace.reference` is a plainly written one-pose-at-a-time version used by tests.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, fields
+from functools import cached_property
+from typing import Any
+
+import cv2
+import numpy as np
+
+from mlnav.ace.kinematics import (
+    bogie_angle,
+    bogie_pivot_height,
+    diff_pivot_height,
+    rocker_angle,
+    roll_separation,
+)
+from mlnav.ace.rover import Rover
+from mlnav.grid import N_HEADINGS, Grid, heading_of_channel, rotate
+
+# Bits of AceResult.fail_bits: which check failed (several may be set).
+FAIL_UNKNOWN = 1 << 0  # an unknown or off-map cell inside a wheel or belly window
+FAIL_GEOMETRY = 1 << 1  # wheel heights admit no rocker-bogie configuration
+FAIL_ROLL = 1 << 2
+FAIL_PITCH = 1 << 3
+FAIL_TILT = 1 << 4
+FAIL_ROCKER = 1 << 5
+FAIL_BOGIE = 1 << 6
+FAIL_CLEARANCE = 1 << 7
+FAIL_WHEEL_DROP = 1 << 8
+FAIL_NAMES = {
+    FAIL_UNKNOWN: "unknown",
+    FAIL_GEOMETRY: "geometry",
+    FAIL_ROLL: "roll",
+    FAIL_PITCH: "pitch",
+    FAIL_TILT: "tilt",
+    FAIL_ROCKER: "rocker",
+    FAIL_BOGIE: "bogie",
+    FAIL_CLEARANCE: "clearance",
+    FAIL_WHEEL_DROP: "wheel_drop",
+}
+
+# A radius of exactly h cells needs h, not h + 1, despite float noise in radius / resolution.
+# (The cell lookup's own 1e-9-cell nudge can move a window by one cell only for points within
+# ~5e-11 m of a cell edge: physically nothing.)
+_CEIL_SLACK = 1e-9
+_BLOCK_CELLS = 8192
+
+
+@dataclass(frozen=True)
+class AceParams:
+    """ACE footprint and cost parameters (``conf/ace/default.yaml``), metres."""
+
+    wheel_contact_length: float = 0.25
+    wheel_margin: float = 0.04
+    belly_sample_spacing: float = 0.25
+    belly_margin: float = 0.02
+    w_roll: float = 1.0
+    w_pitch: float = 1.0
+    w_tilt: float = 1.0
+    w_rocker: float = 0.5
+    w_bogie: float = 0.5
+    w_clearance: float = 1.0
+
+    @staticmethod
+    def from_config(cfg: Mapping[str, Any] | None) -> AceParams:
+        if cfg is None:
+            return AceParams()
+        cfg = dict(cfg)
+        weights = dict(cfg.pop("cost_weights", {}) or {})
+        kw = {k: float(v) for k, v in cfg.items()}
+        kw.update({f"w_{k}": float(v) for k, v in weights.items()})
+        names = {f.name for f in fields(AceParams)}
+        unknown = sorted(set(kw) - names)
+        if unknown:
+            raise ValueError(
+                f"ace config: unknown keys {unknown}; valid keys are "
+                f"{sorted(n for n in names if not n.startswith('w_'))} and cost_weights."
+                f"{{roll,pitch,tilt,rocker,bogie,clearance}}"
+            )
+        for k in ("wheel_contact_length", "belly_sample_spacing"):
+            if k in kw and kw[k] <= 0:
+                raise ValueError(f"ace config: {k} must be positive, got {kw[k]}")
+        for k in ("wheel_margin", "belly_margin"):
+            if k in kw and kw[k] < 0:
+                raise ValueError(f"ace config: {k} must be >= 0, got {kw[k]}")
+        return AceParams(**kw)
+
+
+def window_half_cells(radius: float, resolution: float) -> int:
+    """Half-size h (cells) of a square window that holds a disk of ``radius`` metres.
+
+    The window is centred on the cell containing the disk's centre. Per axis the disk spans
+    [p - R, p + R], whose cells run from floor((p - R)/res) >= floor(p/res) - ceil(R/res) to
+    floor((p + R)/res) <= floor(p/res) + ceil(R/res): so h = ceil(R/res) always suffices.
+    """
+    return int(math.ceil(radius / resolution - _CEIL_SLACK))
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """Where ACE looks on the map: body-frame window centres and their half-sizes (cells)."""
+
+    wheel_xy: np.ndarray  # (6, 2) body-frame nominal contact points
+    wheel_radius: float  # footprint disk radius (m)
+    wheel_half: int  # window half-size (cells)
+    belly_xy: np.ndarray  # (M, 2) body-frame centres of the disks covering the belly pan
+    belly_radius: float
+    belly_half: int
+    resolution: float
+
+    @staticmethod
+    def build(rover: Rover, params: AceParams, resolution: float) -> Footprint:
+        # Contact patch: wheel_width × contact_length, at any heading → its circumscribed disk.
+        wheel_r = math.hypot(rover.wheel_width / 2, params.wheel_contact_length / 2)
+        wheel_r += params.wheel_margin
+        # Belly: split the rectangle into nx × ny equal cells no longer than the spacing; a
+        # disk through a cell's corners covers the cell.
+        x0, x1 = rover.belly_x_range
+        hw = rover.belly_half_width
+        nx = max(1, math.ceil((x1 - x0) / params.belly_sample_spacing))
+        ny = max(1, math.ceil(2 * hw / params.belly_sample_spacing))
+        dx, dy = (x1 - x0) / nx, 2 * hw / ny
+        xs = x0 + dx * (np.arange(nx) + 0.5)
+        ys = -hw + dy * (np.arange(ny) + 0.5)
+        belly_xy = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+        belly_r = math.hypot(dx / 2, dy / 2) + params.belly_margin
+        return Footprint(
+            wheel_xy=rover.wheel_xy,
+            wheel_radius=wheel_r,
+            wheel_half=window_half_cells(wheel_r, resolution),
+            belly_xy=belly_xy,
+            belly_radius=belly_r,
+            belly_half=window_half_cells(belly_r, resolution),
+            resolution=resolution,
+        )
+
+    def cell_offsets(self, points_xy: np.ndarray, psi: float) -> np.ndarray:
+        """(K, 2) integer (dr, dc) of body points from a pose at the centre of cell (0, 0).
+
+        Computed exactly as :func:`ace_poses` computes cells, so the map and the per-pose
+        front ends look at the same cells.
+        """
+        grid = Grid(np.zeros((1, 1), np.float32), self.resolution)
+        cx, cy = grid.cell_to_world(0, 0)
+        w = np.array([cx, cy]) + rotate(points_xy, psi)
+        r, c = grid.world_to_cell(w[:, 0], w[:, 1])
+        return np.stack([r, c], axis=-1)
+
+
+class FilteredMap:
+    """A grid's sliding-window min/max filters, computed once and shared by many ACE calls.
+
+    Layers (H, W): ``wheel_min``/``wheel_max`` terrain min/max in the wheel window centred on
+    each cell, ``belly_max`` the max in the belly-disk window; ``wheel_unknown`` and
+    ``belly_unknown`` are 1 where the window touches an unknown or off-map cell.
+    """
+
+    def __init__(self, grid: Grid, footprint: Footprint):
+        if not math.isclose(grid.resolution, footprint.resolution, rel_tol=1e-9):
+            raise ValueError(
+                f"grid resolution {grid.resolution} m differs from the footprint's "
+                f"{footprint.resolution} m; build the Footprint for this grid's resolution"
+            )
+        self.grid = grid
+        self.footprint = footprint
+        unknown = (~np.isfinite(grid.height)).astype(np.uint8)
+        filled = np.where(unknown, 0.0, grid.height).astype(np.float32)
+        kw = np.ones((2 * footprint.wheel_half + 1,) * 2, np.uint8)
+        kb = np.ones((2 * footprint.belly_half + 1,) * 2, np.uint8)
+        # Off-map cells count as unknown: constant border 1 on the unknown masks. The height
+        # filters' border value never matters, because those windows are flagged unknown.
+        self.wheel_min = cv2.erode(filled, kw, borderType=cv2.BORDER_REPLICATE)
+        self.wheel_max = cv2.dilate(filled, kw, borderType=cv2.BORDER_REPLICATE)
+        self.belly_max = cv2.dilate(filled, kb, borderType=cv2.BORDER_REPLICATE)
+        one = cv2.BORDER_CONSTANT
+        self.wheel_unknown = cv2.dilate(unknown, kw, borderType=one, borderValue=1)
+        self.belly_unknown = cv2.dilate(unknown, kb, borderType=one, borderValue=1)
+
+    def lookup(self, layer: np.ndarray, r: np.ndarray, c: np.ndarray, fill: float) -> np.ndarray:
+        """``layer[r, c]`` with ``fill`` for off-map indices."""
+        h, w = layer.shape
+        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
+        out = layer[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)]
+        return np.where(inside, out, np.asarray(fill, dtype=layer.dtype))
+
+
+@dataclass(frozen=True)
+class AceResult:
+    """ACE outcome and bounds for a batch of poses (all arrays of the batch shape).
+
+    Angles in radians (absolute bounds, i.e. max |quantity|), lengths in metres.
+    """
+
+    passed: np.ndarray  # bool
+    cost: np.ndarray  # finite where passed, +inf elsewhere
+    fail_bits: np.ndarray  # int16, FAIL_* flags
+    roll_min: np.ndarray  # left side up > 0
+    roll_max: np.ndarray
+    pitch_min: np.ndarray  # nose up > 0
+    pitch_max: np.ndarray
+    tilt: np.ndarray  # max tilt
+    rocker: np.ndarray  # max |rocker (differential) angle|
+    bogie: np.ndarray  # max |bogie angle| over both sides
+    clearance: np.ndarray  # min belly clearance
+    wheel_drop: np.ndarray  # max over wheels of (z+ - z-)
+
+    @property
+    def pitch(self) -> np.ndarray:
+        """max |pitch|."""
+        return np.maximum(self.pitch_max, -self.pitch_min)
+
+    @property
+    def roll(self) -> np.ndarray:
+        """max |roll|."""
+        return np.maximum(self.roll_max, -self.roll_min)
+
+    def failure_reasons(self, i: int | tuple = ()) -> list[str]:
+        """Names of the failed checks of one pose (index ``i`` into the batch)."""
+        bits = int(np.asarray(self.fail_bits)[i])
+        return [name for bit, name in FAIL_NAMES.items() if bits & bit]
+
+
+def _interval_max_cos(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """max of cos(a) over a in [lo, hi] (|a| < pi/2): cos of the point nearest zero."""
+    nearest = np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
+    return np.cos(nearest)
+
+
+def propagate_bounds(
+    rover: Rover,
+    params: AceParams,
+    z_lo: np.ndarray,
+    z_hi: np.ndarray,
+    belly_terrain_max: np.ndarray,
+    unknown: np.ndarray,
+) -> AceResult:
+    """Closed-form ACE bounds from wheel-centre height intervals.
+
+    Args:
+        z_lo, z_hi: (6, ...) lower/upper wheel-centre heights (terrain + wheel radius), m,
+            in ``WHEEL_NAMES`` order.
+        belly_terrain_max: (...) highest terrain under the belly pan, m.
+        unknown: (...) bool, a window touched an unknown or off-map cell.
+    """
+    lim = rover.limits
+    kd0, kb0 = rover.kappa_d0, rover.kappa_b0
+    f_lo, m_lo, r_lo = z_lo[[0, 3]], z_lo[[1, 4]], z_lo[[2, 5]]  # (2, ...): left, right
+    f_hi, m_hi, r_hi = z_hi[[0, 3]], z_hi[[1, 4]], z_hi[[2, 5]]
+
+    # zB and zD increase with both inputs; kappa_d increases with zB, decreases with zF.
+    zb_lo = bogie_pivot_height(rover, m_lo, r_lo)
+    zb_hi = bogie_pivot_height(rover, m_hi, r_hi)
+    kd_lo = rocker_angle(rover, f_hi, zb_lo)
+    kd_hi = rocker_angle(rover, f_lo, zb_hi)
+    zd_lo = diff_pivot_height(rover, f_lo, zb_lo)
+    zd_hi = diff_pivot_height(rover, f_hi, zb_hi)
+    # beta = kappa_d - kappa_b + const falls with zF, rises with zM, falls with zR
+    # (d beta/d zR ≈ 0.26 - 0.93 rad/m < 0 over the mechanical range; tests check the corners).
+    beta_hi = rocker_angle(rover, f_lo, bogie_pivot_height(rover, m_hi, r_lo)) - bogie_angle(
+        rover, m_hi, r_lo
+    )
+    beta_lo = rocker_angle(rover, f_hi, bogie_pivot_height(rover, m_lo, r_hi)) - bogie_angle(
+        rover, m_lo, r_hi
+    )
+    bogie = np.maximum(beta_hi - kd0 + kb0, kd0 - kb0 - beta_lo).max(axis=0)
+    geometry = (np.maximum(r_hi - m_lo, m_hi - r_lo) > rover.l_mr).any(axis=0)
+    geometry |= (np.maximum(zb_hi - f_lo, f_hi - zb_lo) > rover.l_fb).any(axis=0)
+
+    pitch_min = kd0 - 0.5 * (kd_hi[0] + kd_hi[1])
+    pitch_max = kd0 - 0.5 * (kd_lo[0] + kd_lo[1])
+    rocker = 0.5 * np.maximum(kd_hi[1] - kd_lo[0], kd_hi[0] - kd_lo[1])  # |delta_left|
+    sep = roll_separation(rover)
+    sin_roll_lo = np.clip((zd_lo[0] - zd_hi[1]) / sep, -1.0, 1.0)
+    sin_roll_hi = np.clip((zd_hi[0] - zd_lo[1]) / sep, -1.0, 1.0)
+    roll_min, roll_max = np.arcsin(sin_roll_lo), np.arcsin(sin_roll_hi)
+    roll = np.maximum(roll_max, -roll_min)
+    pitch_abs = np.maximum(pitch_max, -pitch_min)
+    tilt = np.arccos(np.clip(np.cos(pitch_abs) * np.cos(roll), -1.0, 1.0))
+
+    # Belly corner (xb, yb) height: mean(zD) + (xb - dx) sin(theta) + (c0 - dz) cos(theta)
+    # cos(phi) + yb sin(phi) (SPEC §4); each term bounded below on its own interval.
+    dx, _, dz = rover.diff_pivot
+    x0, x1 = rover.belly_x_range
+    c0 = rover.belly_height
+    s_lo, s_hi = np.sin(pitch_min), np.sin(pitch_max)
+    x_term = np.minimum(
+        np.minimum((x0 - dx) * s_lo, (x0 - dx) * s_hi),
+        np.minimum((x1 - dx) * s_lo, (x1 - dx) * s_hi),
+    )
+    if c0 <= dz:  # negative coefficient: worst case is the largest cos(theta) cos(phi)
+        # cos(phi) over the roll interval peaks at the sine nearest zero: sqrt(1 - s²).
+        s2 = np.where(
+            (sin_roll_lo <= 0) & (sin_roll_hi >= 0), 0.0, np.minimum(sin_roll_lo**2, sin_roll_hi**2)
+        )
+        cos_term = (c0 - dz) * _interval_max_cos(pitch_min, pitch_max) * np.sqrt(1.0 - s2)
+    else:
+        cos_term = (c0 - dz) * np.cos(pitch_abs) * np.cos(roll)
+    y_term = -rover.belly_half_width * np.maximum(np.abs(sin_roll_lo), np.abs(sin_roll_hi))
+    belly_lo = 0.5 * (zd_lo[0] + zd_lo[1]) + x_term + cos_term + y_term
+    clearance = belly_lo - belly_terrain_max
+    wheel_drop = (z_hi - z_lo).max(axis=0)
+
+    bits = np.zeros(np.shape(clearance), np.int16)
+    for bit, bad in (
+        (FAIL_UNKNOWN, unknown),
+        (FAIL_GEOMETRY, geometry),
+        (FAIL_ROLL, roll > lim.roll),
+        (FAIL_PITCH, pitch_abs > lim.pitch),
+        (FAIL_TILT, tilt > lim.tilt),
+        (FAIL_ROCKER, rocker > lim.rocker),
+        (FAIL_BOGIE, bogie > lim.bogie),
+        (FAIL_CLEARANCE, clearance < lim.min_clearance),
+    ):
+        bits |= np.where(bad, bit, 0).astype(np.int16)
+    if lim.max_wheel_drop is not None:
+        bits |= np.where(wheel_drop > lim.max_wheel_drop, FAIL_WHEEL_DROP, 0).astype(np.int16)
+    # Bounds computed over unknown cells mean nothing: report only the unknown, and NaN bounds.
+    bits = np.where(unknown, np.int16(FAIL_UNKNOWN), bits)
+    passed = bits == 0
+
+    # Cost: sum of weight · usage², usage = bound / limit (clearance: share of the margin
+    # between flat-ground clearance and the limit that is used up).
+    clear_use = np.maximum(c0 - clearance, 0.0) / (c0 - lim.min_clearance)
+    cost = (
+        params.w_roll * (roll / lim.roll) ** 2
+        + params.w_pitch * (pitch_abs / lim.pitch) ** 2
+        + params.w_tilt * (tilt / lim.tilt) ** 2
+        + params.w_rocker * (rocker / lim.rocker) ** 2
+        + params.w_bogie * (bogie / lim.bogie) ** 2
+        + params.w_clearance * clear_use**2
+    )
+    cost = np.where(passed, cost, np.inf)
+    bounds = {
+        "roll_min": roll_min,
+        "roll_max": roll_max,
+        "pitch_min": pitch_min,
+        "pitch_max": pitch_max,
+        "tilt": tilt,
+        "rocker": rocker,
+        "bogie": bogie,
+        "clearance": clearance,
+        "wheel_drop": wheel_drop,
+    }
+    nan = np.float32(np.nan)
+    bounds = {k: np.where(unknown, nan, v) for k, v in bounds.items()}
+    return AceResult(passed=passed, cost=cost, fail_bits=bits, **bounds)
+
+
+class Ace:
+    """ACE for one rover, parameter set and map resolution.
+
+    >>> ace = Ace(load_rover(), AceParams(), resolution=0.05)
+    >>> result = ace.poses(grid, poses)       # (N, 3) x, y, psi
+    >>> amap = ace.map(grid)                  # 8-heading map of every cell
+    """
+
+    def __init__(self, rover: Rover, params: AceParams | None = None, resolution: float = 0.05):
+        self.rover = rover
+        self.params = params or AceParams()
+        self.footprint = Footprint.build(rover, self.params, resolution)
+
+    @property
+    def resolution(self) -> float:
+        return self.footprint.resolution
+
+    def filtered(self, grid: Grid) -> FilteredMap:
+        """Min/max filters of ``grid``; pass the result to :meth:`poses` to reuse it."""
+        return FilteredMap(grid, self.footprint)
+
+    # --- (a) any poses ----------------------------------------------------------------
+    def poses(
+        self, grid: Grid, poses: np.ndarray, filtered: FilteredMap | None = None
+    ) -> AceResult:
+        """ACE of an (N, 3) array of poses (x, y, psi) in the grid's world frame."""
+        poses = np.asarray(poses, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape[1] != 3:
+            raise ValueError(f"poses must be an (N, 3) array of (x, y, psi), got {poses.shape}")
+        fm = filtered if filtered is not None else self.filtered(grid)
+        if fm.grid is not grid:
+            raise ValueError("the FilteredMap was built for another grid; rebuild it")
+        z_lo, z_hi, belly_max, unknown = self.wheel_height_bounds(grid, poses, fm)
+        return propagate_bounds(self.rover, self.params, z_lo, z_hi, belly_max, unknown)
+
+    def wheel_height_bounds(
+        self, grid: Grid, poses: np.ndarray, filtered: FilteredMap | None = None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Step 1 of ACE for (N, 3) poses: wheel-centre height bounds and the belly terrain.
+
+        Returns ``z_lo, z_hi`` (6, N) wheel-centre heights (m, ``WHEEL_NAMES`` order),
+        ``belly_max`` (N,) highest terrain under the belly pan, ``unknown`` (N,) bool.
+        """
+        fm = filtered if filtered is not None else self.filtered(grid)
+        fp = self.footprint
+        poses = np.asarray(poses, dtype=np.float64)
+        xy, psi = poses[:, None, :2], poses[:, 2:3]
+        wheels = xy + rotate(fp.wheel_xy[None], psi)  # (N, 6, 2) world
+        wr, wc = grid.world_to_cell(wheels[..., 0], wheels[..., 1])
+        rad = np.float32(self.rover.wheel_radius)
+        z_lo = (fm.lookup(fm.wheel_min, wr, wc, 0.0) + rad).T
+        z_hi = (fm.lookup(fm.wheel_max, wr, wc, 0.0) + rad).T
+        unknown = fm.lookup(fm.wheel_unknown, wr, wc, 1).any(axis=1)
+        belly = xy + rotate(fp.belly_xy[None], psi)  # (N, M, 2)
+        br, bc = grid.world_to_cell(belly[..., 0], belly[..., 1])
+        belly_max = fm.lookup(fm.belly_max, br, bc, 0.0).max(axis=1)
+        unknown |= fm.lookup(fm.belly_unknown, br, bc, 1).any(axis=1)
+        return z_lo, z_hi, belly_max, unknown
+
+    # --- (b) the whole 8-heading map ------------------------------------------------------
+    @cached_property
+    def _heading_offsets(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        fp = self.footprint
+        return [
+            (fp.cell_offsets(fp.wheel_xy, psi), fp.cell_offsets(fp.belly_xy, psi))
+            for psi in heading_of_channel(np.arange(N_HEADINGS))
+        ]
+
+    def map(self, grid: Grid, headings: range | list[int] | None = None) -> AceMap:
+        """The 8-heading ACE map: every cell centre at every heading psi_k = k·45°.
+
+        Wheel windows are shifted views of the filtered maps (one slice per wheel and
+        heading); the belly max is one dilation per heading with a sparse kernel holding the
+        belly-disk offsets. Results are (8, H, W).
+        """
+        fm = self.filtered(grid)
+        h, w = grid.shape
+        ks = list(range(N_HEADINGS)) if headings is None else list(headings)
+        p = max(int(np.abs(o[0]).max()) for o in self._heading_offsets)
+        wmin = np.pad(fm.wheel_min, p, mode="edge")
+        wmax = np.pad(fm.wheel_max, p, mode="edge")
+        wunk = np.pad(fm.wheel_unknown, p, constant_values=1).astype(bool)
+        rad = np.float32(self.rover.wheel_radius)
+        # Row blocks of ~16k cells keep the ~100 temporaries of propagate_bounds in cache.
+        block = max(1, _BLOCK_CELLS // max(w, 1))
+        results = []
+        for k in ks:
+            wheel_off, belly_off = self._heading_offsets[k]
+            kernel, anchor = _sparse_kernel(belly_off)
+            belly_max = cv2.dilate(
+                fm.belly_max, kernel, anchor=anchor, borderType=cv2.BORDER_REPLICATE
+            )
+            belly_unk = cv2.dilate(
+                fm.belly_unknown,
+                kernel,
+                anchor=anchor,
+                borderType=cv2.BORDER_CONSTANT,
+                borderValue=1,
+            ).astype(bool)
+            parts = []
+            for r0 in range(0, h, block):
+                r1 = min(r0 + block, h)
+                views = [
+                    (slice(p + dr + r0, p + dr + r1), slice(p + dc, p + dc + w))
+                    for dr, dc in wheel_off
+                ]
+                z_lo = np.stack([wmin[v] for v in views]) + rad
+                z_hi = np.stack([wmax[v] for v in views]) + rad
+                unknown = belly_unk[r0:r1] | np.logical_or.reduce([wunk[v] for v in views])
+                parts.append(
+                    propagate_bounds(
+                        self.rover, self.params, z_lo, z_hi, belly_max[r0:r1], unknown
+                    )
+                )
+            results.append(
+                AceResult(
+                    **{
+                        f.name: np.concatenate([getattr(x, f.name) for x in parts])
+                        for f in fields(AceResult)
+                    }
+                )
+            )
+        stacked = {
+            f.name: np.stack([getattr(res, f.name) for res in results])
+            for f in fields(AceResult)
+        }
+        return AceMap(result=AceResult(**stacked), headings=tuple(ks), grid=grid)
+
+
+def _sparse_kernel(offsets: np.ndarray) -> tuple[np.ndarray, tuple[int, int]]:
+    """A dilation kernel whose ones sit at the (dr, dc) ``offsets`` around its anchor.
+
+    cv2.dilate computes dst[y, x] = max over ones (i, j) of src[y + i - ay, x + j - ax], so a
+    one at (ay + dr, ax + dc) reads the cell (dr, dc) away from each output cell.
+    """
+    p = int(np.abs(offsets).max())
+    kernel = np.zeros((2 * p + 1, 2 * p + 1), np.uint8)
+    kernel[offsets[:, 0] + p, offsets[:, 1] + p] = 1
+    return kernel, (p, p)  # cv2 anchors are (x, y); the kernel is square and centred
+
+
+@dataclass(frozen=True)
+class AceMap:
+    """The ACE map of a grid: ``result`` arrays are (len(headings), H, W)."""
+
+    result: AceResult
+    headings: tuple[int, ...]
+    grid: Grid
+
+    @property
+    def passed(self) -> np.ndarray:
+        return self.result.passed
+
+    @property
+    def cost(self) -> np.ndarray:
+        return self.result.cost
+
+    @property
+    def fail(self) -> np.ndarray:
+        """(K, H, W) bool: ACE fails — the dataset label."""
+        return ~self.result.passed

@@ -1,0 +1,119 @@
+"""ACE, one pose at a time, written plainly: the reference the vectorized code is tested on.
+
+Slow on purpose (pure Python loops over window cells). Do not use it outside tests and
+benchmarks. Wheel windows are read cell by cell; each state bound is the point kinematics
+evaluated at the corner of the wheel-height box that the monotonicity argument names, rather
+than the closed-form interval formulas of :func:`mlnav.ace.ace.propagate_bounds`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from mlnav.ace.ace import Ace
+from mlnav.ace.kinematics import rover_state
+from mlnav.grid import Grid
+
+
+def _window(grid: Grid, x: float, y: float, half: int) -> tuple[float, float, bool]:
+    """(min, max, any_unknown) of the terrain in the (2·half+1)² window around (x, y)."""
+    r0, c0 = grid.world_to_cell(np.array(x), np.array(y))
+    lo, hi, unknown = math.inf, -math.inf, False
+    rows, cols = grid.shape
+    for r in range(int(r0) - half, int(r0) + half + 1):
+        for c in range(int(c0) - half, int(c0) + half + 1):
+            if not (0 <= r < rows and 0 <= c < cols) or math.isnan(grid.height[r, c]):
+                unknown = True
+                continue
+            v = float(grid.height[r, c])
+            lo, hi = min(lo, v), max(hi, v)
+    return lo, hi, unknown
+
+
+def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> dict:
+    """ACE of one pose; returns a dict with the fields of :class:`~mlnav.ace.ace.AceResult`."""
+    rover, fp, lim = ace.rover, ace.footprint, ace.rover.limits
+    c, s = math.cos(psi), math.sin(psi)
+
+    def world(bx: float, by: float) -> tuple[float, float]:
+        return x + c * bx - s * by, y + s * bx + c * by
+
+    lo, hi, unknown = [], [], False
+    for bx, by in fp.wheel_xy:
+        a, b, u = _window(grid, *world(bx, by), fp.wheel_half)
+        lo.append(a + rover.wheel_radius)
+        hi.append(b + rover.wheel_radius)
+        unknown |= u
+    belly_max = -math.inf
+    for bx, by in fp.belly_xy:
+        _, b, u = _window(grid, *world(bx, by), fp.belly_half)
+        belly_max = max(belly_max, b)
+        unknown |= u
+    if unknown:
+        return {"passed": False, "unknown": True}
+
+    def state(left: str, right: str):
+        """Point kinematics with each side's (front, middle, rear) taken '+' (hi) or '-' (lo)."""
+        z = [(hi if sign == "+" else lo)[i] for i, sign in enumerate(left + right)]
+        return rover_state(rover, np.array(z))
+
+    pitch_max = float(state("+--", "+--").pitch)  # front up, middle/rear down: nose up
+    pitch_min = float(state("-++", "-++").pitch)
+    roll_hi = float(state("+++", "---").roll)  # left high, right low
+    roll_lo = float(state("---", "+++").roll)
+    rocker = max(abs(float(state("+--", "-++").rocker)), abs(float(state("-++", "+--").rocker)))
+    bogie = max(
+        abs(float(state("-+-", "---").bogie_left)),
+        abs(float(state("+-+", "---").bogie_left)),
+        abs(float(state("---", "-+-").bogie_right)),
+        abs(float(state("---", "+-+").bogie_right)),
+    )
+    roll = max(roll_hi, -roll_lo)
+    pitch = max(pitch_max, -pitch_min)
+    tilt = math.acos(math.cos(pitch) * math.cos(roll))
+
+    # Belly: lowest pan corner over the pitch/roll box, each term at its own worst case.
+    zd_lo = state("---", "---").z_diff
+    mean_zd_lo = 0.5 * (float(zd_lo[0]) + float(zd_lo[1]))
+    dx, _, dz = rover.diff_pivot
+    c0 = rover.belly_height
+    nearest_pitch = min(abs(pitch_min), abs(pitch_max))
+    cos_pitch = 1.0 if pitch_min <= 0 <= pitch_max else math.cos(nearest_pitch)
+    cos_roll = 1.0 if roll_lo <= 0 <= roll_hi else math.cos(min(abs(roll_lo), abs(roll_hi)))
+    belly_low = math.inf
+    for xb, yb in rover.belly_corners:
+        for th in (pitch_min, pitch_max):
+            for ph in (roll_lo, roll_hi):
+                z = mean_zd_lo + (xb - dx) * math.sin(th) + yb * math.sin(ph)
+                z += (c0 - dz) * cos_pitch * cos_roll
+                belly_low = min(belly_low, z)
+    clearance = belly_low - belly_max
+    wheel_drop = max(h - l for h, l in zip(hi, lo, strict=True))
+
+    # The extreme height differences along each link (R-M, B-F, both signs) sit at these corners.
+    geometry = any(bool(state(p, p).link_overstretched) for p in ("--+", "-+-", "-++", "+--"))
+    passed = (
+        not geometry
+        and roll <= lim.roll
+        and pitch <= lim.pitch
+        and tilt <= lim.tilt
+        and rocker <= lim.rocker
+        and bogie <= lim.bogie
+        and clearance >= lim.min_clearance
+        and (lim.max_wheel_drop is None or wheel_drop <= lim.max_wheel_drop)
+    )
+    return {
+        "passed": passed,
+        "unknown": False,
+        "roll_min": roll_lo,
+        "roll_max": roll_hi,
+        "pitch_min": pitch_min,
+        "pitch_max": pitch_max,
+        "tilt": tilt,
+        "rocker": rocker,
+        "bogie": bogie,
+        "clearance": clearance,
+        "wheel_drop": wheel_drop,
+    }

@@ -1,0 +1,198 @@
+"""ACE front ends (per-pose, whole map, plain reference) and the physical sanity cases."""
+
+import math
+
+import numpy as np
+import pytest
+
+from mlnav.ace.ace import FAIL_CLEARANCE, FAIL_UNKNOWN, Ace, AceParams, window_half_cells
+from mlnav.ace.reference import ace_pose_reference
+from mlnav.grid import Grid, heading_of_channel
+from tests.conftest import rough_terrain
+
+RES = 0.05
+
+
+def centre_pose(grid: Grid, psi: float = 0.0) -> np.ndarray:
+    r, c = grid.shape[0] // 2, grid.shape[1] // 2
+    x, y = grid.cell_to_world(r, c)
+    return np.array([[x, y, psi]])
+
+
+def test_window_half_cells_covers_the_disk():
+    # A disk of radius 0.25 m at 0.05 m/cell needs 5 cells either side, not 6;
+    # 0.251 m needs 6.
+    assert window_half_cells(0.25, 0.05) == 5
+    assert window_half_cells(0.251, 0.05) == 6
+
+
+def test_flat_ground_passes_with_nominal_values(ace):
+    grid = Grid(np.zeros((120, 120), np.float32), RES)
+    for k in range(8):
+        res = ace.poses(grid, centre_pose(grid, heading_of_channel(k)))
+        assert res.passed[0]
+        for q in (res.roll_min, res.roll_max, res.pitch_min, res.pitch_max, res.rocker, res.bogie):
+            assert q[0] == pytest.approx(0.0, abs=1e-6)
+        assert res.clearance[0] == pytest.approx(ace.rover.belly_height, abs=1e-6)
+        assert res.cost[0] == pytest.approx(0.0, abs=1e-9)
+    amap = ace.map(grid)
+    # Away from the border (off-map counts as unknown) every pose at every heading passes.
+    assert amap.passed[:, 40:80, 40:80].all()
+    assert not amap.passed[:, :5, :].any()
+
+
+@pytest.mark.parametrize("alpha_deg", [5.0, 10.0])
+def test_tilted_plane_reads_slope(ace, alpha_deg):
+    """A plane rising towards +x (east).
+
+        north ^   heading 0 (east) climbs it: pitch ≈ +α
+              |   heading 2 (north) crosses it, left side (west) low: roll ≈ -α
+              +--> east (uphill)
+    """
+    t = math.tan(math.radians(alpha_deg))
+    cols = np.arange(120) * RES
+    grid = Grid(np.tile(t * cols, (120, 1)).astype(np.float32), RES)
+    res = ace.poses(grid, centre_pose(grid, 0.0))
+    mid = math.degrees((res.pitch_min[0] + res.pitch_max[0]) / 2)
+    # The true pitch lies inside the bounds; the bounds are widened by each wheel window's
+    # height range (±5 cells × tan α) and centred on asin(tan α) (test_kinematics).
+    assert math.degrees(res.pitch_min[0]) <= alpha_deg <= math.degrees(res.pitch_max[0])
+    assert mid == pytest.approx(math.degrees(math.asin(t)), abs=0.1)
+    # Left and right windows are bounded independently: each zD spans the window's height
+    # range, 10 cells × 0.05 m × tan α = 0.5·tan α, so roll ∈ ±asin(0.5·tan α / 2.2014).
+    assert res.roll_max[0] == pytest.approx(math.asin(0.5 * t / 2.2014), rel=2e-3)
+    assert res.roll_min[0] == pytest.approx(-res.roll_max[0], abs=1e-6)
+    res = ace.poses(grid, centre_pose(grid, math.pi / 2))
+    mid_roll = math.degrees((res.roll_min[0] + res.roll_max[0]) / 2)
+    assert mid_roll == pytest.approx(-math.degrees(math.asin(t)), abs=0.3)
+    assert math.degrees(res.roll_min[0]) <= -alpha_deg
+
+
+def test_steep_plane_fails_pitch(ace):
+    t = math.tan(math.radians(25))
+    grid = Grid(np.tile(t * np.arange(120) * RES, (120, 1)).astype(np.float32), RES)
+    res = ace.poses(grid, centre_pose(grid, 0.0))
+    assert not res.passed[0] and "pitch" in res.failure_reasons(0)
+
+
+def belly_block(height: float) -> Grid:
+    """Flat ground with a 0.3 m × 0.3 m block under the belly of a rover at the centre.
+
+        . . . . . . .
+        . W . . . W .      W: wheel windows (flat, zero)
+        . . . # . . .      #: the block, centred under the body, clear of every wheel window
+        . W . . . W .
+    """
+    h = np.zeros((120, 120), np.float32)
+    h[57:63, 57:63] = height
+    return Grid(h, RES)
+
+
+def test_block_under_belly_fails_only_above_clearance(ace):
+    lim = ace.rover.limits.min_clearance  # 0.25 m; flat-ground belly height 0.60 m
+    low = belly_block(0.20)  # clearance 0.60 - 0.20 = 0.40 m ≥ 0.25 m: pass
+    res = ace.poses(low, centre_pose(low))
+    assert res.passed[0] and res.clearance[0] == pytest.approx(0.40, abs=1e-5)
+    high = belly_block(0.40)  # clearance 0.20 m < 0.25 m: fail, for clearance only
+    res = ace.poses(high, centre_pose(high))
+    assert not res.passed[0]
+    assert res.fail_bits[0] == FAIL_CLEARANCE
+    assert res.clearance[0] == pytest.approx(0.20, abs=1e-5) and res.clearance[0] < lim
+    # The block sits between the wheels: the wheels' bounds stay flat.
+    assert res.pitch[0] == pytest.approx(0.0, abs=1e-6) and res.roll[0] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_unknown_cells(ace):
+    h = np.zeros((120, 120), np.float32)
+    grid = Grid(h, RES)
+    pose = centre_pose(grid)
+    x, y = pose[0, 0] + ace.rover.x_front, pose[0, 1] + ace.rover.y_front
+    r, c = grid.world_to_cell(np.array(x), np.array(y))
+    h_unknown = h.copy()
+    h_unknown[int(r), int(c)] = np.nan  # under the front-left wheel
+    res = ace.poses(Grid(h_unknown, RES), pose)
+    assert not res.passed[0] and res.fail_bits[0] & FAIL_UNKNOWN
+    h_far = h.copy()
+    h_far[5, 5] = np.nan  # far from every footprint
+    assert ace.poses(Grid(h_far, RES), pose).passed[0]
+    # Off the map is unknown too.
+    assert not ace.poses(grid, np.array([[0.2, 0.2, 0.0]])).passed[0]
+
+
+def test_nan_and_inf_free_costs_on_rough_terrain(ace):
+    grid = Grid(rough_terrain(np.random.default_rng(1)), RES)
+    amap = ace.map(grid)
+    assert np.isfinite(amap.cost[amap.passed]).all()
+    assert np.isinf(amap.cost[~amap.passed]).all()
+    assert 0.05 < amap.passed.mean() < 0.95  # the test terrain is neither trivial nor hopeless
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_map_equals_per_pose_at_cell_centres(ace, seed):
+    rng = np.random.default_rng(seed)
+    grid = Grid(rough_terrain(rng, (96, 112), unknown_fraction=0.03 * seed), RES)
+    amap = ace.map(grid)
+    rows, cols = np.indices(grid.shape)
+    x, y = grid.cell_to_world(rows.ravel(), cols.ravel())
+    for k in range(8):
+        poses = np.stack([x, y, np.full_like(x, heading_of_channel(k))], axis=1)
+        res = ace.poses(grid, poses)
+        np.testing.assert_array_equal(res.fail_bits.reshape(grid.shape), amap.result.fail_bits[k])
+        passed = amap.passed[k]
+        np.testing.assert_allclose(res.cost.reshape(grid.shape)[passed], amap.cost[k][passed], rtol=1e-5, atol=1e-6)
+        for name in ("pitch_min", "pitch_max", "roll_min", "roll_max", "clearance", "bogie"):
+            a = getattr(res, name).reshape(grid.shape)[passed]
+            b = getattr(amap.result, name)[k][passed]
+            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-6, err_msg=name)
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_per_pose_equals_plain_reference(ace, seed):
+    rng = np.random.default_rng(seed)
+    unknown = 0.002 if seed == 3 else 0.0  # a few small holes: both outcomes still occur
+    grid = Grid(rough_terrain(rng, (120, 120), n_rocks=6, slope_deg=6.0, unknown_fraction=unknown), RES)
+    n = 150
+    x0, x1, y0, y1 = grid.extent
+    poses = np.stack(
+        [rng.uniform(x0 + 1.5, x1 - 1.5, n), rng.uniform(y0 + 1.5, y1 - 1.5, n), rng.uniform(-np.pi, np.pi, n)],
+        axis=1,
+    )
+    res = ace.poses(grid, poses)
+    n_pass = 0
+    for i, (x, y, psi) in enumerate(poses):
+        ref = ace_pose_reference(ace, grid, x, y, psi)
+        assert bool(res.fail_bits[i] & FAIL_UNKNOWN) == ref["unknown"]
+        if ref["unknown"]:
+            continue
+        for name in ("pitch_min", "pitch_max", "roll_min", "roll_max", "tilt", "rocker", "bogie", "clearance", "wheel_drop"):
+            assert getattr(res, name)[i] == pytest.approx(ref[name], abs=2e-5), name
+        assert bool(res.passed[i]) == ref["passed"]
+        n_pass += ref["passed"]
+    assert 0 < n_pass < n  # both outcomes were exercised
+
+
+def test_ace_params_validation():
+    with pytest.raises(ValueError, match="unknown keys"):
+        AceParams.from_config({"wheel_margn": 0.1})
+    with pytest.raises(ValueError, match="wheel_margin"):
+        AceParams.from_config({"wheel_margin": -0.1})
+    p = AceParams.from_config({"wheel_margin": 0.02, "cost_weights": {"roll": 2.0}})
+    assert p.wheel_margin == 0.02 and p.w_roll == 2.0
+
+
+def test_poses_shape_and_resolution_errors(ace):
+    grid = Grid(np.zeros((10, 10), np.float32), RES)
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        ace.poses(grid, np.zeros((4, 2)))
+    with pytest.raises(ValueError, match="resolution"):
+        ace.poses(Grid(np.zeros((10, 10), np.float32), 0.1), np.zeros((1, 3)))
+
+
+def test_config_file_matches_dataclass_defaults():
+    from omegaconf import OmegaConf
+
+    from mlnav.ace.rover import CONF_DIR
+
+    cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "ace" / "default.yaml"))
+    assert AceParams.from_config(cfg) == AceParams()
+    assert Ace(__import__("mlnav.ace.rover", fromlist=["x"]).load_rover()).footprint.wheel_half == 5

@@ -1,0 +1,110 @@
+"""ACE is conservative: wherever the wheels actually rest inside their boxes, the rover state
+(point kinematics) lies inside the ACE bounds (SPEC §4). Zero exceptions are allowed."""
+
+import itertools
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mlnav.ace.ace import FAIL_GEOMETRY, AceParams, propagate_bounds
+from mlnav.ace.kinematics import rover_state
+from mlnav.grid import Grid
+from tests.conftest import rough_terrain
+
+TOL = 2e-5  # bounds are computed in float32
+
+
+def _violations(rover, res, z, belly_max):
+    """Count samples z (S, N, 6) whose true state leaves the bounds of ``res`` (N,)."""
+    s = rover_state(rover, z)
+    corners = s.belly_corner_heights(rover).min(axis=-1)  # (S, N)
+    checks = [
+        s.pitch < res.pitch_min - TOL,
+        s.pitch > res.pitch_max + TOL,
+        s.roll < res.roll_min - TOL,
+        s.roll > res.roll_max + TOL,
+        np.abs(s.rocker) > res.rocker + TOL,
+        np.abs(s.bogie_left) > res.bogie + TOL,
+        np.abs(s.bogie_right) > res.bogie + TOL,
+        s.tilt > res.tilt + TOL,
+        corners - belly_max < res.clearance - TOL,
+    ]
+    return int(np.sum([c.sum() for c in checks])), [int(c.sum()) for c in checks]
+
+
+def _sample_inside(rng, z_lo, z_hi, n_samples):
+    """(S, N, 6) wheel heights inside [z_lo, z_hi] (6, N); 30 % of coordinates on a face."""
+    u = rng.uniform(size=(n_samples, z_lo.shape[1], 6))
+    snap = rng.uniform(size=u.shape) < 0.3
+    u = np.where(snap, np.round(u), u)
+    return z_lo.T[None] + u * (z_hi - z_lo).T[None]
+
+
+def test_conservative_on_random_terrains_1e5_samples(ace):
+    rover = ace.rover
+    rng = np.random.default_rng(2024)
+    total, bad = 0, 0
+    for t in range(5):
+        grid = Grid(
+            rough_terrain(rng, (140, 140), relief=0.05 + 0.05 * t, n_rocks=10 + 8 * t, slope_deg=4.0 * t),
+            0.05,
+        )
+        n = 1200
+        x0, x1, y0, y1 = grid.extent
+        poses = np.stack(
+            [rng.uniform(x0 + 1.7, x1 - 1.7, n), rng.uniform(y0 + 1.7, y1 - 1.7, n), rng.uniform(-np.pi, np.pi, n)],
+            axis=1,
+        )
+        z_lo, z_hi, belly_max, unknown = ace.wheel_height_bounds(grid, poses)
+        res = ace.poses(grid, poses)
+        keep = ~unknown & ((res.fail_bits & FAIL_GEOMETRY) == 0)
+        z = _sample_inside(rng, z_lo[:, keep].astype(np.float64), z_hi[:, keep].astype(np.float64), 20)
+        sub = type(res)(**{k: v[keep] for k, v in res.__dict__.items()})
+        b, per_check = _violations(rover, sub, z, belly_max[keep])
+        total += z.shape[0] * z.shape[1]
+        bad += b
+        assert b == 0, f"terrain {t}: violations per check {per_check}"
+    assert total >= 100_000, total
+    assert bad == 0
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    spread=st.floats(0.0, 0.35),
+    width=st.floats(0.0, 0.25),
+)
+def test_propagation_is_conservative_for_any_boxes(rover, seed, spread, width):
+    """Arbitrary wheel boxes (not only those a map produces), sampled inside and at corners."""
+    rng = np.random.default_rng(seed)
+    n = 200
+    z_lo = rover.wheel_radius + rng.uniform(-spread, spread, (6, n))
+    z_hi = z_lo + rng.uniform(0, width, (6, n))
+    belly = rng.uniform(-0.2, 0.3, n)
+    res = propagate_bounds(rover, AceParams(), z_lo, z_hi, belly, np.zeros(n, bool))
+    keep = (res.fail_bits & FAIL_GEOMETRY) == 0
+    sub = type(res)(**{k: v[keep] for k, v in res.__dict__.items()})
+    z = _sample_inside(rng, z_lo[:, keep], z_hi[:, keep], 30)
+    bad, per_check = _violations(rover, sub, z, belly[keep])
+    assert bad == 0, per_check
+
+
+def test_bounds_are_attained_at_box_corners(rover):
+    """The closed-form pitch, roll, rocker and bogie bounds are exact: some corner of the
+    2⁶ wheel-height box reaches each of them (monotonicity, SPEC §4)."""
+    rng = np.random.default_rng(7)
+    n = 40
+    z_lo = rover.wheel_radius + rng.uniform(-0.15, 0.15, (6, n))
+    z_hi = z_lo + rng.uniform(0, 0.15, (6, n))
+    res = propagate_bounds(rover, AceParams(), z_lo, z_hi, np.zeros(n), np.zeros(n, bool))
+    corners = np.array(list(itertools.product([0, 1], repeat=6)))  # (64, 6)
+    z = np.where(corners[:, None, :] == 1, z_hi.T[None], z_lo.T[None])  # (64, N, 6)
+    s = rover_state(rover, z)
+    np.testing.assert_allclose(s.pitch.max(0), res.pitch_max, atol=1e-9)
+    np.testing.assert_allclose(s.pitch.min(0), res.pitch_min, atol=1e-9)
+    np.testing.assert_allclose(s.roll.max(0), res.roll_max, atol=1e-9)
+    np.testing.assert_allclose(s.roll.min(0), res.roll_min, atol=1e-9)
+    np.testing.assert_allclose(np.abs(s.rocker).max(0), res.rocker, atol=1e-9)
+    bogie = np.maximum(np.abs(s.bogie_left), np.abs(s.bogie_right)).max(0)
+    np.testing.assert_allclose(bogie, res.bogie, atol=1e-9)
