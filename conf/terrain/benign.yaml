@@ -1,0 +1,30 @@
+# Benign terrain (paper, Sec. V-B: slope < 15° and rock abundance CFA k <= 7 %).
+# Every range is drawn once per terrain from its seed (mlnav.terrain.synthetic); the ranges
+# sit inside the benign box, so every terrain of this preset is classified "benign".
+name: benign
+size_m: 40.0          # map side (m): a dataset terrain, room for several 6 m planning horizons
+resolution: 0.05      # m/cell: the paper's DEM resolution
+slope_deg: [0.0, 12.0]  # planar slope (deg); 3° below the 15° class boundary
+slope_azimuth_deg: [0.0, 360.0]  # uphill direction, CCW from +x (east); any direction
+k: [0.02, 0.07]       # Golombek rock abundance; 0.02 = smooth plains, 0.07 = class boundary
+fractal:
+  enabled: true
+  rms_height_m: 0.03  # ≈ 2° rms slope over 1 m baselines: smooth plains
+  hurst: 0.8          # Hurst exponent of Martian topography at metre scales is ≈ 0.7-0.9
+  rolloff_wavelength_m: 5.0  # flat spectrum above 5 m, so the map-scale tilt is the plane's
+rocks:                # per-rock ranges below are drawn independently for every rock
+  enabled: true
+  d_min_m: 0.1        # 2 cells across; smaller rocks are map noise to a 0.26 m-radius wheel
+  d_max_m: 3.0        # F_k(3 m) < 1e-4 for k <= 0.2: nothing larger matters statistically
+  n_bins: 60          # log-spaced diameter bins (in-bin diameter is log-uniform)
+  height_ratio: [0.25, 0.5]   # visible height / diameter (Golombek: height ≈ 0.5 D)
+  burial_ratio: [0.0, 0.5]    # ellipsoid centre depth / vertical semi-axis: partly buried
+  aspect_ratio: [1.0, 1.5]    # footprint elongation, random orientation
+craters:
+  enabled: false      # the class is defined by slope and k only; craters would blur it
+  density_per_100m2: 0.5
+  d_min_m: 1.0
+  d_max_m: 8.0
+  sfd_exponent: 2.0
+  depth_ratio: [0.05, 0.15]
+  rim_height_ratio: [0.01, 0.04]
