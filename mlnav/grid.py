@@ -23,6 +23,12 @@ import numpy as np
 N_HEADINGS = 8
 HEADING_STEP = 2.0 * np.pi / N_HEADINGS
 
+# Named Grid layers shared across stages.
+# "ceiling": for an unmeasured cell that the camera's sight line passed over (occluded), an
+# upper bound on its terrain height (m); NaN elsewhere. Written by mlnav.sim.perception, read
+# by ACE (mlnav.ace.ace.FilteredMap).
+CEILING_LAYER = "ceiling"
+
 # Added before flooring a continuous cell coordinate so that a point lying exactly on a cell
 # edge (up to float rounding) always falls into the same cell, whichever code path computed it.
 # 1e-9 cell is ~5e-11 m at 0.05 m/cell: far below every footprint margin.

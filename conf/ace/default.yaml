@@ -5,10 +5,17 @@
 # states (a 20° bogie swing moves the contact ≈ 3 cm) and map registration error.
 wheel_contact_length: 0.25   # ±28° of the wheel's lower arc: 2·r·sin(28°)
 wheel_margin: 0.04
-# The belly pan is covered by disks centred on a body-frame grid of this spacing; each disk
-# covers its share of the pan (radius = spacing/√2 + belly_margin).
-belly_sample_spacing: 0.25
+# The belly pan is split into rectangles no longer than this (5 × 4 for Perseverance's
+# 1.6 m × 1.1 m pan); each is covered by a disk through its corners plus belly_margin, and
+# clearance is bounded per rectangle (pan low point there minus terrain max in its disk), so a
+# slope does not count the uphill edge's terrain against the downhill edge's pan.
+belly_sample_spacing: 0.35
 belly_margin: 0.02
+# Occluded cells (no measurement, but the camera's sight line passed over them) count at that
+# sight line's height for every max, and at most this far below the lowest known cell of a
+# wheel window for the wheel's min: unseen holes deeper than 10 cm under a wheel are assumed
+# absent. The simulator checks every motion on the true terrain, which would expose it.
+occluded_hole_depth: 0.10
 # Cost of a passing pose: sum of weight · (bound / limit)^2 over the checked quantities,
 # so the cost grows smoothly as a pose approaches any limit (0 on flat ground, except
 # clearance whose usage is relative to its flat-ground value).

@@ -47,7 +47,7 @@ from mlnav.ace.kinematics import (
     roll_separation,
 )
 from mlnav.ace.rover import Rover
-from mlnav.grid import N_HEADINGS, Grid, heading_of_channel, rotate
+from mlnav.grid import CEILING_LAYER, N_HEADINGS, Grid, heading_of_channel, rotate
 
 # Bits of AceResult.fail_bits: which check failed (several may be set).
 FAIL_UNKNOWN = 1 << 0  # an unknown or off-map cell inside a wheel or belly window
@@ -75,6 +75,8 @@ FAIL_NAMES = {
 # (The cell lookup's own 1e-9-cell nudge can move a window by one cell only for points within
 # ~5e-11 m of a cell edge: physically nothing.)
 _CEIL_SLACK = 1e-9
+# Stand-in height for "no known cell" in min filters (m): any real terrain is far below.
+_NO_HEIGHT = np.float32(1e6)
 _BLOCK_CELLS = 8192
 
 
@@ -84,8 +86,9 @@ class AceParams:
 
     wheel_contact_length: float = 0.25
     wheel_margin: float = 0.04
-    belly_sample_spacing: float = 0.25
+    belly_sample_spacing: float = 0.35
     belly_margin: float = 0.02
+    occluded_hole_depth: float = 0.10
     w_roll: float = 1.0
     w_pitch: float = 1.0
     w_tilt: float = 1.0
@@ -112,7 +115,7 @@ class AceParams:
         for k in ("wheel_contact_length", "belly_sample_spacing"):
             if k in kw and kw[k] <= 0:
                 raise ValueError(f"ace config: {k} must be positive, got {kw[k]}")
-        for k in ("wheel_margin", "belly_margin"):
+        for k in ("wheel_margin", "belly_margin", "occluded_hole_depth"):
             if k in kw and kw[k] < 0:
                 raise ValueError(f"ace config: {k} must be >= 0, got {kw[k]}")
         return AceParams(**kw)
@@ -130,37 +133,54 @@ def window_half_cells(radius: float, resolution: float) -> int:
 
 @dataclass(frozen=True)
 class Footprint:
-    """Where ACE looks on the map: body-frame window centres and their half-sizes (cells)."""
+    """Where ACE looks on the map: body-frame window centres and their half-sizes (cells).
+
+    The belly pan is split into ``belly_nx × belly_ny`` equal rectangles (index
+    ``ix * belly_ny + iy``); disk j, centred on rectangle j, covers it. Clearance is bounded
+    per rectangle: the pan's lowest point over rectangle j minus the terrain max in window j.
+    """
 
     wheel_xy: np.ndarray  # (6, 2) body-frame nominal contact points
     wheel_radius: float  # footprint disk radius (m)
     wheel_half: int  # window half-size (cells)
-    belly_xy: np.ndarray  # (M, 2) body-frame centres of the disks covering the belly pan
+    belly_xy: np.ndarray  # (M, 2) body-frame centres of the belly rectangles / disks
+    belly_edges_x: np.ndarray  # (nx + 1,) body-frame x of the rectangles' edges
+    belly_edges_y: np.ndarray  # (ny + 1,)
     belly_radius: float
     belly_half: int
     resolution: float
+
+    @property
+    def belly_nx(self) -> int:
+        return len(self.belly_edges_x) - 1
+
+    @property
+    def belly_ny(self) -> int:
+        return len(self.belly_edges_y) - 1
 
     @staticmethod
     def build(rover: Rover, params: AceParams, resolution: float) -> Footprint:
         # Contact patch: wheel_width × contact_length, at any heading → its circumscribed disk.
         wheel_r = math.hypot(rover.wheel_width / 2, params.wheel_contact_length / 2)
         wheel_r += params.wheel_margin
-        # Belly: split the rectangle into nx × ny equal cells no longer than the spacing; a
-        # disk through a cell's corners covers the cell.
+        # Belly: nx × ny equal rectangles no longer than the spacing; a disk through a
+        # rectangle's corners covers it.
         x0, x1 = rover.belly_x_range
         hw = rover.belly_half_width
-        nx = max(1, math.ceil((x1 - x0) / params.belly_sample_spacing))
-        ny = max(1, math.ceil(2 * hw / params.belly_sample_spacing))
-        dx, dy = (x1 - x0) / nx, 2 * hw / ny
-        xs = x0 + dx * (np.arange(nx) + 0.5)
-        ys = -hw + dy * (np.arange(ny) + 0.5)
+        nx = max(1, math.ceil((x1 - x0) / params.belly_sample_spacing - _CEIL_SLACK))
+        ny = max(1, math.ceil(2 * hw / params.belly_sample_spacing - _CEIL_SLACK))
+        ex = np.linspace(x0, x1, nx + 1)
+        ey = np.linspace(-hw, hw, ny + 1)
+        xs, ys = (ex[:-1] + ex[1:]) / 2, (ey[:-1] + ey[1:]) / 2
         belly_xy = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
-        belly_r = math.hypot(dx / 2, dy / 2) + params.belly_margin
+        belly_r = math.hypot((x1 - x0) / nx / 2, hw / ny) + params.belly_margin
         return Footprint(
             wheel_xy=rover.wheel_xy,
             wheel_radius=wheel_r,
             wheel_half=window_half_cells(wheel_r, resolution),
             belly_xy=belly_xy,
+            belly_edges_x=ex,
+            belly_edges_y=ey,
             belly_radius=belly_r,
             belly_half=window_half_cells(belly_r, resolution),
             resolution=resolution,
@@ -184,10 +204,18 @@ class FilteredMap:
 
     Layers (H, W): ``wheel_min``/``wheel_max`` terrain min/max in the wheel window centred on
     each cell, ``belly_max`` the max in the belly-disk window; ``wheel_unknown`` and
-    ``belly_unknown`` are 1 where the window touches an unknown or off-map cell.
+    ``belly_unknown`` are 1 where the window touches a cell ACE cannot bound.
+
+    Unknown cells. A cell with a ``ceiling`` layer value (occluded: the camera's sight line
+    passed over it, so the terrain there is no higher than the ceiling, see
+    :mod:`mlnav.sim.perception`) enters the max filters at its ceiling; for the wheel min it
+    is taken as at most ``occluded_hole_depth`` below the lowest known cell of the window (an
+    unseen hole deeper than that is assumed absent: documented, and checked on the true
+    terrain by the simulator). Any other unknown or off-map cell fails the pose, as does a
+    wheel window with no known cell at all.
     """
 
-    def __init__(self, grid: Grid, footprint: Footprint):
+    def __init__(self, grid: Grid, footprint: Footprint, occluded_hole_depth: float = 0.10):
         if not math.isclose(grid.resolution, footprint.resolution, rel_tol=1e-9):
             raise ValueError(
                 f"grid resolution {grid.resolution} m differs from the footprint's "
@@ -195,18 +223,31 @@ class FilteredMap:
             )
         self.grid = grid
         self.footprint = footprint
-        unknown = (~np.isfinite(grid.height)).astype(np.uint8)
-        filled = np.where(unknown, 0.0, grid.height).astype(np.float32)
+        height = grid.height
+        known = np.isfinite(height)
+        ceiling = grid.layers.get(CEILING_LAYER)
+        occluded = ~known & np.isfinite(ceiling) if ceiling is not None else np.zeros_like(known)
+        hard_unknown = (~known & ~occluded).astype(np.uint8)
+        upper = np.where(known, height, np.where(occluded, ceiling, 0.0) if ceiling is not None else 0.0)
+        upper = upper.astype(np.float32)
+        lower = np.where(known, height, _NO_HEIGHT).astype(np.float32)
         kw = np.ones((2 * footprint.wheel_half + 1,) * 2, np.uint8)
         kb = np.ones((2 * footprint.belly_half + 1,) * 2, np.uint8)
         # Off-map cells count as unknown: constant border 1 on the unknown masks. The height
         # filters' border value never matters, because those windows are flagged unknown.
-        self.wheel_min = cv2.erode(filled, kw, borderType=cv2.BORDER_REPLICATE)
-        self.wheel_max = cv2.dilate(filled, kw, borderType=cv2.BORDER_REPLICATE)
-        self.belly_max = cv2.dilate(filled, kb, borderType=cv2.BORDER_REPLICATE)
-        one = cv2.BORDER_CONSTANT
-        self.wheel_unknown = cv2.dilate(unknown, kw, borderType=one, borderValue=1)
-        self.belly_unknown = cv2.dilate(unknown, kb, borderType=one, borderValue=1)
+        rep, one = cv2.BORDER_REPLICATE, cv2.BORDER_CONSTANT
+        wheel_min = cv2.erode(lower, kw, borderType=rep)
+        no_known = wheel_min >= _NO_HEIGHT / 2
+        if occluded.any():
+            wheel_min = wheel_min - np.float32(occluded_hole_depth) * cv2.dilate(
+                occluded.astype(np.float32), kw, borderType=one, borderValue=0
+            )
+        self.wheel_min = np.where(no_known, 0.0, wheel_min).astype(np.float32)
+        self.wheel_max = cv2.dilate(upper, kw, borderType=rep)
+        self.belly_max = cv2.dilate(upper, kb, borderType=rep)
+        self.wheel_unknown = cv2.dilate(hard_unknown, kw, borderType=one, borderValue=1)
+        self.wheel_unknown |= no_known.astype(np.uint8)
+        self.belly_unknown = cv2.dilate(hard_unknown, kb, borderType=one, borderValue=1)
 
     def lookup(self, layer: np.ndarray, r: np.ndarray, c: np.ndarray, fill: float) -> np.ndarray:
         """``layer[r, c]`` with ``fill`` for off-map indices."""
@@ -261,6 +302,7 @@ def _interval_max_cos(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 def propagate_bounds(
     rover: Rover,
     params: AceParams,
+    footprint: Footprint,
     z_lo: np.ndarray,
     z_hi: np.ndarray,
     belly_terrain_max: np.ndarray,
@@ -269,15 +311,20 @@ def propagate_bounds(
     """Closed-form ACE bounds from wheel-centre height intervals.
 
     Args:
+        footprint: gives the belly rectangles (``belly_edges_x``/``_y``).
         z_lo, z_hi: (6, ...) lower/upper wheel-centre heights (terrain + wheel radius), m,
             in ``WHEEL_NAMES`` order.
-        belly_terrain_max: (...) highest terrain under the belly pan, m.
-        unknown: (...) bool, a window touched an unknown or off-map cell.
+        belly_terrain_max: (M, ...) highest terrain in each belly window, m
+            (``footprint.belly_xy`` order).
+        unknown: (...) bool, a window touched a cell ACE cannot bound.
     """
     lim = rover.limits
     kd0, kb0 = rover.kappa_d0, rover.kappa_b0
-    f_lo, m_lo, r_lo = z_lo[[0, 3]], z_lo[[1, 4]], z_lo[[2, 5]]  # (2, ...): left, right
-    f_hi, m_hi, r_hi = z_hi[[0, 3]], z_hi[[1, 4]], z_hi[[2, 5]]
+    # (2, 3, ...) views: side (left, right) × wheel (front, middle, rear), WHEEL_NAMES order.
+    zl = np.asarray(z_lo).reshape(2, 3, *np.shape(z_lo)[1:])
+    zh = np.asarray(z_hi).reshape(2, 3, *np.shape(z_hi)[1:])
+    f_lo, m_lo, r_lo = zl[:, 0], zl[:, 1], zl[:, 2]
+    f_hi, m_hi, r_hi = zh[:, 0], zh[:, 1], zh[:, 2]
 
     # zB and zD increase with both inputs; kappa_d increases with zB, decreases with zF.
     zb_lo = bogie_pivot_height(rover, m_lo, r_lo)
@@ -294,7 +341,7 @@ def propagate_bounds(
     beta_lo = rocker_angle(rover, f_hi, bogie_pivot_height(rover, m_lo, r_hi)) - bogie_angle(
         rover, m_lo, r_hi
     )
-    bogie = np.maximum(beta_hi - kd0 + kb0, kd0 - kb0 - beta_lo).max(axis=0)
+    bogie = np.maximum(beta_hi - (kd0 - kb0), (kd0 - kb0) - beta_lo).max(axis=0)
     geometry = (np.maximum(r_hi - m_lo, m_hi - r_lo) > rover.l_mr).any(axis=0)
     geometry |= (np.maximum(zb_hi - f_lo, f_hi - zb_lo) > rover.l_fb).any(axis=0)
 
@@ -309,16 +356,13 @@ def propagate_bounds(
     pitch_abs = np.maximum(pitch_max, -pitch_min)
     tilt = np.arccos(np.clip(np.cos(pitch_abs) * np.cos(roll), -1.0, 1.0))
 
-    # Belly corner (xb, yb) height: mean(zD) + (xb - dx) sin(theta) + (c0 - dz) cos(theta)
-    # cos(phi) + yb sin(phi) (SPEC §4); each term bounded below on its own interval.
+    # Belly point (xb, yb) height: mean(zD) + (xb - dx) sin(theta) + (c0 - dz) cos(theta)
+    # cos(phi) + yb sin(phi) (SPEC §4); each term bounded below on its own interval. The pan
+    # is a plane, so over a rectangle its lowest point is at a corner: the x and y terms are
+    # bilinear in (edge, sine) and bounded at the ends of both.
     dx, _, dz = rover.diff_pivot
-    x0, x1 = rover.belly_x_range
     c0 = rover.belly_height
     s_lo, s_hi = np.sin(pitch_min), np.sin(pitch_max)
-    x_term = np.minimum(
-        np.minimum((x0 - dx) * s_lo, (x0 - dx) * s_hi),
-        np.minimum((x1 - dx) * s_lo, (x1 - dx) * s_hi),
-    )
     if c0 <= dz:  # negative coefficient: worst case is the largest cos(theta) cos(phi)
         # cos(phi) over the roll interval peaks at the sine nearest zero: sqrt(1 - s²).
         s2 = np.where(
@@ -327,15 +371,21 @@ def propagate_bounds(
         cos_term = (c0 - dz) * _interval_max_cos(pitch_min, pitch_max) * np.sqrt(1.0 - s2)
     else:
         cos_term = (c0 - dz) * np.cos(pitch_abs) * np.cos(roll)
-    y_term = -rover.belly_half_width * np.maximum(np.abs(sin_roll_lo), np.abs(sin_roll_hi))
-    belly_lo = 0.5 * (zd_lo[0] + zd_lo[1]) + x_term + cos_term + y_term
-    clearance = belly_lo - belly_terrain_max
-    wheel_drop = (z_hi - z_lo).max(axis=0)
+    nx, ny = footprint.belly_nx, footprint.belly_ny
+    tail = (1,) * np.ndim(s_lo)
+    ex = (footprint.belly_edges_x - dx).astype(np.float32).reshape(-1, *tail)
+    ey = footprint.belly_edges_y.astype(np.float32).reshape(-1, *tail)
+    x_edge = np.minimum(ex * s_lo, ex * s_hi)  # (nx + 1, ...)
+    y_edge = np.minimum(ey * sin_roll_lo, ey * sin_roll_hi)  # (ny + 1, ...)
+    x_rect = np.minimum(x_edge[:-1], x_edge[1:])  # (nx, ...): pan's x term per rectangle
+    y_rect = np.minimum(y_edge[:-1], y_edge[1:])  # (ny, ...)
+    terrain = np.reshape(belly_terrain_max, (nx, ny, *np.shape(s_lo)))
+    worst = (x_rect + (y_rect[None] - terrain).min(axis=1)).min(axis=0)
+    clearance = 0.5 * (zd_lo[0] + zd_lo[1]) + cos_term + worst
+    wheel_drop = (zh - zl).reshape(6, *np.shape(s_lo)).max(axis=0)
 
-    bits = np.zeros(np.shape(clearance), np.int16)
+    bits = geometry * np.int16(FAIL_GEOMETRY)
     for bit, bad in (
-        (FAIL_UNKNOWN, unknown),
-        (FAIL_GEOMETRY, geometry),
         (FAIL_ROLL, roll > lim.roll),
         (FAIL_PITCH, pitch_abs > lim.pitch),
         (FAIL_TILT, tilt > lim.tilt),
@@ -343,25 +393,25 @@ def propagate_bounds(
         (FAIL_BOGIE, bogie > lim.bogie),
         (FAIL_CLEARANCE, clearance < lim.min_clearance),
     ):
-        bits |= np.where(bad, bit, 0).astype(np.int16)
+        bits |= bad * np.int16(bit)
     if lim.max_wheel_drop is not None:
-        bits |= np.where(wheel_drop > lim.max_wheel_drop, FAIL_WHEEL_DROP, 0).astype(np.int16)
+        bits |= (wheel_drop > lim.max_wheel_drop) * np.int16(FAIL_WHEEL_DROP)
     # Bounds computed over unknown cells mean nothing: report only the unknown, and NaN bounds.
     bits = np.where(unknown, np.int16(FAIL_UNKNOWN), bits)
     passed = bits == 0
 
     # Cost: sum of weight · usage², usage = bound / limit (clearance: share of the margin
     # between flat-ground clearance and the limit that is used up).
-    clear_use = np.maximum(c0 - clearance, 0.0) / (c0 - lim.min_clearance)
+    clear_use = np.maximum(c0 - clearance, 0.0) * (1.0 / (c0 - lim.min_clearance))
     cost = (
-        params.w_roll * (roll / lim.roll) ** 2
-        + params.w_pitch * (pitch_abs / lim.pitch) ** 2
-        + params.w_tilt * (tilt / lim.tilt) ** 2
-        + params.w_rocker * (rocker / lim.rocker) ** 2
-        + params.w_bogie * (bogie / lim.bogie) ** 2
+        (params.w_roll / lim.roll**2) * roll**2
+        + (params.w_pitch / lim.pitch**2) * pitch_abs**2
+        + (params.w_tilt / lim.tilt**2) * tilt**2
+        + (params.w_rocker / lim.rocker**2) * rocker**2
+        + (params.w_bogie / lim.bogie**2) * bogie**2
         + params.w_clearance * clear_use**2
     )
-    cost = np.where(passed, cost, np.inf)
+    cost = np.where(passed, cost, np.float32(np.inf))
     bounds = {
         "roll_min": roll_min,
         "roll_max": roll_max,
@@ -375,7 +425,7 @@ def propagate_bounds(
     }
     nan = np.float32(np.nan)
     bounds = {k: np.where(unknown, nan, v) for k, v in bounds.items()}
-    return AceResult(passed=passed, cost=cost, fail_bits=bits, **bounds)
+    return AceResult(passed=passed, cost=cost, fail_bits=bits.astype(np.int16), **bounds)
 
 
 class Ace:
@@ -397,7 +447,7 @@ class Ace:
 
     def filtered(self, grid: Grid) -> FilteredMap:
         """Min/max filters of ``grid``; pass the result to :meth:`poses` to reuse it."""
-        return FilteredMap(grid, self.footprint)
+        return FilteredMap(grid, self.footprint, self.params.occluded_hole_depth)
 
     # --- (a) any poses ----------------------------------------------------------------
     def poses(
@@ -411,7 +461,9 @@ class Ace:
         if fm.grid is not grid:
             raise ValueError("the FilteredMap was built for another grid; rebuild it")
         z_lo, z_hi, belly_max, unknown = self.wheel_height_bounds(grid, poses, fm)
-        return propagate_bounds(self.rover, self.params, z_lo, z_hi, belly_max, unknown)
+        return propagate_bounds(
+            self.rover, self.params, self.footprint, z_lo, z_hi, belly_max, unknown
+        )
 
     def wheel_height_bounds(
         self, grid: Grid, poses: np.ndarray, filtered: FilteredMap | None = None
@@ -419,7 +471,7 @@ class Ace:
         """Step 1 of ACE for (N, 3) poses: wheel-centre height bounds and the belly terrain.
 
         Returns ``z_lo, z_hi`` (6, N) wheel-centre heights (m, ``WHEEL_NAMES`` order),
-        ``belly_max`` (N,) highest terrain under the belly pan, ``unknown`` (N,) bool.
+        ``belly_max`` (M, N) highest terrain in each belly window, ``unknown`` (N,) bool.
         """
         fm = filtered if filtered is not None else self.filtered(grid)
         fp = self.footprint
@@ -433,7 +485,7 @@ class Ace:
         unknown = fm.lookup(fm.wheel_unknown, wr, wc, 1).any(axis=1)
         belly = xy + rotate(fp.belly_xy[None], psi)  # (N, M, 2)
         br, bc = grid.world_to_cell(belly[..., 0], belly[..., 1])
-        belly_max = fm.lookup(fm.belly_max, br, bc, 0.0).max(axis=1)
+        belly_max = fm.lookup(fm.belly_max, br, bc, 0.0).T
         unknown |= fm.lookup(fm.belly_unknown, br, bc, 1).any(axis=1)
         return z_lo, z_hi, belly_max, unknown
 
@@ -449,27 +501,25 @@ class Ace:
     def map(self, grid: Grid, headings: range | list[int] | None = None) -> AceMap:
         """The 8-heading ACE map: every cell centre at every heading psi_k = k·45°.
 
-        Wheel windows are shifted views of the filtered maps (one slice per wheel and
-        heading); the belly max is one dilation per heading with a sparse kernel holding the
-        belly-disk offsets. Results are (8, H, W).
+        Wheel and belly windows are shifted views of the filtered maps (one slice per window
+        and heading); the belly's unknown flag is one dilation per heading with a sparse
+        kernel of the belly-window offsets. Results are (len(headings), H, W).
         """
         fm = self.filtered(grid)
         h, w = grid.shape
         ks = list(range(N_HEADINGS)) if headings is None else list(headings)
-        p = max(int(np.abs(o[0]).max()) for o in self._heading_offsets)
+        p = max(max(int(np.abs(a).max()), int(np.abs(b).max())) for a, b in self._heading_offsets)
         wmin = np.pad(fm.wheel_min, p, mode="edge")
         wmax = np.pad(fm.wheel_max, p, mode="edge")
+        bmax = np.pad(fm.belly_max, p, mode="edge")
         wunk = np.pad(fm.wheel_unknown, p, constant_values=1).astype(bool)
         rad = np.float32(self.rover.wheel_radius)
-        # Row blocks of ~16k cells keep the ~100 temporaries of propagate_bounds in cache.
+        # Row blocks of ~8k cells keep the temporaries of propagate_bounds in cache.
         block = max(1, _BLOCK_CELLS // max(w, 1))
         results = []
         for k in ks:
             wheel_off, belly_off = self._heading_offsets[k]
             kernel, anchor = _sparse_kernel(belly_off)
-            belly_max = cv2.dilate(
-                fm.belly_max, kernel, anchor=anchor, borderType=cv2.BORDER_REPLICATE
-            )
             belly_unk = cv2.dilate(
                 fm.belly_unknown,
                 kernel,
@@ -480,16 +530,21 @@ class Ace:
             parts = []
             for r0 in range(0, h, block):
                 r1 = min(r0 + block, h)
-                views = [
-                    (slice(p + dr + r0, p + dr + r1), slice(p + dc, p + dc + w))
-                    for dr, dc in wheel_off
-                ]
-                z_lo = np.stack([wmin[v] for v in views]) + rad
-                z_hi = np.stack([wmax[v] for v in views]) + rad
-                unknown = belly_unk[r0:r1] | np.logical_or.reduce([wunk[v] for v in views])
+
+                def views(offsets: np.ndarray, r0: int = r0, r1: int = r1) -> list[tuple]:
+                    return [
+                        (slice(p + dr + r0, p + dr + r1), slice(p + dc, p + dc + w))
+                        for dr, dc in offsets
+                    ]
+
+                wv = views(wheel_off)
+                z_lo = np.stack([wmin[v] for v in wv]) + rad
+                z_hi = np.stack([wmax[v] for v in wv]) + rad
+                belly_max = [bmax[v] for v in views(belly_off)]
+                unknown = belly_unk[r0:r1] | np.logical_or.reduce([wunk[v] for v in wv])
                 parts.append(
                     propagate_bounds(
-                        self.rover, self.params, z_lo, z_hi, belly_max[r0:r1], unknown
+                        self.rover, self.params, self.footprint, z_lo, z_hi, belly_max, unknown
                     )
                 )
             results.append(

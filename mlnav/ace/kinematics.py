@@ -16,6 +16,7 @@ simulator's truth check both use these equations, so there is one place to read 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -33,7 +34,8 @@ def _asin(u: np.ndarray) -> np.ndarray:
 def _sin_plus_asin(phi: float, u: np.ndarray) -> np.ndarray:
     """sin(phi + asin(u)) without a transcendental call: sin(phi)·sqrt(1-u²) + cos(phi)·u."""
     u = np.clip(u, -1.0, 1.0)
-    return np.sin(phi) * np.sqrt(1.0 - u * u) + np.cos(phi) * u
+    # math (not np) sin/cos: Python floats keep float32 inputs in float32 (NEP 50).
+    return math.sin(phi) * np.sqrt(1.0 - u * u) + math.cos(phi) * u
 
 
 def bogie_pivot_height(rover: Rover, z_mid: np.ndarray, z_rear: np.ndarray) -> np.ndarray:

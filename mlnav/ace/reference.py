@@ -14,22 +14,39 @@ import numpy as np
 
 from mlnav.ace.ace import Ace
 from mlnav.ace.kinematics import rover_state
-from mlnav.grid import Grid
+from mlnav.grid import CEILING_LAYER, Grid
 
 
-def _window(grid: Grid, x: float, y: float, half: int) -> tuple[float, float, bool]:
-    """(min, max, any_unknown) of the terrain in the (2·half+1)² window around (x, y)."""
+def _window(
+    grid: Grid, x: float, y: float, half: int, hole_depth: float
+) -> tuple[float, float, bool]:
+    """(min, max, unbounded) of the terrain in the (2·half+1)² window around (x, y).
+
+    Occluded cells (finite ``ceiling`` layer) count at their ceiling for the max and as up to
+    ``hole_depth`` below the lowest known cell for the min; other unknown or off-map cells
+    make the window unbounded, as does a window without any known cell.
+    """
     r0, c0 = grid.world_to_cell(np.array(x), np.array(y))
-    lo, hi, unknown = math.inf, -math.inf, False
+    ceiling = grid.layers.get(CEILING_LAYER)
+    lo, hi, unbounded, occluded = math.inf, -math.inf, False, False
     rows, cols = grid.shape
     for r in range(int(r0) - half, int(r0) + half + 1):
         for c in range(int(c0) - half, int(c0) + half + 1):
-            if not (0 <= r < rows and 0 <= c < cols) or math.isnan(grid.height[r, c]):
-                unknown = True
-                continue
-            v = float(grid.height[r, c])
-            lo, hi = min(lo, v), max(hi, v)
-    return lo, hi, unknown
+            if not (0 <= r < rows and 0 <= c < cols):
+                unbounded = True
+            elif not math.isnan(grid.height[r, c]):
+                v = float(grid.height[r, c])
+                lo, hi = min(lo, v), max(hi, v)
+            elif ceiling is not None and not math.isnan(ceiling[r, c]):
+                occluded = True
+                hi = max(hi, float(ceiling[r, c]))
+            else:
+                unbounded = True
+    if lo == math.inf:
+        unbounded = True
+    elif occluded:
+        lo -= hole_depth
+    return lo, hi, unbounded
 
 
 def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> dict:
@@ -40,16 +57,17 @@ def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> 
     def world(bx: float, by: float) -> tuple[float, float]:
         return x + c * bx - s * by, y + s * bx + c * by
 
+    hole = ace.params.occluded_hole_depth
     lo, hi, unknown = [], [], False
     for bx, by in fp.wheel_xy:
-        a, b, u = _window(grid, *world(bx, by), fp.wheel_half)
+        a, b, u = _window(grid, *world(bx, by), fp.wheel_half, hole)
         lo.append(a + rover.wheel_radius)
         hi.append(b + rover.wheel_radius)
         unknown |= u
-    belly_max = -math.inf
+    belly_max = []  # per belly rectangle, footprint.belly_xy order
     for bx, by in fp.belly_xy:
-        _, b, u = _window(grid, *world(bx, by), fp.belly_half)
-        belly_max = max(belly_max, b)
+        _, b, u = _window(grid, *world(bx, by), fp.belly_half, math.inf)
+        belly_max.append(b)
         unknown |= u
     if unknown:
         return {"passed": False, "unknown": True}
@@ -74,7 +92,8 @@ def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> 
     pitch = max(pitch_max, -pitch_min)
     tilt = math.acos(math.cos(pitch) * math.cos(roll))
 
-    # Belly: lowest pan corner over the pitch/roll box, each term at its own worst case.
+    # Belly: per rectangle, the lowest pan corner over the pitch/roll box (each term at its
+    # own worst case) minus the highest terrain in that rectangle's window.
     zd_lo = state("---", "---").z_diff
     mean_zd_lo = 0.5 * (float(zd_lo[0]) + float(zd_lo[1]))
     dx, _, dz = rover.diff_pivot
@@ -82,14 +101,19 @@ def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> 
     nearest_pitch = min(abs(pitch_min), abs(pitch_max))
     cos_pitch = 1.0 if pitch_min <= 0 <= pitch_max else math.cos(nearest_pitch)
     cos_roll = 1.0 if roll_lo <= 0 <= roll_hi else math.cos(min(abs(roll_lo), abs(roll_hi)))
-    belly_low = math.inf
-    for xb, yb in rover.belly_corners:
-        for th in (pitch_min, pitch_max):
-            for ph in (roll_lo, roll_hi):
-                z = mean_zd_lo + (xb - dx) * math.sin(th) + yb * math.sin(ph)
-                z += (c0 - dz) * cos_pitch * cos_roll
-                belly_low = min(belly_low, z)
-    clearance = belly_low - belly_max
+    ex, ey = fp.belly_edges_x, fp.belly_edges_y
+    clearance = math.inf
+    for ix in range(fp.belly_nx):
+        for iy in range(fp.belly_ny):
+            pan_low = math.inf
+            for xb in (ex[ix], ex[ix + 1]):
+                for yb in (ey[iy], ey[iy + 1]):
+                    for th in (pitch_min, pitch_max):
+                        for ph in (roll_lo, roll_hi):
+                            z = mean_zd_lo + (xb - dx) * math.sin(th) + yb * math.sin(ph)
+                            z += (c0 - dz) * cos_pitch * cos_roll
+                            pan_low = min(pan_low, z)
+            clearance = min(clearance, pan_low - belly_max[ix * fp.belly_ny + iy])
     wheel_drop = max(h - l for h, l in zip(hi, lo, strict=True))
 
     # The extreme height differences along each link (R-M, B-F, both signs) sit at these corners.

@@ -196,3 +196,64 @@ def test_config_file_matches_dataclass_defaults():
     cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "ace" / "default.yaml"))
     assert AceParams.from_config(cfg) == AceParams()
     assert Ace(__import__("mlnav.ace.rover", fromlist=["x"]).load_rover()).footprint.wheel_half == 5
+
+
+def test_occluded_cells_are_bounded_by_their_ceiling(ace):
+    """An unmeasured cell under the front-left wheel, with and without a sight-line ceiling.
+
+        . . . . .
+        . ? . . .    ?: NaN height. With ceiling c the terrain there is ≤ c (the camera's
+        . . R . .       sight line passed over it at c), so ACE can bound it; without a
+        . . . . .       ceiling the pose fails as unknown.
+    """
+    h = np.zeros((120, 120), np.float32)
+    grid = Grid(h, RES)
+    pose = centre_pose(grid)
+    x, y = pose[0, 0] + ace.rover.x_front, pose[0, 1] + ace.rover.y_front
+    r, c = (int(v) for v in grid.world_to_cell(np.array(x), np.array(y)))
+    h = h.copy()
+    h[r, c] = np.nan
+    ceiling = np.full_like(h, np.nan)
+    assert not ace.poses(Grid(h, RES), pose).passed[0]  # no ceiling: unknown
+    ceiling[r, c] = 0.05
+    res = ace.poses(Grid(h, RES, layers={"ceiling": ceiling}), pose)
+    assert res.passed[0]
+    z_lo, z_hi, _, unknown = ace.wheel_height_bounds(Grid(h, RES, layers={"ceiling": ceiling}), pose)
+    rad = ace.rover.wheel_radius
+    # front-left wheel: max = ceiling 0.05, min = lowest known (0) - hole depth 0.10
+    assert z_hi[0, 0] == pytest.approx(0.05 + rad) and z_lo[0, 0] == pytest.approx(-0.10 + rad)
+    # other wheels untouched
+    assert z_hi[1, 0] == pytest.approx(rad) and z_lo[1, 0] == pytest.approx(rad)
+    ceiling[r, c] = 1.0  # a ceiling that admits a 1 m rock: the wheel could be on it
+    assert not ace.poses(Grid(h, RES, layers={"ceiling": ceiling}), pose).passed[0]
+
+
+def test_plane_belly_clearance_is_bounded_per_rectangle(ace):
+    """On a 12° plane the pan's downhill edge sits lower than the terrain at its uphill edge
+    (1.6 m × tan 12° = 0.34 m); clearance is bounded per belly rectangle, so the plane keeps
+    most of its 0.60 m: each rectangle loses only its window's rise (≈ 0.25 m × tan 12°) and
+    the pitch interval's spread."""
+    t = math.tan(math.radians(12))
+    grid = Grid(np.tile(t * np.arange(120) * RES, (120, 1)).astype(np.float32), RES)
+    for psi in (0.0, math.pi / 4, math.pi / 2):
+        res = ace.poses(grid, centre_pose(grid, psi))
+        assert res.passed[0], res.failure_reasons(0)
+        assert 0.3 < res.clearance[0] < 0.6
+
+
+def test_reference_agrees_with_ceilings(ace):
+    rng = np.random.default_rng(11)
+    h = rough_terrain(rng, (120, 120), n_rocks=6, slope_deg=4.0)
+    holes = rng.uniform(size=h.shape) < 0.01
+    ceiling = np.where(holes & (rng.uniform(size=h.shape) < 0.7), h + rng.uniform(0, 0.1, h.shape), np.nan)
+    grid = Grid(np.where(holes, np.nan, h), RES, layers={"ceiling": ceiling.astype(np.float32)})
+    n = 80
+    poses = np.stack([rng.uniform(1.6, 4.4, n), rng.uniform(1.6, 4.4, n), rng.uniform(-np.pi, np.pi, n)], axis=1)
+    res = ace.poses(grid, poses)
+    for i, (x, y, psi) in enumerate(poses):
+        ref = ace_pose_reference(ace, grid, x, y, psi)
+        assert bool(res.fail_bits[i] & FAIL_UNKNOWN) == ref["unknown"]
+        if not ref["unknown"]:
+            assert res.clearance[i] == pytest.approx(ref["clearance"], abs=2e-5)
+            assert res.pitch_max[i] == pytest.approx(ref["pitch_max"], abs=2e-5)
+            assert bool(res.passed[i]) == ref["passed"]

@@ -15,10 +15,23 @@ from tests.conftest import rough_terrain
 TOL = 2e-5  # bounds are computed in float32
 
 
-def _violations(rover, res, z, belly_max):
+def _pan_clearance(rover, footprint, s, belly_max):
+    """True lowest (pan height - terrain max) over the belly rectangles: (S, N)."""
+    ex, ey, ny = footprint.belly_edges_x, footprint.belly_edges_y, footprint.belly_ny
+    worst = None
+    for ix in range(footprint.belly_nx):
+        for iy in range(ny):
+            for xb in (ex[ix], ex[ix + 1]):
+                for yb in (ey[iy], ey[iy + 1]):
+                    v = s.body_point_height(rover, xb, yb, rover.belly_height) - belly_max[ix * ny + iy]
+                    worst = v if worst is None else np.minimum(worst, v)
+    return worst
+
+
+def _violations(rover, res, z, belly_max, footprint):
     """Count samples z (S, N, 6) whose true state leaves the bounds of ``res`` (N,)."""
     s = rover_state(rover, z)
-    corners = s.belly_corner_heights(rover).min(axis=-1)  # (S, N)
+    clearance = _pan_clearance(rover, footprint, s, belly_max)  # (S, N)
     checks = [
         s.pitch < res.pitch_min - TOL,
         s.pitch > res.pitch_max + TOL,
@@ -28,7 +41,7 @@ def _violations(rover, res, z, belly_max):
         np.abs(s.bogie_left) > res.bogie + TOL,
         np.abs(s.bogie_right) > res.bogie + TOL,
         s.tilt > res.tilt + TOL,
-        corners - belly_max < res.clearance - TOL,
+        clearance < res.clearance - TOL,
     ]
     return int(np.sum([c.sum() for c in checks])), [int(c.sum()) for c in checks]
 
@@ -61,7 +74,7 @@ def test_conservative_on_random_terrains_1e5_samples(ace):
         keep = ~unknown & ((res.fail_bits & FAIL_GEOMETRY) == 0)
         z = _sample_inside(rng, z_lo[:, keep].astype(np.float64), z_hi[:, keep].astype(np.float64), 20)
         sub = type(res)(**{k: v[keep] for k, v in res.__dict__.items()})
-        b, per_check = _violations(rover, sub, z, belly_max[keep])
+        b, per_check = _violations(rover, sub, z, belly_max[:, keep], ace.footprint)
         total += z.shape[0] * z.shape[1]
         bad += b
         assert b == 0, f"terrain {t}: violations per check {per_check}"
@@ -75,29 +88,32 @@ def test_conservative_on_random_terrains_1e5_samples(ace):
     spread=st.floats(0.0, 0.35),
     width=st.floats(0.0, 0.25),
 )
-def test_propagation_is_conservative_for_any_boxes(rover, seed, spread, width):
+def test_propagation_is_conservative_for_any_boxes(ace, seed, spread, width):
     """Arbitrary wheel boxes (not only those a map produces), sampled inside and at corners."""
+    rover, fp = ace.rover, ace.footprint
     rng = np.random.default_rng(seed)
     n = 200
     z_lo = rover.wheel_radius + rng.uniform(-spread, spread, (6, n))
     z_hi = z_lo + rng.uniform(0, width, (6, n))
-    belly = rng.uniform(-0.2, 0.3, n)
-    res = propagate_bounds(rover, AceParams(), z_lo, z_hi, belly, np.zeros(n, bool))
+    belly = rng.uniform(-0.2, 0.3, (len(fp.belly_xy), n))
+    res = propagate_bounds(rover, AceParams(), fp, z_lo, z_hi, belly, np.zeros(n, bool))
     keep = (res.fail_bits & FAIL_GEOMETRY) == 0
     sub = type(res)(**{k: v[keep] for k, v in res.__dict__.items()})
     z = _sample_inside(rng, z_lo[:, keep], z_hi[:, keep], 30)
-    bad, per_check = _violations(rover, sub, z, belly[keep])
+    bad, per_check = _violations(rover, sub, z, belly[:, keep], fp)
     assert bad == 0, per_check
 
 
-def test_bounds_are_attained_at_box_corners(rover):
+def test_bounds_are_attained_at_box_corners(ace):
     """The closed-form pitch, roll, rocker and bogie bounds are exact: some corner of the
     2⁶ wheel-height box reaches each of them (monotonicity, SPEC §4)."""
+    rover, fp = ace.rover, ace.footprint
     rng = np.random.default_rng(7)
     n = 40
     z_lo = rover.wheel_radius + rng.uniform(-0.15, 0.15, (6, n))
     z_hi = z_lo + rng.uniform(0, 0.15, (6, n))
-    res = propagate_bounds(rover, AceParams(), z_lo, z_hi, np.zeros(n), np.zeros(n, bool))
+    belly = np.zeros((len(fp.belly_xy), n))
+    res = propagate_bounds(rover, AceParams(), fp, z_lo, z_hi, belly, np.zeros(n, bool))
     corners = np.array(list(itertools.product([0, 1], repeat=6)))  # (64, 6)
     z = np.where(corners[:, None, :] == 1, z_hi.T[None], z_lo.T[None])  # (64, N, 6)
     s = rover_state(rover, z)

@@ -1,0 +1,37 @@
+# MLNav: `make demo` runs the whole pipeline at demo scale; `make test` runs the tests.
+# Both create .venv with Python 3.11 and install everything on a fresh machine.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: venv demo test lint bench clean-data
+
+$(STAMP): pyproject.toml
+	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	# torch first, pinned: the CPU build on this machine's disk satisfies `torch>=2.4`, so pip
+	# does not fetch a multi-GB CUDA build for the package's requirement.
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(PY) -m pipelines.make_dataset scale=demo
+	$(PY) -m mlnav.data.summary data/dataset --png reports/dataset_samples.png
+
+test: $(STAMP)
+	HF_HUB_OFFLINE=1 $(VENV)/bin/pytest -q -n 2
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check mlnav pipelines benchmarks tests
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench_ace.py
+	$(PY) benchmarks/bench_dataset.py
+
+clean-data:
+	rm -rf data/dataset reports/dataset_samples.png

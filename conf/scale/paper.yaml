@@ -1,0 +1,13 @@
+# @package _global_
+# The paper's dataset: 12,000 pairs on 1,500 synthetic terrains, 9,500 train / 2,500 val.
+scale_name: paper
+terrain:
+  size_m: 40.0
+  resolution: 0.05
+dataset:
+  n_terrains: 1500
+  n_pairs: 12000
+  n_val_pairs: 2500
+  crop_size: 320
+  pairs_per_shard: 96
+  workers: 2            # raise on a bigger machine: dataset.workers=16
