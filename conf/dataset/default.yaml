@@ -17,6 +17,10 @@ min_crop_m: 15.0
 # terrain), as during a real drive; after pose_tries failures the last draw is kept.
 edge_margin_m: 10.0
 pose_tries: 30
+# The local map fuses the view at the pose over earlier views taken this far behind it on a
+# straight approach (m): a rover never stands on ground it has not seen, as one view alone
+# would suggest (its min_range hole). ENav drives ~1 m between planning stops.
+approach_views_m: [2.0]
 pairs_per_shard: 32     # whole terrains per shard; a shard is the unit of work and of resume
 workers: 2              # local process pool (0 or 1 = in-process)
 compression: lzf        # lzf: fast enough to keep up with ACE; gzip for smaller files

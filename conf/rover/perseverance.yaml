@@ -23,16 +23,19 @@ belly:
   height: 0.60
 
 # ACE limits. Sources: Curiosity flight limits (pitch/roll ±15°, tilt 30°, bogie 17°,
-# differential 7°); ENav's first tilt limit on Mars was 16°. ACE bounds are conservative
-# (worst case over each wheel's footprint box), so the limits sit towards the upper end of
-# that range to keep benign terrain (slope < 15°, CFA ≤ 7%) mostly drivable.
+# differential 7°); ENav's first tilt limit on Mars was 16°. ACE's bounds are the worst case
+# over each wheel's footprint window (±0.25 m): on a plane of slope α they spread by about
+# ±0.5 m·tan α / 1.7 m, i.e. ±4° at 14°, and belly clearance loses 0.3-0.4 m at 14°. Limits
+# that the *true* state may reach are therefore set towards the top of that range, so that
+# ACE still passes most of benign terrain (slope < 15°, CFA ≤ 7 %): measured on k = 5 %
+# terrains, 89 % of poses pass at 8°, 49-66 % at 14°, < 12 % at 17°.
 limits:
-  roll_deg: 20.0        # between Curiosity's ±15° attitude limit and its 30° tilt limit
-  pitch_deg: 20.0
-  tilt_deg: 25.0        # below Curiosity's 30° tilt limit
-  rocker_deg: 10.0      # differential: Curiosity 7°; ACE's box bound overestimates it
+  roll_deg: 25.0        # between Curiosity's ±15° attitude limit and its 30° tilt limit
+  pitch_deg: 25.0
+  tilt_deg: 30.0        # Curiosity's tilt limit
+  rocker_deg: 10.0      # differential: Curiosity 7°, widened for ACE's window spread
   bogie_deg: 20.0       # Curiosity 17°, widened for the same reason
-  min_clearance: 0.25   # belly pan over terrain (m): rocks up to ~0.35 m pass on flat ground
+  min_clearance: 0.20   # belly pan over terrain (m): rocks up to ~0.4 m pass on flat ground
   max_wheel_drop: null  # optional (m): z+ - z- within one wheel box; null = not checked
 
 # Lever that turns the left-right difference of the side-view pivot heights into roll:

@@ -1,15 +1,16 @@
 # Complex terrain (paper, Sec. V-B: steeper than 15° or rockier than CFA 7 %).
 # k is drawn above the 7 % boundary, so every terrain of this preset is classified "complex"
-# whatever its slope; slopes reach 25°, above the 15° class boundary.
+# whatever its slope; slopes reach 20°, past the 15° class boundary. Tuned so that ACE (on
+# the true terrain) passes 5-75 % of poses, median ≈ 35 %: hard, rarely hopeless.
 name: complex
 size_m: 40.0          # map side (m): a dataset terrain; use size_m=70 for long drives
 resolution: 0.05      # m/cell: the paper's DEM resolution
-slope_deg: [10.0, 25.0]  # planar slope (deg); up to 25°, below Curiosity's 30° tilt limit
+slope_deg: [5.0, 20.0]  # planar slope (deg): from easy to beyond ACE's reach (~17°)
 slope_azimuth_deg: [0.0, 360.0]  # uphill direction, CCW from +x (east); any direction
-k: [0.08, 0.20]       # Golombek rock abundance; Jezero reaches 15-20 %
+k: [0.075, 0.15]       # Golombek rock abundance, above the 7 % class boundary; Jezero 15-20 %
 fractal:
   enabled: true
-  rms_height_m: [0.04, 0.08]  # ≈ 2.5-5° rms slope over 1 m baselines: rough, undulating
+  rms_height_m: [0.03, 0.05]  # ≈ 2-3° rms slope over 1 m baselines: rough, undulating
   hurst: 0.8          # Hurst exponent of Martian topography at metre scales is ≈ 0.7-0.9
   rolloff_wavelength_m: 5.0  # flat spectrum above 5 m, so the map-scale tilt is the plane's
 rocks:                # per-rock ranges below are drawn independently for every rock

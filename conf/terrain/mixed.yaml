@@ -1,10 +1,10 @@
 # Mixed terrain: slope and k drawn independently so that about half of the terrains are
 # benign (slope < 15° and k <= 7 %) and half complex, for datasets and Monte Carlo runs that
-# report both classes. P(benign) = P(slope < 15) * P(k <= 0.07) = 15/21 * 0.05/0.07 ≈ 0.51.
+# report both classes. P(benign) = P(slope < 15) * P(k <= 0.07) = 15/20 * 0.05/0.07 ≈ 0.54.
 name: mixed
 size_m: 40.0          # map side (m): a dataset terrain
 resolution: 0.05      # m/cell: the paper's DEM resolution
-slope_deg: [0.0, 21.0]  # planar slope (deg); P(< 15°) = 15/21
+slope_deg: [0.0, 20.0]  # planar slope (deg); P(< 15°) = 15/20; as steep as `complex`
 slope_azimuth_deg: [0.0, 360.0]  # uphill direction, CCW from +x (east); any direction
 k: [0.02, 0.09]       # Golombek rock abundance; P(<= 0.07) = 0.05/0.07
 fractal:

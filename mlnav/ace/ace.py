@@ -77,7 +77,7 @@ FAIL_NAMES = {
 _CEIL_SLACK = 1e-9
 # Stand-in height for "no known cell" in min filters (m): any real terrain is far below.
 _NO_HEIGHT = np.float32(1e6)
-_BLOCK_CELLS = 8192
+_BLOCK_CELLS = 16384
 
 
 @dataclass(frozen=True)
@@ -228,7 +228,9 @@ class FilteredMap:
         ceiling = grid.layers.get(CEILING_LAYER)
         occluded = ~known & np.isfinite(ceiling) if ceiling is not None else np.zeros_like(known)
         hard_unknown = (~known & ~occluded).astype(np.uint8)
-        upper = np.where(known, height, np.where(occluded, ceiling, 0.0) if ceiling is not None else 0.0)
+        upper = np.where(
+            known, height, np.where(occluded, ceiling, 0.0) if ceiling is not None else 0.0
+        )
         upper = upper.astype(np.float32)
         lower = np.where(known, height, _NO_HEIGHT).astype(np.float32)
         kw = np.ones((2 * footprint.wheel_half + 1,) * 2, np.uint8)
@@ -295,8 +297,12 @@ class AceResult:
 
 def _interval_max_cos(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """max of cos(a) over a in [lo, hi] (|a| < pi/2): cos of the point nearest zero."""
-    nearest = np.where((lo <= 0) & (hi >= 0), 0.0, np.minimum(np.abs(lo), np.abs(hi)))
-    return np.cos(nearest)
+    return np.cos(_nearest_zero(lo, hi))
+
+
+def _nearest_zero(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """|a| of the a in [lo, hi] closest to 0: max(lo, -hi, 0) (arithmetic, no masked where)."""
+    return np.maximum(np.maximum(lo, -hi), 0.0)
 
 
 def propagate_bounds(
@@ -307,6 +313,7 @@ def propagate_bounds(
     z_hi: np.ndarray,
     belly_terrain_max: np.ndarray,
     unknown: np.ndarray,
+    labels_only: bool = False,
 ) -> AceResult:
     """Closed-form ACE bounds from wheel-centre height intervals.
 
@@ -317,6 +324,8 @@ def propagate_bounds(
         belly_terrain_max: (M, ...) highest terrain in each belly window, m
             (``footprint.belly_xy`` order).
         unknown: (...) bool, a window touched a cell ACE cannot bound.
+        labels_only: skip what only the reported bounds need (their NaN mask where unknown,
+            the wheel drop unless it is a limit): for :meth:`Ace.map` with ``bounds=False``.
     """
     lim = rover.limits
     kd0, kb0 = rover.kappa_d0, rover.kappa_b0
@@ -365,24 +374,30 @@ def propagate_bounds(
     s_lo, s_hi = np.sin(pitch_min), np.sin(pitch_max)
     if c0 <= dz:  # negative coefficient: worst case is the largest cos(theta) cos(phi)
         # cos(phi) over the roll interval peaks at the sine nearest zero: sqrt(1 - s²).
-        s2 = np.where(
-            (sin_roll_lo <= 0) & (sin_roll_hi >= 0), 0.0, np.minimum(sin_roll_lo**2, sin_roll_hi**2)
-        )
-        cos_term = (c0 - dz) * _interval_max_cos(pitch_min, pitch_max) * np.sqrt(1.0 - s2)
+        s_near = _nearest_zero(sin_roll_lo, sin_roll_hi)
+        cos_term = (c0 - dz) * _interval_max_cos(pitch_min, pitch_max) * np.sqrt(1.0 - s_near**2)
     else:
         cos_term = (c0 - dz) * np.cos(pitch_abs) * np.cos(roll)
     nx, ny = footprint.belly_nx, footprint.belly_ny
-    tail = (1,) * np.ndim(s_lo)
-    ex = (footprint.belly_edges_x - dx).astype(np.float32).reshape(-1, *tail)
-    ey = footprint.belly_edges_y.astype(np.float32).reshape(-1, *tail)
-    x_edge = np.minimum(ex * s_lo, ex * s_hi)  # (nx + 1, ...)
-    y_edge = np.minimum(ey * sin_roll_lo, ey * sin_roll_hi)  # (ny + 1, ...)
-    x_rect = np.minimum(x_edge[:-1], x_edge[1:])  # (nx, ...): pan's x term per rectangle
-    y_rect = np.minimum(y_edge[:-1], y_edge[1:])  # (ny, ...)
-    terrain = np.reshape(belly_terrain_max, (nx, ny, *np.shape(s_lo)))
-    worst = (x_rect + (y_rect[None] - terrain).min(axis=1)).min(axis=0)
+    # Per edge, (x - dx)·sin(theta) is smallest at the low sine if x >= dx, else at the high
+    # one (same for y·sin(phi)): one product per edge. float(): a NumPy float64 scalar would
+    # promote the float32 arrays to float64.
+    x_edge = [(x - dx) * (s_lo if x >= dx else s_hi) for x in map(float, footprint.belly_edges_x)]
+    y_edge = [
+        y * (sin_roll_lo if y >= 0 else sin_roll_hi) for y in map(float, footprint.belly_edges_y)
+    ]
+    x_rect = [np.minimum(a, b) for a, b in zip(x_edge[:-1], x_edge[1:], strict=True)]
+    y_rect = [np.minimum(a, b) for a, b in zip(y_edge[:-1], y_edge[1:], strict=True)]
+    worst = None  # min over rectangles of (x term + y term - terrain max), in place
+    for ix in range(nx):
+        acc = y_rect[0] - belly_terrain_max[ix * ny]
+        for iy in range(1, ny):
+            np.minimum(acc, y_rect[iy] - belly_terrain_max[ix * ny + iy], out=acc)
+        acc += x_rect[ix]
+        worst = acc if worst is None else np.minimum(worst, acc, out=worst)
     clearance = 0.5 * (zd_lo[0] + zd_lo[1]) + cos_term + worst
-    wheel_drop = (zh - zl).reshape(6, *np.shape(s_lo)).max(axis=0)
+    need_drop = lim.max_wheel_drop is not None or not labels_only
+    wheel_drop = (zh - zl).reshape(6, *np.shape(s_lo)).max(axis=0) if need_drop else clearance
 
     bits = geometry * np.int16(FAIL_GEOMETRY)
     for bit, bad in (
@@ -397,7 +412,9 @@ def propagate_bounds(
     if lim.max_wheel_drop is not None:
         bits |= (wheel_drop > lim.max_wheel_drop) * np.int16(FAIL_WHEEL_DROP)
     # Bounds computed over unknown cells mean nothing: report only the unknown, and NaN bounds.
-    bits = np.where(unknown, np.int16(FAIL_UNKNOWN), bits)
+    # (Arithmetic instead of masked np.where, which costs ~10 adds per element.)
+    known = ~unknown
+    bits = bits * known + unknown * np.int16(FAIL_UNKNOWN)
     passed = bits == 0
 
     # Cost: sum of weight · usage², usage = bound / limit (clearance: share of the margin
@@ -423,8 +440,9 @@ def propagate_bounds(
         "clearance": clearance,
         "wheel_drop": wheel_drop,
     }
-    nan = np.float32(np.nan)
-    bounds = {k: np.where(unknown, nan, v) for k, v in bounds.items()}
+    if not labels_only:
+        nan_where_unknown = np.where(unknown, np.float32(np.nan), np.float32(0.0))
+        bounds = {k: v + nan_where_unknown for k, v in bounds.items()}
     return AceResult(passed=passed, cost=cost, fail_bits=bits.astype(np.int16), **bounds)
 
 
@@ -498,12 +516,16 @@ class Ace:
             for psi in heading_of_channel(np.arange(N_HEADINGS))
         ]
 
-    def map(self, grid: Grid, headings: range | list[int] | None = None) -> AceMap:
+    def map(
+        self, grid: Grid, headings: range | list[int] | None = None, bounds: bool = True
+    ) -> AceMap:
         """The 8-heading ACE map: every cell centre at every heading psi_k = k·45°.
 
         Wheel and belly windows are shifted views of the filtered maps (one slice per window
         and heading); the belly's unknown flag is one dilation per heading with a sparse
-        kernel of the belly-window offsets. Results are (len(headings), H, W).
+        kernel of the belly-window offsets. Results are (len(headings), H, W); with
+        ``bounds=False`` only ``passed``, ``cost`` and ``fail_bits`` are kept (the dataset's
+        labels), the other fields are empty arrays.
         """
         fm = self.filtered(grid)
         h, w = grid.shape
@@ -514,10 +536,14 @@ class Ace:
         bmax = np.pad(fm.belly_max, p, mode="edge")
         wunk = np.pad(fm.wheel_unknown, p, constant_values=1).astype(bool)
         rad = np.float32(self.rover.wheel_radius)
-        # Row blocks of ~8k cells keep the temporaries of propagate_bounds in cache.
+        kept = [f.name for f in fields(AceResult)]
+        if not bounds:
+            kept = ["passed", "cost", "fail_bits"]
+        dtypes = {"passed": bool, "fail_bits": np.int16}
+        out = {name: np.empty((len(ks), h, w), dtypes.get(name, np.float32)) for name in kept}
+        # Row blocks of ~16k cells keep the temporaries of propagate_bounds in cache.
         block = max(1, _BLOCK_CELLS // max(w, 1))
-        results = []
-        for k in ks:
+        for i, k in enumerate(ks):
             wheel_off, belly_off = self._heading_offsets[k]
             kernel, anchor = _sparse_kernel(belly_off)
             belly_unk = cv2.dilate(
@@ -527,39 +553,34 @@ class Ace:
                 borderType=cv2.BORDER_CONSTANT,
                 borderValue=1,
             ).astype(bool)
-            parts = []
             for r0 in range(0, h, block):
                 r1 = min(r0 + block, h)
-
-                def views(offsets: np.ndarray, r0: int = r0, r1: int = r1) -> list[tuple]:
-                    return [
-                        (slice(p + dr + r0, p + dr + r1), slice(p + dc, p + dc + w))
-                        for dr, dc in offsets
-                    ]
-
-                wv = views(wheel_off)
+                wv = [
+                    (slice(p + dr + r0, p + dr + r1), slice(p + dc, p + dc + w))
+                    for dr, dc in wheel_off
+                ]
+                bv = [
+                    (slice(p + dr + r0, p + dr + r1), slice(p + dc, p + dc + w))
+                    for dr, dc in belly_off
+                ]
                 z_lo = np.stack([wmin[v] for v in wv]) + rad
                 z_hi = np.stack([wmax[v] for v in wv]) + rad
-                belly_max = [bmax[v] for v in views(belly_off)]
                 unknown = belly_unk[r0:r1] | np.logical_or.reduce([wunk[v] for v in wv])
-                parts.append(
-                    propagate_bounds(
-                        self.rover, self.params, self.footprint, z_lo, z_hi, belly_max, unknown
-                    )
+                res = propagate_bounds(
+                    self.rover,
+                    self.params,
+                    self.footprint,
+                    z_lo,
+                    z_hi,
+                    [bmax[v] for v in bv],
+                    unknown,
+                    labels_only=not bounds,
                 )
-            results.append(
-                AceResult(
-                    **{
-                        f.name: np.concatenate([getattr(x, f.name) for x in parts])
-                        for f in fields(AceResult)
-                    }
-                )
-            )
-        stacked = {
-            f.name: np.stack([getattr(res, f.name) for res in results])
-            for f in fields(AceResult)
-        }
-        return AceMap(result=AceResult(**stacked), headings=tuple(ks), grid=grid)
+                for name, arr in out.items():
+                    arr[i, r0:r1] = getattr(res, name)
+        empty = np.empty((0,), np.float32)
+        result = AceResult(**{f.name: out.get(f.name, empty) for f in fields(AceResult)})
+        return AceMap(result=result, headings=tuple(ks), grid=grid)
 
 
 def _sparse_kernel(offsets: np.ndarray) -> tuple[np.ndarray, tuple[int, int]]:

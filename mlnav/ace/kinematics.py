@@ -27,35 +27,41 @@ from mlnav.ace.rover import Rover
 
 def _asin(u: np.ndarray) -> np.ndarray:
     # Clipped: a height difference beyond a link length is no configuration at all; callers
-    # flag it through `link_overstretched` and ACE fails such poses.
+    # flag it (`link_overstretched`, ACE's FAIL_GEOMETRY) and such poses fail.
     return np.arcsin(np.clip(u, -1.0, 1.0))
 
 
-def _sin_plus_asin(phi: float, u: np.ndarray) -> np.ndarray:
-    """sin(phi + asin(u)) without a transcendental call: sin(phi)·sqrt(1-u²) + cos(phi)·u."""
-    u = np.clip(u, -1.0, 1.0)
-    # math (not np) sin/cos: Python floats keep float32 inputs in float32 (NEP 50).
-    return math.sin(phi) * np.sqrt(1.0 - u * u) + math.cos(phi) * u
+def _link_height(z0: np.ndarray, z1: np.ndarray, length: float, lever: float, phi: float):
+    """z0 + lever · sin(phi + asin((z1 - z0) / length)), the pivot height of a link pair.
+
+    Expanded as sin(phi)·sqrt(1 - u²) + cos(phi)·u and with the constants folded, so it costs
+    no transcendental call. math (not np) constants keep float32 inputs in float32 (NEP 50).
+    """
+    d = z1 - z0
+    a = lever * math.sin(phi) / length
+    b = lever * math.cos(phi) / length
+    # Beyond the link length the square root's argument goes negative: clamp (flagged above).
+    return z0 + a * np.sqrt(np.maximum(length * length - d * d, 0.0)) + b * d
 
 
 def bogie_pivot_height(rover: Rover, z_mid: np.ndarray, z_rear: np.ndarray) -> np.ndarray:
     """Bogie pivot height zB from the middle and rear wheel-centre heights (m)."""
-    return z_mid + rover.l_bm * _sin_plus_asin(rover.phi_m, (z_rear - z_mid) / rover.l_mr)
+    return _link_height(z_mid, z_rear, rover.l_mr, rover.l_bm, rover.phi_m)
 
 
 def bogie_angle(rover: Rover, z_mid: np.ndarray, z_rear: np.ndarray) -> np.ndarray:
     """kappa_b: angle of the bogie's M→B line above the backward horizontal (rad)."""
-    return rover.phi_m + _asin((z_rear - z_mid) / rover.l_mr)
+    return rover.phi_m + _asin((z_rear - z_mid) * (1.0 / rover.l_mr))
 
 
 def rocker_angle(rover: Rover, z_front: np.ndarray, z_bogie: np.ndarray) -> np.ndarray:
     """kappa_d: angle of the rocker's F→D line above the backward horizontal (rad)."""
-    return rover.phi_f + _asin((z_bogie - z_front) / rover.l_fb)
+    return rover.phi_f + _asin((z_bogie - z_front) * (1.0 / rover.l_fb))
 
 
 def diff_pivot_height(rover: Rover, z_front: np.ndarray, z_bogie: np.ndarray) -> np.ndarray:
     """Differential pivot height zD from the front wheel and bogie pivot heights (m)."""
-    return z_front + rover.l_df * _sin_plus_asin(rover.phi_f, (z_bogie - z_front) / rover.l_fb)
+    return _link_height(z_front, z_bogie, rover.l_fb, rover.l_df, rover.phi_f)
 
 
 @lru_cache(maxsize=16)

@@ -31,7 +31,7 @@ from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
 from mlnav.data import schema
 from mlnav.grid import Grid, Pose, code_version
-from mlnav.sim.perception import PerceptionConfig, perceive
+from mlnav.sim.perception import PerceptionConfig, fuse, perceive
 from mlnav.terrain.synthetic import Terrain, generate_terrain, spec_from_config
 
 
@@ -52,6 +52,7 @@ class DatasetSpec:
     min_crop_m: float = 15.0
     edge_margin_m: float = 10.0
     pose_tries: int = 30
+    approach_views_m: tuple[float, ...] = (2.0,)
     pairs_per_shard: int = 32
     workers: int = 2
     compression: str = "lzf"
@@ -65,6 +66,13 @@ class DatasetSpec:
             raise DatasetConfigError(
                 f"dataset config: unknown keys {unknown}; valid keys: {sorted(names)}"
             )
+        if "approach_views_m" in cfg:
+            views = cfg["approach_views_m"]
+            if not all(isinstance(v, int | float) and v > 0 for v in views):
+                raise DatasetConfigError(
+                    f"dataset.approach_views_m must list positive distances (m), got {views}"
+                )
+            cfg["approach_views_m"] = tuple(float(v) for v in views)
         spec = DatasetSpec(**cfg)
         for key in ("n_terrains", "n_pairs", "crop_size", "pairs_per_shard", "pose_tries"):
             if int(getattr(spec, key)) < 1:
@@ -214,6 +222,23 @@ def sample_rover_pose(
     return Pose.from_array(draws[i]), bool(ok[i])
 
 
+def perceived_crop(truth: Grid, pose: Pose, ctx: _Context, rng: np.random.Generator) -> Grid:
+    """The rover's local map at ``pose``: this view fused over views from its approach.
+
+    A rover arriving at a pose has already seen the ground under and around it from earlier
+    stops; one view alone would leave a ``min_range`` hole under the rover, which a drive
+    never has. Earlier views are taken ``approach_views_m`` behind the pose along its heading
+    (straight approach); the newest view overwrites older ones where it sees.
+    """
+    crop = truth.crop_centered(pose.x, pose.y, ctx.spec.crop_size)
+    fused = Grid(np.full(crop.shape, np.nan, np.float32), crop.resolution, crop.origin)
+    c, s = math.cos(pose.psi), math.sin(pose.psi)
+    for back in sorted(ctx.spec.approach_views_m, reverse=True) + [0.0]:
+        view = Pose(pose.x - back * c, pose.y - back * s, pose.psi)
+        fused = fuse(fused, perceive(truth, view, ctx.perception, rng), inplace=True)
+    return fused
+
+
 def generate_pairs(terrain: Terrain, job: TerrainJob, ctx: _Context) -> list[schema.Sample]:
     """All pairs of one terrain."""
     truth = terrain.grid
@@ -228,8 +253,7 @@ def generate_pairs(terrain: Terrain, job: TerrainJob, ctx: _Context) -> list[sch
         pose, safe = sample_rover_pose(
             truth, ctx.ace, rng, ctx.spec.edge_margin_m, ctx.spec.pose_tries, truth_filters
         )
-        local = perceive(truth, pose, ctx.perception, rng)
-        crop = local.crop_centered(pose.x, pose.y, ctx.spec.crop_size)
+        crop = perceived_crop(truth, pose, ctx, rng)
         amap = ctx.ace.map(crop)
         z_ref = float(truth.height_at(np.array(pose.x), np.array(pose.y)))
         fail = amap.fail

@@ -69,7 +69,7 @@ def test_tilted_plane_reads_slope(ace, alpha_deg):
 
 
 def test_steep_plane_fails_pitch(ace):
-    t = math.tan(math.radians(25))
+    t = math.tan(math.radians(28))
     grid = Grid(np.tile(t * np.arange(120) * RES, (120, 1)).astype(np.float32), RES)
     res = ace.poses(grid, centre_pose(grid, 0.0))
     assert not res.passed[0] and "pitch" in res.failure_reasons(0)
@@ -89,15 +89,15 @@ def belly_block(height: float) -> Grid:
 
 
 def test_block_under_belly_fails_only_above_clearance(ace):
-    lim = ace.rover.limits.min_clearance  # 0.25 m; flat-ground belly height 0.60 m
-    low = belly_block(0.20)  # clearance 0.60 - 0.20 = 0.40 m ≥ 0.25 m: pass
+    lim = ace.rover.limits.min_clearance  # 0.20 m; flat-ground belly height 0.60 m
+    low = belly_block(0.30)  # clearance 0.60 - 0.30 = 0.30 m ≥ 0.20 m: pass
     res = ace.poses(low, centre_pose(low))
-    assert res.passed[0] and res.clearance[0] == pytest.approx(0.40, abs=1e-5)
-    high = belly_block(0.40)  # clearance 0.20 m < 0.25 m: fail, for clearance only
+    assert res.passed[0] and res.clearance[0] == pytest.approx(0.30, abs=1e-5)
+    high = belly_block(0.45)  # clearance 0.15 m < 0.20 m: fail, for clearance only
     res = ace.poses(high, centre_pose(high))
     assert not res.passed[0]
     assert res.fail_bits[0] == FAIL_CLEARANCE
-    assert res.clearance[0] == pytest.approx(0.20, abs=1e-5) and res.clearance[0] < lim
+    assert res.clearance[0] == pytest.approx(0.15, abs=1e-5) and res.clearance[0] < lim
     # The block sits between the wheels: the wheels' bounds stay flat.
     assert res.pitch[0] == pytest.approx(0.0, abs=1e-6) and res.roll[0] == pytest.approx(0.0, abs=1e-6)
 
@@ -257,3 +257,12 @@ def test_reference_agrees_with_ceilings(ace):
             assert res.clearance[i] == pytest.approx(ref["clearance"], abs=2e-5)
             assert res.pitch_max[i] == pytest.approx(ref["pitch_max"], abs=2e-5)
             assert bool(res.passed[i]) == ref["passed"]
+
+
+def test_labels_only_map_matches_full_map(ace):
+    grid = Grid(rough_terrain(np.random.default_rng(5), (80, 90)), RES)
+    full, labels = ace.map(grid), ace.map(grid, bounds=False)
+    np.testing.assert_array_equal(full.passed, labels.passed)
+    np.testing.assert_array_equal(full.result.fail_bits, labels.result.fail_bits)
+    np.testing.assert_array_equal(full.cost, labels.cost)
+    assert labels.result.pitch_max.size == 0  # bounds not kept

@@ -19,7 +19,7 @@ def test_derived_side_view_constants_match_spec(rover):
 
 
 def test_limits_loaded_in_radians(rover):
-    assert rover.limits.pitch == pytest.approx(math.radians(20))
+    assert rover.limits.pitch == pytest.approx(math.radians(25))
     assert 0 < rover.limits.min_clearance < rover.belly_height
 
 
