@@ -20,8 +20,11 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
+	$(PY) -m pipelines.preview_terrain terrain=benign seed=0
+	$(PY) -m pipelines.preview_terrain terrain=complex seed=3
 	$(PY) -m pipelines.make_dataset scale=demo
 	$(PY) -m mlnav.data.summary data/dataset --png reports/dataset_samples.png
+	@echo "demo outputs: data/dataset/ (HDF5 shards + index.json), reports/*.png"
 
 test: $(STAMP)
 	HF_HUB_OFFLINE=1 $(VENV)/bin/pytest -q -n 2
@@ -34,4 +37,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_dataset.py
 
 clean-data:
-	rm -rf data/dataset reports/dataset_samples.png
+	rm -rf data/dataset reports/dataset_samples.png reports/terrain_*

@@ -44,11 +44,13 @@ def main() -> None:
             [rng.uniform(x0, x1, n), rng.uniform(y0, y1, n), rng.uniform(-np.pi, np.pi, n)], axis=1
         )
         fm = ace.filtered(grid)
-        t_pose = best_of(lambda grid=grid, fm=fm: ace.poses(grid, poses, filtered=fm), repeats=3)
+        t_pose = best_of(
+            lambda grid=grid, fm=fm, poses=poses: ace.poses(grid, poses, filtered=fm), repeats=3
+        )
         t_filter = best_of(lambda grid=grid: ace.filtered(grid), repeats=3)
         n_ref = 40
         t_ref = best_of(
-            lambda grid=grid: [ace_pose_reference(ace, grid, *p) for p in poses[:n_ref]],
+            lambda grid=grid, sub=poses[:n_ref]: [ace_pose_reference(ace, grid, *p) for p in sub],
             repeats=1,
             min_time=0.0,
         )

@@ -33,7 +33,8 @@ def best_of(fn: Callable[[], object], repeats: int = 5, min_time: float = 0.2) -
 
 
 def machine() -> str:
-    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cpus, {platform.python_version()}"
+    cpu = platform.processor() or platform.machine()
+    return f"{cpu}, {os.cpu_count()} cpus, Python {platform.python_version()}"
 
 
 def print_table(title: str, header: list[str], rows: list[list[object]]) -> None:

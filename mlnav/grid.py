@@ -163,17 +163,24 @@ class Grid:
 
     # --- crops ------------------------------------------------------------------------
     def crop(self, row0: int, col0: int, rows: int, cols: int) -> Grid:
-        """Sub-grid of ``rows x cols`` cells starting at (row0, col0); NaN outside the map."""
-        out = np.full((rows, cols), np.nan, dtype=np.float32)
-        r_lo, c_lo = max(row0, 0), max(col0, 0)
-        r_hi, c_hi = min(row0 + rows, self.shape[0]), min(col0 + cols, self.shape[1])
-        if r_lo < r_hi and c_lo < c_hi:
-            out[r_lo - row0 : r_hi - row0, c_lo - col0 : c_hi - col0] = self.height[
-                r_lo:r_hi, c_lo:c_hi
-            ]
+        """Sub-grid of ``rows x cols`` cells starting at (row0, col0), layers included.
+
+        Cells outside the map are NaN (float layers too; other layers 0).
+        """
+
+        def cut(a: np.ndarray) -> np.ndarray:
+            fill = np.nan if np.issubdtype(a.dtype, np.floating) else 0
+            out = np.full((rows, cols), fill, dtype=a.dtype)
+            r_lo, c_lo = max(row0, 0), max(col0, 0)
+            r_hi, c_hi = min(row0 + rows, self.shape[0]), min(col0 + cols, self.shape[1])
+            if r_lo < r_hi and c_lo < c_hi:
+                out[r_lo - row0 : r_hi - row0, c_lo - col0 : c_hi - col0] = a[r_lo:r_hi, c_lo:c_hi]
+            return out
+
         x0, y0 = self.origin
         res = self.resolution
-        return Grid(out, res, (x0 + col0 * res, y0 + row0 * res))
+        layers = {name: cut(layer) for name, layer in self.layers.items()}
+        return Grid(cut(self.height), res, (x0 + col0 * res, y0 + row0 * res), layers)
 
     def crop_centered(self, x: float, y: float, size_cells: int) -> Grid:
         """Rover-centric, world-aligned square crop of ``size_cells`` per side.

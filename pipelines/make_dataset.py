@@ -1,7 +1,7 @@
 """Generate the 8-heading ACE-map dataset (HDF5 shards + index.json).
 
-    python -m pipelines.make_dataset scale=demo
-    python -m pipelines.make_dataset scale=paper dataset.workers=16 dataset.out_dir=/big/disk
+python -m pipelines.make_dataset scale=demo
+python -m pipelines.make_dataset scale=paper dataset.workers=16 dataset.out_dir=/big/disk
 """
 
 from __future__ import annotations

@@ -9,12 +9,12 @@ from mlnav.grid import Grid, Pose, channel_of_heading, heading_of_channel, rotat
 def test_cell_centres_and_row_direction():
     """A 2 × 3 grid at 0.5 m/cell with origin (10, 20):
 
-        y=21.0 +-----+-----+-----+
-               | 1,0 | 1,1 | 1,2 |   row 1 is north of row 0
-        y=20.5 +-----+-----+-----+
-               | 0,0 | 0,1 | 0,2 |   cell (0, 0): centre (10.25, 20.25)
-        y=20.0 +-----+-----+-----+
-             x=10.0  10.5  11.0  11.5
+    y=21.0 +-----+-----+-----+
+           | 1,0 | 1,1 | 1,2 |   row 1 is north of row 0
+    y=20.5 +-----+-----+-----+
+           | 0,0 | 0,1 | 0,2 |   cell (0, 0): centre (10.25, 20.25)
+    y=20.0 +-----+-----+-----+
+         x=10.0  10.5  11.0  11.5
     """
     g = Grid(np.arange(6, dtype=np.float32).reshape(2, 3), 0.5, (10.0, 20.0))
     assert g.cell_to_world(0, 0) == (10.25, 20.25)
@@ -36,11 +36,11 @@ def test_cell_edges_belong_to_the_upper_cell():
 def test_heading_channels():
     """Channel k faces psi_k = k·45°, CCW from +x (east).
 
-            2 (N)
-        3   ^   1
-        4 <-+-> 0 (E)
-        5   v   7
-            6
+        2 (N)
+    3   ^   1
+    4 <-+-> 0 (E)
+    5   v   7
+        6
     """
     assert heading_of_channel(0) == 0.0
     assert heading_of_channel(2) == pytest.approx(np.pi / 2)
@@ -101,3 +101,13 @@ def test_bad_grids_raise_clear_errors():
 def test_pose_round_trip():
     p = Pose(1.0, 2.0, 0.5)
     assert Pose.from_array(p.as_array()) == p
+
+
+def test_crop_carries_layers():
+    h = np.zeros((4, 4), np.float32)
+    g = Grid(
+        h, 1.0, layers={"ceiling": np.ones((4, 4), np.float32), "count": np.ones((4, 4), np.int32)}
+    )
+    crop = g.crop(-1, -1, 3, 3)
+    assert np.isnan(crop.layers["ceiling"][0, 0]) and crop.layers["ceiling"][1, 1] == 1.0
+    assert crop.layers["count"][0, 0] == 0 and crop.layers["count"][2, 2] == 1

@@ -21,6 +21,7 @@ pose_tries: 30
 # straight approach (m): a rover never stands on ground it has not seen, as one view alone
 # would suggest (its min_range hole). ENav drives ~1 m between planning stops.
 approach_views_m: [2.0]
+approach_view_range_m: 5.0   # those earlier views only need to cover the ground near the pose
 pairs_per_shard: 32     # whole terrains per shard; a shard is the unit of work and of resume
 workers: 2              # local process pool (0 or 1 = in-process)
 compression: lzf        # lzf: fast enough to keep up with ACE; gzip for smaller files

@@ -17,7 +17,14 @@ import numpy as np
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 # Wheel order used by every array of six wheels in this package.
-WHEEL_NAMES = ("front_left", "middle_left", "rear_left", "front_right", "middle_right", "rear_right")
+WHEEL_NAMES = (
+    "front_left",
+    "middle_left",
+    "rear_left",
+    "front_right",
+    "middle_right",
+    "rear_right",
+)
 
 
 class RoverConfigError(ValueError):
@@ -39,7 +46,7 @@ class Limits:
 
 @dataclass(frozen=True)
 class Rover:
-    """Rocker-bogie geometry plus limits. Build with :func:`load_rover` or :func:`rover_from_config`.
+    """Rocker-bogie geometry plus limits; build with :func:`load_rover` / :func:`rover_from_config`.
 
     The side-view link lengths and angles (SPEC §4) are derived from the pivot and wheel
     positions, not typed in, so a different rover only needs a different YAML.

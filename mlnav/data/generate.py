@@ -13,6 +13,7 @@ shard is visible, and a rerun does only the missing ones. ``index.json`` is writ
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -30,7 +31,7 @@ from tqdm import tqdm
 from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
 from mlnav.data import schema
-from mlnav.grid import Grid, Pose, code_version
+from mlnav.grid import CEILING_LAYER, Grid, Pose, code_version
 from mlnav.sim.perception import PerceptionConfig, fuse, perceive
 from mlnav.terrain.synthetic import Terrain, generate_terrain, spec_from_config
 
@@ -53,6 +54,7 @@ class DatasetSpec:
     edge_margin_m: float = 10.0
     pose_tries: int = 30
     approach_views_m: tuple[float, ...] = (2.0,)
+    approach_view_range_m: float = 5.0
     pairs_per_shard: int = 32
     workers: int = 2
     compression: str = "lzf"
@@ -194,6 +196,13 @@ class _Context:
             self.rover, AceParams.from_config(self.cfg.get("ace")), self.terrain_spec.resolution
         )
         self.perception = PerceptionConfig.from_config(self.cfg["perception"])
+        near = min(self.spec.approach_view_range_m, self.perception.max_range)
+        if near <= self.perception.min_range:
+            raise DatasetConfigError(
+                f"dataset.approach_view_range_m={near} must exceed perception.min_range="
+                f"{self.perception.min_range}"
+            )
+        self.approach_perception = dataclasses.replace(self.perception, max_range=near)
 
 
 def sample_rover_pose(
@@ -228,15 +237,16 @@ def perceived_crop(truth: Grid, pose: Pose, ctx: _Context, rng: np.random.Genera
     A rover arriving at a pose has already seen the ground under and around it from earlier
     stops; one view alone would leave a ``min_range`` hole under the rover, which a drive
     never has. Earlier views are taken ``approach_views_m`` behind the pose along its heading
-    (straight approach); the newest view overwrites older ones where it sees.
+    (straight approach), with a shorter range (``approach_view_range_m``): they only need to
+    cover the ground near the pose. The newest view overwrites older ones where it sees.
     """
     crop = truth.crop_centered(pose.x, pose.y, ctx.spec.crop_size)
     fused = Grid(np.full(crop.shape, np.nan, np.float32), crop.resolution, crop.origin)
     c, s = math.cos(pose.psi), math.sin(pose.psi)
-    for back in sorted(ctx.spec.approach_views_m, reverse=True) + [0.0]:
+    for back in sorted(ctx.spec.approach_views_m, reverse=True):
         view = Pose(pose.x - back * c, pose.y - back * s, pose.psi)
-        fused = fuse(fused, perceive(truth, view, ctx.perception, rng), inplace=True)
-    return fused
+        fused = fuse(fused, perceive(truth, view, ctx.approach_perception, rng), inplace=True)
+    return fuse(fused, perceive(truth, pose, ctx.perception, rng), inplace=True)
 
 
 def generate_pairs(terrain: Terrain, job: TerrainJob, ctx: _Context) -> list[schema.Sample]:
@@ -254,12 +264,13 @@ def generate_pairs(terrain: Terrain, job: TerrainJob, ctx: _Context) -> list[sch
             truth, ctx.ace, rng, ctx.spec.edge_margin_m, ctx.spec.pose_tries, truth_filters
         )
         crop = perceived_crop(truth, pose, ctx, rng)
-        amap = ctx.ace.map(crop)
+        amap = ctx.ace.map(crop, bounds=False)
         z_ref = float(truth.height_at(np.array(pose.x), np.array(pose.y)))
         fail = amap.fail
         out.append(
             schema.Sample(
                 height=crop.height - np.float32(z_ref),
+                ceiling=crop.layers[CEILING_LAYER] - np.float32(z_ref),
                 fail=fail,
                 ace_cost=amap.cost,
                 meta={
@@ -382,9 +393,16 @@ def make_dataset(cfg: Any, progress: bool = True) -> dict[str, Any]:
             initargs=(cfg, spec, config_hash),
         ) as pool:
             futures = [pool.submit(_run_shard, job, str(root)) for job in todo]
-            for fut in as_completed(futures):
-                _, n, _ = fut.result()
-                bar.update(n)
+            try:
+                for fut in as_completed(futures):
+                    _, n, _ = fut.result()
+                    bar.update(n)
+            except BaseException:
+                # Stop queued shards at once; finished ones stay, in-flight temp files are
+                # never renamed and are swept on the next run.
+                pool.shutdown(wait=True, cancel_futures=True)
+                bar.close()
+                raise
     bar.close()
     elapsed = time.perf_counter() - t0
     index = _build_index(root, shards, spec, cfg, config_hash)

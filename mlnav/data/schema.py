@@ -9,6 +9,8 @@ dataset                shape, dtype        meaning
 ``height``             (N, C, C) float32   perceived height minus the true ground height
                                            under the rover (m); NaN = unknown
 ``known``              (N, C, C) uint8     1 where the rover measured a height
+``ceiling``            (N, C, C) float32   upper bound on the height of occluded cells,
+                                           relative like ``height``; NaN elsewhere
 ``fail``               (N, 8, C, C) uint8  label: 1 where ACE fails at heading channel k
 ``ace_cost``           (N, 8, C, C) f16    ACE cost where it passes, +inf where it fails
 ``meta/<field>``       (N,) …              per-sample metadata (``META_FIELDS``)
@@ -77,12 +79,15 @@ class Sample:
     """One dataset pair (arrays for a single crop) with its metadata."""
 
     height: np.ndarray  # (C, C) float32
+    ceiling: np.ndarray  # (C, C) float32
     fail: np.ndarray  # (8, C, C) bool
     ace_cost: np.ndarray  # (8, C, C) float
     meta: dict[str, Any]
 
 
-def write_shard(path: Path, samples: list[Sample], attrs: Mapping[str, Any], compression: str) -> None:
+def write_shard(
+    path: Path, samples: list[Sample], attrs: Mapping[str, Any], compression: str
+) -> None:
     """Write ``samples`` to ``path`` atomically: a temp file in the same folder, then rename.
 
     A reader never sees a partial shard under its final name; ``complete`` is set last.
@@ -101,6 +106,12 @@ def write_shard(path: Path, samples: list[Sample], attrs: Mapping[str, Any], com
             f.create_dataset("height", data=height, chunks=(1, c, c), **comp)
             f.create_dataset(
                 "known", data=np.isfinite(height).astype(np.uint8), chunks=(1, c, c), **comp
+            )
+            f.create_dataset(
+                "ceiling",
+                data=np.stack([s.ceiling for s in samples]).astype(np.float32),
+                chunks=(1, c, c),
+                **comp,
             )
             f.create_dataset(
                 "fail",

@@ -1,6 +1,6 @@
 """Read an ACE-map dataset: a summary table and a picture of a few samples.
 
-    python -m mlnav.data.summary data/dataset [--png reports/dataset_samples.png] [--n 4]
+python -m mlnav.data.summary data/dataset [--png reports/dataset_samples.png] [--n 4]
 """
 
 from __future__ import annotations
@@ -13,6 +13,7 @@ import h5py
 import numpy as np
 
 from mlnav.data import schema
+from mlnav.report.pictures import save_figure
 
 
 def summarize(root: str | Path) -> dict[str, Any]:
@@ -62,7 +63,9 @@ def summarize(root: str | Path) -> dict[str, Any]:
 def format_summary(s: dict[str, Any]) -> str:
     """The summary as plain-text tables."""
     lines = [f"ACE-map dataset {s['root']} ({s['resolution']} m/cell)", ""]
-    head = "split  pairs  terrains  known   pass   " + "  ".join(f"h{k}({k * 45}°)" for k in range(8))
+    head = "split  pairs  terrains  known   pass   " + "  ".join(
+        f"h{k}({k * 45}°)" for k in range(8)
+    )
     lines.append(head)
     for split, v in s["splits"].items():
         per = "  ".join(f"{p:>9.3f}" for p in v["pass_rate_per_heading"])
@@ -87,16 +90,16 @@ def plot_samples(root: str | Path, out_png: str | Path, n: int = 4, split: str =
     shards = schema.list_shards(root, split) or schema.list_shards(root)
     if not shards:
         raise FileNotFoundError(f"no shards under {root}; generate the dataset first")
-    rows = []
-    for path in shards:
-        with h5py.File(path, "r") as f:
-            res = float(f.attrs["resolution"])
-            for i in range(f["height"].shape[0]):
-                rows.append(
-                    (f["height"][i], f["known"][i], f["fail"][i], path.name, i, int(f["meta/terrain_class"][i]))
-                )
-                if len(rows) == n:
-                    break
+    rows = []  # one sample per shard first (different terrains), then the next ones
+    for i in range(n):
+        for path in shards:
+            with h5py.File(path, "r") as f:
+                res = float(f.attrs["resolution"])
+                if i < f["height"].shape[0]:
+                    cls = int(f["meta/terrain_class"][i])
+                    rows.append((f["height"][i], f["known"][i], f["fail"][i], path.name, i, cls))
+            if len(rows) == n:
+                break
         if len(rows) == n:
             break
     fig, axes = plt.subplots(len(rows), 10, figsize=(20, 2.2 * len(rows)), squeeze=False)
@@ -112,19 +115,20 @@ def plot_samples(root: str | Path, out_png: str | Path, n: int = 4, split: str =
             ax = ax_row[2 + k]
             ax.imshow(fail[k], origin="lower", extent=ext, cmap="Reds", vmin=0, vmax=1)
             ax.set_title(f"ACE fail, heading {k * 45}°", fontsize=8)
-            ax.arrow(0, 0, 2 * np.cos(np.radians(45 * k)), 2 * np.sin(np.radians(45 * k)), width=0.2, color="tab:blue")
+            ax.arrow(
+                0,
+                0,
+                2 * np.cos(np.radians(45 * k)),
+                2 * np.sin(np.radians(45 * k)),
+                width=0.2,
+                color="tab:blue",
+            )
         for ax in ax_row:
             ax.set_xticks([])
             ax.set_yticks([])
     fig.suptitle("ACE-map dataset samples (north up, rover at the centre, arrow = heading)")
     fig.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out_png.with_name(out_png.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=80)
-    plt.close(fig)
-    tmp.replace(out_png)
-    return out_png
+    return save_figure(fig, out_png, dpi=80)
 
 
 def main(argv: list[str] | None = None) -> int:

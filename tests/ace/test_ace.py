@@ -45,9 +45,9 @@ def test_flat_ground_passes_with_nominal_values(ace):
 def test_tilted_plane_reads_slope(ace, alpha_deg):
     """A plane rising towards +x (east).
 
-        north ^   heading 0 (east) climbs it: pitch ≈ +α
-              |   heading 2 (north) crosses it, left side (west) low: roll ≈ -α
-              +--> east (uphill)
+    north ^   heading 0 (east) climbs it: pitch ≈ +α
+          |   heading 2 (north) crosses it, left side (west) low: roll ≈ -α
+          +--> east (uphill)
     """
     t = math.tan(math.radians(alpha_deg))
     cols = np.arange(120) * RES
@@ -78,10 +78,10 @@ def test_steep_plane_fails_pitch(ace):
 def belly_block(height: float) -> Grid:
     """Flat ground with a 0.3 m × 0.3 m block under the belly of a rover at the centre.
 
-        . . . . . . .
-        . W . . . W .      W: wheel windows (flat, zero)
-        . . . # . . .      #: the block, centred under the body, clear of every wheel window
-        . W . . . W .
+    . . . . . . .
+    . W . . . W .      W: wheel windows (flat, zero)
+    . . . # . . .      #: the block, centred under the body, clear of every wheel window
+    . W . . . W .
     """
     h = np.zeros((120, 120), np.float32)
     h[57:63, 57:63] = height
@@ -99,7 +99,9 @@ def test_block_under_belly_fails_only_above_clearance(ace):
     assert res.fail_bits[0] == FAIL_CLEARANCE
     assert res.clearance[0] == pytest.approx(0.15, abs=1e-5) and res.clearance[0] < lim
     # The block sits between the wheels: the wheels' bounds stay flat.
-    assert res.pitch[0] == pytest.approx(0.0, abs=1e-6) and res.roll[0] == pytest.approx(0.0, abs=1e-6)
+    assert res.pitch[0] == pytest.approx(0.0, abs=1e-6) and res.roll[0] == pytest.approx(
+        0.0, abs=1e-6
+    )
 
 
 def test_unknown_cells(ace):
@@ -139,7 +141,9 @@ def test_map_equals_per_pose_at_cell_centres(ace, seed):
         res = ace.poses(grid, poses)
         np.testing.assert_array_equal(res.fail_bits.reshape(grid.shape), amap.result.fail_bits[k])
         passed = amap.passed[k]
-        np.testing.assert_allclose(res.cost.reshape(grid.shape)[passed], amap.cost[k][passed], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(
+            res.cost.reshape(grid.shape)[passed], amap.cost[k][passed], rtol=1e-5, atol=1e-6
+        )
         for name in ("pitch_min", "pitch_max", "roll_min", "roll_max", "clearance", "bogie"):
             a = getattr(res, name).reshape(grid.shape)[passed]
             b = getattr(amap.result, name)[k][passed]
@@ -150,11 +154,17 @@ def test_map_equals_per_pose_at_cell_centres(ace, seed):
 def test_per_pose_equals_plain_reference(ace, seed):
     rng = np.random.default_rng(seed)
     unknown = 0.002 if seed == 3 else 0.0  # a few small holes: both outcomes still occur
-    grid = Grid(rough_terrain(rng, (120, 120), n_rocks=6, slope_deg=6.0, unknown_fraction=unknown), RES)
+    grid = Grid(
+        rough_terrain(rng, (120, 120), n_rocks=6, slope_deg=6.0, unknown_fraction=unknown), RES
+    )
     n = 150
     x0, x1, y0, y1 = grid.extent
     poses = np.stack(
-        [rng.uniform(x0 + 1.5, x1 - 1.5, n), rng.uniform(y0 + 1.5, y1 - 1.5, n), rng.uniform(-np.pi, np.pi, n)],
+        [
+            rng.uniform(x0 + 1.5, x1 - 1.5, n),
+            rng.uniform(y0 + 1.5, y1 - 1.5, n),
+            rng.uniform(-np.pi, np.pi, n),
+        ],
         axis=1,
     )
     res = ace.poses(grid, poses)
@@ -164,7 +174,17 @@ def test_per_pose_equals_plain_reference(ace, seed):
         assert bool(res.fail_bits[i] & FAIL_UNKNOWN) == ref["unknown"]
         if ref["unknown"]:
             continue
-        for name in ("pitch_min", "pitch_max", "roll_min", "roll_max", "tilt", "rocker", "bogie", "clearance", "wheel_drop"):
+        for name in (
+            "pitch_min",
+            "pitch_max",
+            "roll_min",
+            "roll_max",
+            "tilt",
+            "rocker",
+            "bogie",
+            "clearance",
+            "wheel_drop",
+        ):
             assert getattr(res, name)[i] == pytest.approx(ref[name], abs=2e-5), name
         assert bool(res.passed[i]) == ref["passed"]
         n_pass += ref["passed"]
@@ -201,10 +221,10 @@ def test_config_file_matches_dataclass_defaults():
 def test_occluded_cells_are_bounded_by_their_ceiling(ace):
     """An unmeasured cell under the front-left wheel, with and without a sight-line ceiling.
 
-        . . . . .
-        . ? . . .    ?: NaN height. With ceiling c the terrain there is ≤ c (the camera's
-        . . R . .       sight line passed over it at c), so ACE can bound it; without a
-        . . . . .       ceiling the pose fails as unknown.
+    . . . . .
+    . ? . . .    ?: NaN height. With ceiling c the terrain there is ≤ c (the camera's
+    . . R . .       sight line passed over it at c), so ACE can bound it; without a
+    . . . . .       ceiling the pose fails as unknown.
     """
     h = np.zeros((120, 120), np.float32)
     grid = Grid(h, RES)
@@ -218,7 +238,9 @@ def test_occluded_cells_are_bounded_by_their_ceiling(ace):
     ceiling[r, c] = 0.05
     res = ace.poses(Grid(h, RES, layers={"ceiling": ceiling}), pose)
     assert res.passed[0]
-    z_lo, z_hi, _, unknown = ace.wheel_height_bounds(Grid(h, RES, layers={"ceiling": ceiling}), pose)
+    z_lo, z_hi, _, unknown = ace.wheel_height_bounds(
+        Grid(h, RES, layers={"ceiling": ceiling}), pose
+    )
     rad = ace.rover.wheel_radius
     # front-left wheel: max = ceiling 0.05, min = lowest known (0) - hole depth 0.10
     assert z_hi[0, 0] == pytest.approx(0.05 + rad) and z_lo[0, 0] == pytest.approx(-0.10 + rad)
@@ -245,10 +267,14 @@ def test_reference_agrees_with_ceilings(ace):
     rng = np.random.default_rng(11)
     h = rough_terrain(rng, (120, 120), n_rocks=6, slope_deg=4.0)
     holes = rng.uniform(size=h.shape) < 0.01
-    ceiling = np.where(holes & (rng.uniform(size=h.shape) < 0.7), h + rng.uniform(0, 0.1, h.shape), np.nan)
+    ceiling = np.where(
+        holes & (rng.uniform(size=h.shape) < 0.7), h + rng.uniform(0, 0.1, h.shape), np.nan
+    )
     grid = Grid(np.where(holes, np.nan, h), RES, layers={"ceiling": ceiling.astype(np.float32)})
     n = 80
-    poses = np.stack([rng.uniform(1.6, 4.4, n), rng.uniform(1.6, 4.4, n), rng.uniform(-np.pi, np.pi, n)], axis=1)
+    poses = np.stack(
+        [rng.uniform(1.6, 4.4, n), rng.uniform(1.6, 4.4, n), rng.uniform(-np.pi, np.pi, n)], axis=1
+    )
     res = ace.poses(grid, poses)
     for i, (x, y, psi) in enumerate(poses):
         ref = ace_pose_reference(ace, grid, x, y, psi)

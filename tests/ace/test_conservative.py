@@ -23,7 +23,10 @@ def _pan_clearance(rover, footprint, s, belly_max):
         for iy in range(ny):
             for xb in (ex[ix], ex[ix + 1]):
                 for yb in (ey[iy], ey[iy + 1]):
-                    v = s.body_point_height(rover, xb, yb, rover.belly_height) - belly_max[ix * ny + iy]
+                    v = (
+                        s.body_point_height(rover, xb, yb, rover.belly_height)
+                        - belly_max[ix * ny + iy]
+                    )
                     worst = v if worst is None else np.minimum(worst, v)
     return worst
 
@@ -60,19 +63,27 @@ def test_conservative_on_random_terrains_1e5_samples(ace):
     total, bad = 0, 0
     for t in range(5):
         grid = Grid(
-            rough_terrain(rng, (140, 140), relief=0.05 + 0.05 * t, n_rocks=10 + 8 * t, slope_deg=4.0 * t),
+            rough_terrain(
+                rng, (140, 140), relief=0.05 + 0.05 * t, n_rocks=10 + 8 * t, slope_deg=4.0 * t
+            ),
             0.05,
         )
         n = 1200
         x0, x1, y0, y1 = grid.extent
         poses = np.stack(
-            [rng.uniform(x0 + 1.7, x1 - 1.7, n), rng.uniform(y0 + 1.7, y1 - 1.7, n), rng.uniform(-np.pi, np.pi, n)],
+            [
+                rng.uniform(x0 + 1.7, x1 - 1.7, n),
+                rng.uniform(y0 + 1.7, y1 - 1.7, n),
+                rng.uniform(-np.pi, np.pi, n),
+            ],
             axis=1,
         )
         z_lo, z_hi, belly_max, unknown = ace.wheel_height_bounds(grid, poses)
         res = ace.poses(grid, poses)
         keep = ~unknown & ((res.fail_bits & FAIL_GEOMETRY) == 0)
-        z = _sample_inside(rng, z_lo[:, keep].astype(np.float64), z_hi[:, keep].astype(np.float64), 20)
+        z = _sample_inside(
+            rng, z_lo[:, keep].astype(np.float64), z_hi[:, keep].astype(np.float64), 20
+        )
         sub = type(res)(**{k: v[keep] for k, v in res.__dict__.items()})
         b, per_check = _violations(rover, sub, z, belly_max[:, keep], ace.footprint)
         total += z.shape[0] * z.shape[1]

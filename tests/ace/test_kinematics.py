@@ -36,7 +36,9 @@ def test_raising_left_wheels_rolls_left_side_up(rover):
     s = rover_state(rover, z)
     # zD_left - zD_right = 0.10 over the wheel-plane lever 2 × 1.1007 m → roll = 2.60°
     assert roll_separation(rover) == pytest.approx(2 * 1.1007, abs=1e-3)
-    assert math.degrees(float(s.roll)) == pytest.approx(math.degrees(math.asin(0.1 / 2.2014)), abs=1e-3)
+    assert math.degrees(float(s.roll)) == pytest.approx(
+        math.degrees(math.asin(0.1 / 2.2014)), abs=1e-3
+    )
     assert float(s.pitch) == pytest.approx(0.0, abs=1e-12)
     # The body rises by half the lift at its centre line.
     assert float(s.z_origin) == pytest.approx(0.05, abs=0.005)
