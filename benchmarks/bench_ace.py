@@ -37,7 +37,9 @@ def main() -> None:
     for size in (128, 256):
         grid = terrain.crop_centered(20.0, 20.0, size)
         n_map = 8 * size * size
-        t_map = best_of(lambda grid=grid: ace.map(grid), repeats=3)
+        # (b) as the dataset and the oracle use it: pass/fail and cost per cell and heading.
+        t_map = best_of(lambda grid=grid: ace.map(grid, bounds=False), repeats=3)
+        t_map_bounds = best_of(lambda grid=grid: ace.map(grid), repeats=3)
         x0, x1, y0, y1 = grid.extent
         n = 20_000
         poses = np.stack(
@@ -56,7 +58,14 @@ def main() -> None:
         )
         map_rate, pose_rate, ref_rate = n_map / t_map, n / t_pose, n_ref / t_ref
         rows += [
-            [f"{size}²", "(b) map, 8 headings", n_map, t_map * 1e3, map_rate / 1e6],
+            [f"{size}²", "(b) map, 8 headings: pass + cost", n_map, t_map * 1e3, map_rate / 1e6],
+            [
+                f"{size}²",
+                "(b) map, 8 headings: + all bounds",
+                n_map,
+                t_map_bounds * 1e3,
+                n_map / t_map_bounds / 1e6,
+            ],
             [f"{size}²", "(a) poses (filters reused)", n, t_pose * 1e3, pose_rate / 1e6],
             [f"{size}²", "    + filters once per map", 1, t_filter * 1e3, float("nan")],
             [f"{size}²", "(c) plain reference", n_ref, t_ref * 1e3, ref_rate / 1e6],

@@ -1,0 +1,47 @@
+"""Every config file composes and validates (lightning-hydra-template habit)."""
+
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from mlnav.ace.ace import Ace, AceParams
+from mlnav.ace.rover import rover_from_config
+from mlnav.data.generate import DatasetSpec
+from mlnav.sim.perception import PerceptionConfig
+from mlnav.terrain.synthetic import spec_from_config
+
+CONF = Path(__file__).resolve().parents[1] / "conf"
+
+
+def names(group: str) -> list[str]:
+    return sorted(p.stem for p in (CONF / group).glob("*.yaml"))
+
+
+@pytest.mark.parametrize("scale", names("scale"))
+@pytest.mark.parametrize("terrain", names("terrain"))
+def test_make_dataset_config_composes_and_validates(scale, terrain):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("make_dataset", overrides=[f"scale={scale}", f"terrain={terrain}"])
+    c = OmegaConf.to_container(cfg, resolve=True)
+    t = spec_from_config(c["terrain"])
+    ds = DatasetSpec.from_config(c["dataset"], t.resolution)
+    rover = rover_from_config(c["rover"])
+    Ace(rover, AceParams.from_config(c["ace"]), t.resolution)
+    PerceptionConfig.from_config(c["perception"])
+    assert ds.crop_size * t.resolution >= ds.min_crop_m
+    assert t.size_m > 2 * ds.edge_margin_m  # room to place poses
+
+
+def test_paper_scale_is_the_papers_dataset():
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("make_dataset", overrides=["scale=paper"])
+    assert (cfg.dataset.n_terrains, cfg.dataset.n_pairs, cfg.dataset.n_val_pairs) == (1500, 12000, 2500)
+    assert cfg.terrain.resolution == 0.05
+
+
+def test_preview_terrain_config_composes():
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("preview_terrain", overrides=["terrain=complex", "seed=3"])
+    assert cfg.out == "reports/terrain_complex_3.png"
