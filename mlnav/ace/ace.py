@@ -47,6 +47,7 @@ from mlnav.ace.kinematics import (
     roll_separation,
 )
 from mlnav.ace.rover import Rover
+from mlnav.config import as_dict, check_keys
 from mlnav.grid import CEILING_LAYER, N_HEADINGS, Grid, heading_of_channel, rotate
 
 # Bits of AceResult.fail_bits: which check failed (several may be set).
@@ -100,18 +101,13 @@ class AceParams:
     def from_config(cfg: Mapping[str, Any] | None) -> AceParams:
         if cfg is None:
             return AceParams()
-        cfg = dict(cfg)
-        weights = dict(cfg.pop("cost_weights", {}) or {})
-        kw = {k: float(v) for k, v in cfg.items()}
+        cfg = as_dict(cfg, "ace")
+        weights = as_dict(cfg.pop("cost_weights", {}) or {}, "ace.cost_weights")
+        names = [f.name for f in fields(AceParams)]
+        check_keys(cfg, [n for n in names if not n.startswith("w_")] + ["cost_weights"], "ace")
+        check_keys(weights, [n[2:] for n in names if n.startswith("w_")], "ace.cost_weights")
+        kw = {k: float(v) for k, v in cfg.items() if k != "_target_"}
         kw.update({f"w_{k}": float(v) for k, v in weights.items()})
-        names = {f.name for f in fields(AceParams)}
-        unknown = sorted(set(kw) - names)
-        if unknown:
-            raise ValueError(
-                f"ace config: unknown keys {unknown}; valid keys are "
-                f"{sorted(n for n in names if not n.startswith('w_'))} and cost_weights."
-                f"{{roll,pitch,tilt,rocker,bogie,clearance}}"
-            )
         for k in ("wheel_contact_length", "belly_sample_spacing"):
             if k in kw and kw[k] <= 0:
                 raise ValueError(f"ace config: {k} must be positive, got {kw[k]}")

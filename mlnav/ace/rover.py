@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from mlnav.config import as_dict
+
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 # Wheel order used by every array of six wheels in this package.
@@ -171,10 +173,7 @@ def _angle_limit(name: str, value_deg: Any, hi: float) -> float:
 
 def rover_from_config(cfg: Mapping[str, Any]) -> Rover:
     """Build and validate a :class:`Rover` from a mapping shaped like ``conf/rover/*.yaml``."""
-    if hasattr(cfg, "items") and not isinstance(cfg, dict):  # OmegaConf DictConfig
-        from omegaconf import OmegaConf
-
-        cfg = OmegaConf.to_container(cfg, resolve=True)  # type: ignore[assignment]
+    cfg = as_dict(cfg, "rover")
     try:
         wheels = cfg["wheels"]
         belly = cfg["belly"]

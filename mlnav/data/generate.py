@@ -30,6 +30,7 @@ from tqdm import tqdm
 
 from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
+from mlnav.config import as_dict, check_keys
 from mlnav.data import schema
 from mlnav.grid import CEILING_LAYER, Grid, Pose, code_version
 from mlnav.sim.perception import PerceptionConfig, fuse, perceive
@@ -61,13 +62,9 @@ class DatasetSpec:
 
     @staticmethod
     def from_config(cfg: Mapping[str, Any], resolution: float) -> DatasetSpec:
-        cfg = dict(cfg)
-        names = set(DatasetSpec.__dataclass_fields__)
-        unknown = sorted(set(cfg) - names)
-        if unknown:
-            raise DatasetConfigError(
-                f"dataset config: unknown keys {unknown}; valid keys: {sorted(names)}"
-            )
+        cfg = as_dict(cfg, "dataset")
+        check_keys(cfg, DatasetSpec.__dataclass_fields__, "dataset")
+        cfg.pop("_target_", None)
         if "approach_views_m" in cfg:
             views = cfg["approach_views_m"]
             if not all(isinstance(v, int | float) and v > 0 for v in views):
@@ -342,21 +339,13 @@ def dataset_config_hash(cfg: Mapping[str, Any]) -> str:
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
-def _plain(cfg: Any) -> dict[str, Any]:
-    if isinstance(cfg, dict):
-        return cfg
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_container(cfg, resolve=True)  # type: ignore[return-value]
-
-
 def make_dataset(cfg: Any, progress: bool = True) -> dict[str, Any]:
     """Generate (or finish) the dataset described by a root config; returns the index.
 
     ``cfg`` holds the groups ``terrain``, ``rover``, ``ace``, ``perception`` and ``dataset``
     (``conf/make_dataset.yaml``).
     """
-    cfg = _plain(cfg)
+    cfg = as_dict(cfg, "make_dataset")
     for group in ("terrain", "rover", "perception", "dataset"):
         if group not in cfg:
             raise DatasetConfigError(f"config has no '{group}' group; see conf/make_dataset.yaml")

@@ -49,6 +49,7 @@ from typing import Any, Literal
 import cv2
 import numpy as np
 
+from mlnav.config import as_dict, check_keys
 from mlnav.grid import CEILING_LAYER, Grid, Pose, wrap_angle
 
 RANGE_LAYER = "range"
@@ -132,21 +133,9 @@ class PerceptionConfig:
             return cls()
         if isinstance(cfg, cls):
             return cfg
-        try:
-            from omegaconf import DictConfig, OmegaConf
-
-            if isinstance(cfg, DictConfig):
-                cfg = OmegaConf.to_container(cfg, resolve=True)  # type: ignore[assignment]
-        except ImportError:  # pragma: no cover - omegaconf ships with hydra-core
-            pass
-        if not isinstance(cfg, Mapping):
-            raise TypeError(
-                f"perception config must be a mapping or PerceptionConfig, got {type(cfg)}"
-            )
+        cfg = as_dict(cfg, "perception")
         valid = [f.name for f in fields(cls)]
-        unknown = sorted(str(k) for k in cfg if k not in valid and k != "_target_")
-        if unknown:
-            raise ValueError(f"unknown perception config key(s) {unknown}; valid keys are {valid}")
+        check_keys(cfg, valid, "perception")
         return cls(**{k: v for k, v in cfg.items() if k in valid})
 
     @property

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from mlnav.config import as_dict, check_keys
 from mlnav.grid import Grid
 from mlnav.terrain.craters import CraterParams, Craters, crater_relief, sample_craters
 from mlnav.terrain.fractal import fractal_relief, planar_slope
@@ -414,16 +415,7 @@ def _crater_params(cfg: Any) -> CraterParams:
 
 
 def _to_plain_dict(cfg: Any) -> dict[str, Any]:
-    try:
-        from omegaconf import DictConfig, OmegaConf
-
-        if isinstance(cfg, DictConfig):
-            return dict(OmegaConf.to_container(cfg, resolve=True))
-    except ImportError:  # pragma: no cover - omegaconf is a dependency
-        pass
-    if not isinstance(cfg, Mapping):
-        raise ValueError(f"terrain config must be a mapping, got {type(cfg).__name__}")
-    return dict(cfg)
+    return as_dict(cfg, "terrain")
 
 
 def _section(cfg: Any, key: str, params_type: type) -> dict[str, Any]:
@@ -436,13 +428,7 @@ def _section(cfg: Any, key: str, params_type: type) -> dict[str, Any]:
 
 
 def _reject_unknown(cfg: Mapping, params_type: type, key: str) -> None:
-    valid = {f.name for f in fields(params_type)}
-    unknown = sorted(set(cfg) - valid)
-    if unknown:
-        raise ValueError(
-            f"unknown key(s) {', '.join(f'{key}.{u}' for u in unknown)}; "
-            f"valid keys: {', '.join(sorted(valid))}"
-        )
+    check_keys(cfg, (f.name for f in fields(params_type)), key)
 
 
 def _is_number(value: Any) -> bool:

@@ -192,8 +192,10 @@ def test_per_pose_equals_plain_reference(ace, seed):
 
 
 def test_ace_params_validation():
-    with pytest.raises(ValueError, match="unknown keys"):
+    with pytest.raises(ValueError, match=r"unknown key\(s\) ace.wheel_margn; valid keys: .*wheel_margin"):
         AceParams.from_config({"wheel_margn": 0.1})
+    with pytest.raises(ValueError, match=r"ace.cost_weights.rol\b"):
+        AceParams.from_config({"cost_weights": {"rol": 1.0}})
     with pytest.raises(ValueError, match="wheel_margin"):
         AceParams.from_config({"wheel_margin": -0.1})
     p = AceParams.from_config({"wheel_margin": 0.02, "cost_weights": {"roll": 2.0}})

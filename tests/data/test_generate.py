@@ -169,7 +169,7 @@ def test_paper_plan_has_exact_split_sizes():
         ("dataset.n_val_pairs=8", "n_val_pairs"),
         ("dataset.n_pairs=3", "at least one pair"),
         ("dataset.compression=zip", "compression"),
-        ("+dataset.shards=3", "unknown keys"),
+        ("+dataset.shards=3", r"unknown key\(s\) dataset.shards"),
         ("dataset.edge_margin_m=13", "edge_margin_m"),
     ],
 )
