@@ -56,9 +56,18 @@ def main() -> None:
             repeats=1,
             min_time=0.0,
         )
+        boxes = [ace.interior(k, size, size) for k in range(8)]
+        n_inner = sum(max(0, b - a) * max(0, d - c) for a, b, c, d in boxes)
         map_rate, pose_rate, ref_rate = n_map / t_map, n / t_pose, n_ref / t_ref
         rows += [
             [f"{size}²", "(b) map, 8 headings: pass + cost", n_map, t_map * 1e3, map_rate / 1e6],
+            [
+                f"{size}²",
+                f"    of which computed ({n_inner / n_map:.0%}; rest off-map)",
+                n_inner,
+                t_map * 1e3,
+                n_inner / t_map / 1e6,
+            ],
             [
                 f"{size}²",
                 "(b) map, 8 headings: + all bounds",
@@ -71,6 +80,7 @@ def main() -> None:
             [f"{size}²", "(c) plain reference", n_ref, t_ref * 1e3, ref_rate / 1e6],
         ]
         figures[f"map_poses_per_s_{size}"] = map_rate
+        figures[f"map_computed_poses_per_s_{size}"] = n_inner / t_map
         figures[f"pose_poses_per_s_{size}"] = pose_rate
         figures[f"reference_poses_per_s_{size}"] = ref_rate
     figures["pose_poses_per_s"] = figures["pose_poses_per_s_256"]

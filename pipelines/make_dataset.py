@@ -15,14 +15,13 @@ from mlnav.cli import run_stage
 @hydra.main(config_path="../conf", config_name="make_dataset", version_base="1.3")
 def main(cfg: DictConfig) -> None:
     from mlnav.data.generate import make_dataset
-    from mlnav.data.summary import format_summary, summarize
 
     index = run_stage(lambda: make_dataset(cfg))
-    print(format_summary(summarize(cfg.dataset.out_dir)))
     print(
         f"{index['n_pairs']} pairs in {cfg.dataset.out_dir} "
         f"({index['pairs_generated_this_run']} generated in "
-        f"{index['generation_seconds_this_run']:.1f} s this run)"
+        f"{index['generation_seconds_this_run']:.1f} s this run); summary: "
+        f"python -m mlnav.data.summary {cfg.dataset.out_dir} --png reports/dataset_samples.png"
     )
 
 

@@ -512,6 +512,17 @@ class Ace:
             for psi in heading_of_channel(np.arange(N_HEADINGS))
         ]
 
+    def interior(self, k: int, rows: int, cols: int) -> tuple[int, int, int, int]:
+        """(r_lo, r_hi, c_lo, c_hi): the cells whose heading-k windows all lie on a map of
+        ``rows × cols`` cells; every other pose at heading k fails as off-map."""
+        wheel_off, belly_off = self._heading_offsets[k]
+        hw, hb = self.footprint.wheel_half, self.footprint.belly_half
+        r_lo = max(int((hw - wheel_off[:, 0]).max()), int((hb - belly_off[:, 0]).max()), 0)
+        c_lo = max(int((hw - wheel_off[:, 1]).max()), int((hb - belly_off[:, 1]).max()), 0)
+        r_hi = rows - max(int((wheel_off[:, 0] + hw).max()), int((belly_off[:, 0] + hb).max()), 0)
+        c_hi = cols - max(int((wheel_off[:, 1] + hw).max()), int((belly_off[:, 1] + hb).max()), 0)
+        return r_lo, r_hi, c_lo, c_hi
+
     def map(
         self, grid: Grid, headings: range | list[int] | None = None, bounds: bool = True
     ) -> AceMap:
@@ -519,28 +530,33 @@ class Ace:
 
         Wheel and belly windows are shifted views of the filtered maps (one slice per window
         and heading); the belly's unknown flag is one dilation per heading with a sparse
-        kernel of the belly-window offsets. Results are (len(headings), H, W); with
+        kernel of the belly-window offsets. Poses whose windows reach off the map fail as
+        unknown without being computed (as :meth:`poses` would decide them). Results are
+        (len(headings), H, W); with
         ``bounds=False`` only ``passed``, ``cost`` and ``fail_bits`` are kept (the dataset's
         labels), the other fields are empty arrays.
         """
         fm = self.filtered(grid)
         h, w = grid.shape
         ks = list(range(N_HEADINGS)) if headings is None else list(headings)
-        p = max(max(int(np.abs(a).max()), int(np.abs(b).max())) for a, b in self._heading_offsets)
-        wmin = np.pad(fm.wheel_min, p, mode="edge")
-        wmax = np.pad(fm.wheel_max, p, mode="edge")
-        bmax = np.pad(fm.belly_max, p, mode="edge")
-        wunk = np.pad(fm.wheel_unknown, p, constant_values=1).astype(bool)
         rad = np.float32(self.rover.wheel_radius)
         kept = [f.name for f in fields(AceResult)]
         if not bounds:
             kept = ["passed", "cost", "fail_bits"]
+        # Every pose starts as "a window leaves the map": exactly what ACE says of the poses
+        # near the border, which are therefore never computed.
+        fill = {"passed": False, "fail_bits": FAIL_UNKNOWN, "cost": np.inf}
         dtypes = {"passed": bool, "fail_bits": np.int16}
-        out = {name: np.empty((len(ks), h, w), dtypes.get(name, np.float32)) for name in kept}
-        # Row blocks of ~16k cells keep the temporaries of propagate_bounds in cache.
-        block = max(1, _BLOCK_CELLS // max(w, 1))
+        out = {
+            name: np.full((len(ks), h, w), fill.get(name, np.nan), dtypes.get(name, np.float32))
+            for name in kept
+        }
+        wunk = fm.wheel_unknown.view(bool)  # 0/1 uint8 → bool without a copy
         for i, k in enumerate(ks):
             wheel_off, belly_off = self._heading_offsets[k]
+            r_lo, r_hi, c_lo, c_hi = self.interior(k, h, w)
+            if r_lo >= r_hi or c_lo >= c_hi:
+                continue
             kernel, anchor = _sparse_kernel(belly_off)
             belly_unk = cv2.dilate(
                 fm.belly_unknown,
@@ -548,32 +564,32 @@ class Ace:
                 anchor=anchor,
                 borderType=cv2.BORDER_CONSTANT,
                 borderValue=1,
-            ).astype(bool)
-            for r0 in range(0, h, block):
-                r1 = min(r0 + block, h)
+            ).view(bool)
+            # Row blocks of ~16k cells keep the temporaries of propagate_bounds in cache.
+            block = max(1, _BLOCK_CELLS // (c_hi - c_lo))
+            for r0 in range(r_lo, r_hi, block):
+                r1 = min(r0 + block, r_hi)
                 wv = [
-                    (slice(p + dr + r0, p + dr + r1), slice(p + dc, p + dc + w))
-                    for dr, dc in wheel_off
+                    (slice(r0 + dr, r1 + dr), slice(c_lo + dc, c_hi + dc)) for dr, dc in wheel_off
                 ]
                 bv = [
-                    (slice(p + dr + r0, p + dr + r1), slice(p + dc, p + dc + w))
-                    for dr, dc in belly_off
+                    (slice(r0 + dr, r1 + dr), slice(c_lo + dc, c_hi + dc)) for dr, dc in belly_off
                 ]
-                z_lo = np.stack([wmin[v] for v in wv]) + rad
-                z_hi = np.stack([wmax[v] for v in wv]) + rad
-                unknown = belly_unk[r0:r1] | np.logical_or.reduce([wunk[v] for v in wv])
+                z_lo = np.stack([fm.wheel_min[v] for v in wv]) + rad
+                z_hi = np.stack([fm.wheel_max[v] for v in wv]) + rad
+                unknown = belly_unk[r0:r1, c_lo:c_hi] | np.logical_or.reduce([wunk[v] for v in wv])
                 res = propagate_bounds(
                     self.rover,
                     self.params,
                     self.footprint,
                     z_lo,
                     z_hi,
-                    [bmax[v] for v in bv],
+                    [fm.belly_max[v] for v in bv],
                     unknown,
                     labels_only=not bounds,
                 )
                 for name, arr in out.items():
-                    arr[i, r0:r1] = getattr(res, name)
+                    arr[i, r0:r1, c_lo:c_hi] = getattr(res, name)
         empty = np.empty((0,), np.float32)
         result = AceResult(**{f.name: out.get(f.name, empty) for f in fields(AceResult)})
         return AceMap(result=result, headings=tuple(ks), grid=grid)

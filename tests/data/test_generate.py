@@ -200,7 +200,7 @@ def test_cli_runs_and_bad_input_exits_2(tmp_path):
     ]
     ok = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
     assert ok.returncode == 0, ok.stderr
-    assert "pass" in ok.stdout and (tmp_path / "ds" / "index.json").is_file()
+    assert "pairs in" in ok.stdout and (tmp_path / "ds" / "index.json").is_file()
     bad = subprocess.run(
         cmd + ["dataset.crop_size=64"],
         cwd=ROOT,
