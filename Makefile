@@ -11,9 +11,11 @@ $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	# torch first, pinned: the CPU build on this machine's disk satisfies `torch>=2.4`, so pip
-	# does not fetch a multi-GB CUDA build for the package's requirement.
-	$(PY) -m pip install --quiet torch==2.13.0
+	# torch first, pinned to builds that lie on this machine's disk: segmentation-models-pytorch
+	# needs torchvision (through timm), and PyPI's torchvision does not import beside the
+	# 2.13.0 CPU file, so the matching pair torch 2.14.1 + torchvision 0.29.1 is installed;
+	# the package's `torch>=2.4` is then satisfied and pip fetches nothing bigger.
+	$(PY) -m pip install --quiet torch==2.14.1 torchvision==0.29.1
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 

@@ -23,6 +23,9 @@ import numpy as np
 N_HEADINGS = 8
 HEADING_STEP = 2.0 * np.pi / N_HEADINGS
 
+# The heading-channel convention as stored in datasets and ONNX heuristics (compared as text).
+HEADING_CONVENTION = "channel k: heading k*45 deg CCW from +x (east); rows grow with y (north)"
+
 # Named Grid layers shared across stages.
 # "ceiling": for an unmeasured cell that the camera's sight line passed over (occluded), an
 # upper bound on its terrain height (m); NaN elsewhere. Written by mlnav.sim.perception, read

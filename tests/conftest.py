@@ -9,6 +9,10 @@ import numpy as np
 import pytest
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
+# pytest -n 2 runs two workers on 2 cores: one intra-op thread each, or torch and OpenCV
+# oversubscribe the cores and slow down many times over.
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+cv2.setNumThreads(1)
 
 
 def rough_terrain(

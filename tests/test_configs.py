@@ -37,7 +37,11 @@ def test_make_dataset_config_composes_and_validates(scale, terrain):
 def test_paper_scale_is_the_papers_dataset():
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose("make_dataset", overrides=["scale=paper"])
-    assert (cfg.dataset.n_terrains, cfg.dataset.n_pairs, cfg.dataset.n_val_pairs) == (1500, 12000, 2500)
+    assert (cfg.dataset.n_terrains, cfg.dataset.n_pairs, cfg.dataset.n_val_pairs) == (
+        1500,
+        12000,
+        2500,
+    )
     assert cfg.terrain.resolution == 0.05
 
 

@@ -11,3 +11,7 @@ dataset:
   crop_size: 320
   pairs_per_shard: 32
   workers: 2
+train:
+  max_epochs: 12
+data:
+  batch_size: 8

@@ -11,3 +11,9 @@ dataset:
   crop_size: 320
   pairs_per_shard: 96
   workers: 2            # raise on a bigger machine: dataset.workers=16
+train:
+  max_epochs: 60
+  patience: 10
+data:
+  batch_size: 16
+  num_workers: 4

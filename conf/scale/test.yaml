@@ -12,3 +12,11 @@ dataset:
   pairs_per_shard: 2
   workers: 1
   edge_margin_m: 9.0
+train:
+  max_epochs: 2
+  patience: 2
+  threads: 1            # tests run 2 at once (pytest -n 2): one torch thread each
+  deterministic: true
+data:
+  batch_size: 2
+  num_workers: 0

@@ -33,11 +33,12 @@ from typing import Any
 import h5py
 import numpy as np
 
+from mlnav.grid import HEADING_CONVENTION  # noqa: F401  (re-exported: schema attribute)
+
 SCHEMA_VERSION = 1
 INDEX_FILE = "index.json"
 SPLITS = ("train", "val")
 TERRAIN_CLASSES = ("benign", "complex")
-HEADING_CONVENTION = "channel k: heading k*45 deg CCW from +x (east); rows grow with y (north)"
 
 META_FIELDS: dict[str, str] = {
     "terrain_index": "i4",

@@ -192,7 +192,9 @@ def test_per_pose_equals_plain_reference(ace, seed):
 
 
 def test_ace_params_validation():
-    with pytest.raises(ValueError, match=r"unknown key\(s\) ace.wheel_margn; valid keys: .*wheel_margin"):
+    with pytest.raises(
+        ValueError, match=r"unknown key\(s\) ace.wheel_margn; valid keys: .*wheel_margin"
+    ):
         AceParams.from_config({"wheel_margn": 0.1})
     with pytest.raises(ValueError, match=r"ace.cost_weights.rol\b"):
         AceParams.from_config({"cost_weights": {"rol": 1.0}})

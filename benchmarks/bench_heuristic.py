@@ -1,0 +1,147 @@
+"""Learned-heuristic latency per planning cycle: ONNX Runtime at 1 and 2 threads beside torch
+eager at 1 thread, each architecture at its conf/model defaults, deployment size 320².
+
+    python benchmarks/bench_heuristic.py [--json reports/bench_heuristic.json] [--runs 30]
+                                         [--models unet,pspnet]
+
+One call = what the planner pays once per cycle: normalize a (320, 320) relative-height crop,
+run the network, get (8, 320, 320) logits. Weights are random (latency does not depend on
+them). Target for the deployed U-Net: ≤ 25 ms median single-thread, ≤ 13 MB.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from benchmarks.common import parser, print_table, write_json  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+SIZE = 320  # cells: conf/dataset crop_size at 0.05 m/cell
+RESOLUTION = 0.05
+TARGET_MS, TARGET_MB = 25.0, 13.0  # deployed U-Net, single-thread median
+
+
+def model_config(name: str) -> dict:
+    """kwargs of conf/model/<name>.yaml, or {} (factory defaults) if the file is absent."""
+    from omegaconf import OmegaConf
+
+    path = ROOT / "conf" / "model" / f"{name}.yaml"
+    if not path.is_file():
+        return {}
+    cfg = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    return dict(cfg.get("kwargs") or {})
+
+
+def latencies_ms(fn, runs: int, warmup: int = 5) -> np.ndarray:
+    """Wall time (ms) of ``runs`` calls of ``fn`` after ``warmup`` untimed ones."""
+    for _ in range(warmup):
+        fn()
+    out = np.empty(runs)
+    for i in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        out[i] = (time.perf_counter() - t0) * 1e3
+    return out
+
+
+def bench_model(name: str, runs: int, workdir: Path) -> dict:
+    import torch
+
+    from mlnav.models.export import check_parity, export_onnx
+    from mlnav.models.factory import build_model
+    from mlnav.planner.heuristic_onnx import HeuristicMetadata, OnnxHeuristic
+
+    torch.manual_seed(0)
+    model = build_model(name, **model_config(name)).eval()
+    meta = HeuristicMetadata(resolution=RESOLUTION, crop_size=SIZE, model=name)
+    path = export_onnx(model, workdir / f"{name}.onnx", input_size=SIZE, metadata=meta)
+
+    rng = np.random.default_rng(0)
+    height = rng.normal(0.0, 0.3, (SIZE, SIZE)).astype(np.float32)
+    height[rng.random(height.shape) < 0.2] = np.nan  # occlusions, as in a perceived map
+    parity = check_parity(model, path, meta.normalization.apply(height))
+
+    ort_ms = {}
+    for threads in (1, 2):
+        heuristic = OnnxHeuristic(path, threads=threads, expected_crop_size=SIZE)
+        ort_ms[threads] = latencies_ms(lambda h=heuristic: h.predict_logits(height), runs)
+
+    def torch_call() -> np.ndarray:
+        x = torch.from_numpy(meta.normalization.apply(height)[None])
+        with torch.inference_mode():
+            return model(x).numpy()
+
+    torch_ms = latencies_ms(torch_call, runs)
+    return {
+        "ort1": ort_ms[1],
+        "ort2": ort_ms[2],
+        "torch1": torch_ms,
+        "onnx_mb": path.stat().st_size / 1e6,
+        "params": sum(p.numel() for p in model.parameters()),
+        "parity": parity,
+    }
+
+
+def main() -> None:
+    ap = parser(__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=30, help="timed calls per setting (≥ 20)")
+    ap.add_argument("--models", default="unet,segnet,deeplabv3plus,pspnet")
+    args = ap.parse_args()
+    if args.runs < 20:
+        ap.error("--runs must be ≥ 20 for a meaningful p95")
+    import torch
+
+    torch.set_num_threads(1)  # the torch column is single-thread, and so is the export
+    names = [n.strip() for n in args.models.split(",") if n.strip()]
+    rows, figures = [], {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in names:
+            r = bench_model(name, args.runs, Path(tmp))
+            med = {k: float(np.median(r[k])) for k in ("ort1", "ort2", "torch1")}
+            p95 = {k: float(np.percentile(r[k], 95)) for k in ("ort1", "ort2")}
+            rows.append(
+                [
+                    name,
+                    f"{r['params'] / 1e6:.2f} M",
+                    f"{r['onnx_mb']:.2f}",
+                    med["ort1"],
+                    p95["ort1"],
+                    med["ort2"],
+                    p95["ort2"],
+                    med["torch1"],
+                    f"{r['parity']:.1e}",
+                ]
+            )
+            figures |= {
+                f"{name}_ort1_ms": med["ort1"],
+                f"{name}_ort1_p95_ms": p95["ort1"],
+                f"{name}_ort2_ms": med["ort2"],
+                f"{name}_ort2_p95_ms": p95["ort2"],
+                f"{name}_torch1_ms": med["torch1"],
+                f"{name}_onnx_mb": r["onnx_mb"],
+                f"{name}_params": r["params"],
+                f"{name}_parity": r["parity"],
+            }
+    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
+    print_table(
+        f"Learned heuristic per call at {SIZE}², {args.runs} runs (ms; target unet ≤ "
+        f"{TARGET_MS:g} ms ORT 1 thread, ≤ {TARGET_MB:g} MB; load average {load})",
+        ["model", "params", "MB", "ort1 med", "ort1 p95", "ort2 med", "ort2 p95", "torch1 med",
+         "parity"],
+        rows,
+    )  # fmt: skip
+    if "unet_ort1_ms" in figures:
+        ok = figures["unet_ort1_ms"] <= TARGET_MS and figures["unet_onnx_mb"] <= TARGET_MB
+        print(f"deployed U-Net target {'met' if ok else 'NOT met'}")
+    write_json(args.json, {**figures, "size": SIZE, "runs": args.runs})
+
+
+if __name__ == "__main__":
+    main()

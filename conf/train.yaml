@@ -1,0 +1,50 @@
+# python -m pipelines.train model=unet scale=demo
+# python -m pipelines.train -m model=unet,segnet,deeplabv3plus,pspnet scale=demo  (comparison)
+defaults:
+  - model: unet
+  - _self_
+  - scale: demo     # after _self_: a scale overrides the train/data values below
+
+data:
+  dir: data/dataset       # made by pipelines.make_dataset
+  batch_size: 8
+  num_workers: 1          # HDF5 reading in a worker process overlaps the CPU training step
+  augment: true           # random square symmetry per sample, heading channels permuted
+  limit_train: null       # cap on samples (null = all)
+  limit_val: null
+
+train:
+  seed: 0
+  max_epochs: 20
+  lr: 1.0e-3
+  weight_decay: 1.0e-4
+  # Class-weighted BCE rather than focal loss: labels are exact (ACE is deterministic), so
+  # there is no label noise for focal loss to discount, and the planner ranks paths by the
+  # predicted probability (C_proxy), which focal loss miscalibrates. pos_weight "auto" sets
+  # the fail class weight to n_pass / n_fail inside the footprint mask of the training data.
+  loss: bce
+  pos_weight: auto
+  patience: 6             # early stopping on val_loss
+  accelerator: cpu        # gpu for paper scale: train.accelerator=gpu
+  devices: 1
+  precision: 32-true
+  threads: 2              # torch intra-op threads on CPU
+  deterministic: true
+  limit_train_batches: 1.0
+  limit_val_batches: 1.0
+  log_every_n_steps: 5
+
+out_dir: models/${model.name}
+report_dir: reports
+
+hydra:
+  run:
+    dir: outputs/train/${model.name}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: outputs/train_multirun/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${model.name}
+  job:
+    chdir: false
+  callbacks:
+    compare_models:
+      _target_: mlnav.models.compare.CompareCallback

@@ -1,0 +1,182 @@
+"""Torch side of the ACE-map dataset: a lazy HDF5 ``Dataset`` and a Lightning ``DataModule``.
+
+Each worker process opens the shards itself on first use (an h5py handle must not cross a
+fork). A sample is ``(x, y, mask)``:
+
+- ``x`` (2, C, C) float32: normalized relative height and known mask
+  (:class:`~mlnav.models.normalization.InputNormalization`);
+- ``y`` (8, C, C) float32: 1 where ACE fails at heading channel k;
+- ``mask`` (8, C, C) bool: cells whose ACE footprint at heading k lies inside the crop. The
+  rest fail trivially (the crop ends under the rover's windows): no pose of the path tree is
+  there, so loss and metrics ignore them rather than reward learning the crop's edge.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import h5py
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from mlnav.data import schema
+from mlnav.data.augment import transform_labels, transform_pair
+from mlnav.models.normalization import InputNormalization
+
+
+def footprint_mask(
+    rover_cfg: dict[str, Any], ace_cfg: dict[str, Any] | None, resolution: float, crop: int
+) -> np.ndarray:
+    """(8, crop, crop) bool: poses whose ACE windows all lie on a crop of this size."""
+    from mlnav.ace.ace import Ace, AceParams
+    from mlnav.ace.rover import rover_from_config
+
+    ace = Ace(rover_from_config(rover_cfg), AceParams.from_config(ace_cfg), resolution)
+    mask = np.zeros((8, crop, crop), bool)
+    for k in range(8):
+        r0, r1, c0, c1 = ace.interior(k, crop, crop)
+        mask[k, r0:r1, c0:c1] = True
+    return mask
+
+
+class AceMapDataset(Dataset):
+    """Samples of one split of a dataset directory, read lazily from its HDF5 shards."""
+
+    def __init__(
+        self,
+        root: str | Path,
+        split: str,
+        normalization: InputNormalization,
+        mask: np.ndarray,
+        augment: bool = False,
+        limit: int | None = None,
+    ):
+        self.root = Path(root)
+        self.split = split
+        self.normalization = normalization
+        self.mask = mask
+        self.augment = augment
+        self.shards = schema.list_shards(self.root, split)
+        if not self.shards:
+            raise FileNotFoundError(
+                f"no {split} shards under {self.root}; generate the dataset first: "
+                "python -m pipelines.make_dataset"
+            )
+        self.index: list[tuple[int, int]] = []
+        for s, path in enumerate(self.shards):
+            with h5py.File(path, "r") as f:
+                self.index += [(s, i) for i in range(int(f.attrs["n_samples"]))]
+        if limit is not None:
+            self.index = self.index[:limit]
+        self._files: dict[int, h5py.File] = {}
+        self._pid = os.getpid()
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def _file(self, s: int) -> h5py.File:
+        if os.getpid() != self._pid:  # forked into a worker: never reuse the parent's handles
+            self._files, self._pid = {}, os.getpid()
+        if s not in self._files:
+            self._files[s] = h5py.File(self.shards[s], "r")
+        return self._files[s]
+
+    def read(self, idx: int) -> tuple[np.ndarray, np.ndarray]:
+        """Raw (height (C, C), fail (8, C, C) bool) of sample ``idx``."""
+        s, i = self.index[idx]
+        f = self._file(s)
+        return f["height"][i], f["fail"][i].astype(bool)
+
+    def __getitem__(self, idx: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        height, fail = self.read(idx)
+        x = self.normalization.apply(height)
+        y = fail.astype(np.float32)
+        mask = self.mask
+        if self.augment:
+            # One of the square's 8 symmetries, drawn from torch's RNG: Lightning seeds it per
+            # worker, so a seeded run repeats its augmentations.
+            g = int(torch.randint(0, 8, (1,)))
+            rot, flip = g % 4, g >= 4
+            x, y = transform_pair(x, y, rot90=rot, flip_ns=flip)
+            mask = transform_labels(mask, rot90=rot, flip_ns=flip)
+        return torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(mask)
+
+    def __del__(self) -> None:
+        for f in self._files.values():
+            try:
+                f.close()
+            except Exception:  # noqa: BLE001 - interpreter shutdown
+                pass
+
+
+class AceMapDataModule(L.LightningDataModule):
+    """Train/val loaders over a dataset directory made by ``pipelines.make_dataset``."""
+
+    def __init__(
+        self,
+        root: str | Path,
+        batch_size: int = 8,
+        num_workers: int = 0,
+        augment: bool = True,
+        normalization: InputNormalization | None = None,
+        limit_train: int | None = None,
+        limit_val: int | None = None,
+    ):
+        super().__init__()
+        self.root = Path(root)
+        self.batch_size = batch_size
+        self.num_workers = num_workers
+        self.augment = augment
+        self.normalization = normalization or InputNormalization()
+        self.limit_train, self.limit_val = limit_train, limit_val
+        index = schema.read_index(self.root)
+        self.dataset_hash: str = index["config_hash"]
+        self.resolution: float = float(index["resolution"])
+        self.crop_size: int = int(index["crop_size"])
+        with h5py.File(schema.list_shards(self.root)[0], "r") as f:
+            config = json.loads(f.attrs["config"])
+        self.label_mask = footprint_mask(
+            config["rover"], config.get("ace"), self.resolution, self.crop_size
+        )
+        self.train_set: AceMapDataset | None = None
+        self.val_set: AceMapDataset | None = None
+
+    def setup(self, stage: str | None = None) -> None:
+        self.train_set = AceMapDataset(
+            self.root, "train", self.normalization, self.label_mask, self.augment, self.limit_train
+        )
+        self.val_set = AceMapDataset(
+            self.root, "val", self.normalization, self.label_mask, False, self.limit_val
+        )
+
+    def fail_fraction(self, max_samples: int = 64) -> float:
+        """Share of failing labels inside the footprint mask, over the first training samples."""
+        ds = self.train_set or AceMapDataset(
+            self.root, "train", self.normalization, self.label_mask
+        )
+        n = min(len(ds), max_samples)
+        fails = sum(float(ds.read(i)[1][self.label_mask].mean()) for i in range(n))
+        return fails / max(n, 1)
+
+    def _loader(self, ds: Dataset, shuffle: bool) -> DataLoader:
+        return DataLoader(
+            ds,
+            batch_size=self.batch_size,
+            shuffle=shuffle,
+            num_workers=self.num_workers,
+            persistent_workers=self.num_workers > 0,
+            pin_memory=False,
+        )
+
+    def train_dataloader(self) -> DataLoader:
+        assert self.train_set is not None
+        return self._loader(self.train_set, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        assert self.val_set is not None
+        return self._loader(self.val_set, shuffle=False)

@@ -1,0 +1,270 @@
+"""Compare trained heuristics (paper Table II): ``reports/models.{md,csv}`` and two pictures.
+
+For every ``models/<name>/metrics.json`` trained on the same dataset: parameters, ONNX size,
+train/val pixel accuracy, balanced accuracy, AUROC, F1 of the fail class, median ONNX Runtime
+latency on one thread at the deployment size, training time. Pictures: validation curves of
+every model, and predictions beside labels on validation samples.
+
+Run after a multirun (:class:`CompareCallback` does it) or alone:
+``python -m pipelines.compare``.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# Paper Table II (Daftry et al.): size (MB) and accuracy (%); train accuracy given for U-Net.
+PAPER_TABLE_II = {
+    "unet": {"size_mb": 130, "val_acc": 95.1, "train_acc": 97.8},
+    "segnet": {"size_mb": 110, "val_acc": 81.7},
+    "deeplabv3plus": {"size_mb": 190, "val_acc": 82.8},
+    "pspnet": {"size_mb": 280, "val_acc": 85.2},
+}
+MODEL_ORDER = ("unet", "segnet", "deeplabv3plus", "pspnet")
+DISPLAY = {"unet": "U-Net", "segnet": "SegNet", "deeplabv3plus": "DeepLabV3+", "pspnet": "PSPNet"}
+
+
+def collect_runs(models_dir: str | Path, dataset_hash: str | None = None) -> list[dict[str, Any]]:
+    """metrics.json of every trained model under ``models_dir`` (same dataset if given)."""
+    from mlnav.models.train import read_metrics
+
+    runs = []
+    for d in sorted(Path(models_dir).iterdir()) if Path(models_dir).is_dir() else []:
+        if (d / "metrics.json").is_file():
+            m = read_metrics(d)
+            if dataset_hash is None or m.get("dataset_hash") == dataset_hash:
+                runs.append({**m, "dir": str(d)})
+    order = {n: i for i, n in enumerate(MODEL_ORDER)}
+    return sorted(runs, key=lambda r: order.get(r["model"], 99))
+
+
+def ort_latency_ms(
+    onnx_path: Path, crop: int, threads: int = 1, runs: int = 20
+) -> tuple[float, float]:
+    """(median, p95) ms of one inference through the planner-side loader."""
+    from mlnav.planner.heuristic_onnx import OnnxHeuristic
+
+    h = OnnxHeuristic(onnx_path, threads=threads)
+    x = np.random.default_rng(0).normal(0, 0.3, (crop, crop)).astype(np.float32)
+    for _ in range(3):
+        h.predict_logits(x)
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        h.predict_logits(x)
+        times.append((time.perf_counter() - t0) * 1e3)
+    return float(np.median(times)), float(np.percentile(times, 95))
+
+
+def measure_deployment(run: dict[str, Any], workdir: Path) -> dict[str, float]:
+    """Export the run's best checkpoint to ONNX in ``workdir``: size and ORT latency."""
+    from mlnav.models.export import export_onnx, load_model_from_checkpoint
+
+    model, meta = load_model_from_checkpoint(run["best_checkpoint"])
+    path = export_onnx(
+        model, workdir / f"{run['model']}.onnx", input_size=meta.crop_size, metadata=meta
+    )
+    med, p95 = ort_latency_ms(path, meta.crop_size)
+    return {"onnx_mb": path.stat().st_size / 1e6, "ort1_ms": med, "ort1_p95_ms": p95}
+
+
+def table_rows(
+    runs: list[dict[str, Any]], deploy: dict[str, dict[str, float]]
+) -> list[dict[str, Any]]:
+    rows = []
+    for r in runs:
+        paper = PAPER_TABLE_II.get(r["model"], {})
+        d = deploy.get(r["model"], {})
+        rows.append(
+            {
+                "model": DISPLAY.get(r["model"], r["model"]),
+                "params": r["params"],
+                "onnx_mb": d.get("onnx_mb", float("nan")),
+                "train_acc": 100 * r["train_acc"],
+                "val_acc": 100 * r["val_acc_pixel"],
+                "val_balanced_acc": 100 * r["val_balanced_acc"],
+                "val_auroc": r["val_auroc"],
+                "val_f1_fail": r["val_f1_fail"],
+                "ort1_ms": d.get("ort1_ms", float("nan")),
+                "train_minutes": r["train_seconds"] / 60,
+                "epochs": r["epochs"],
+                "device": r["device"],
+                "paper_size_mb": paper.get("size_mb"),
+                "paper_val_acc": paper.get("val_acc"),
+            }
+        )
+    return rows
+
+
+def format_markdown(rows: list[dict[str, Any]], note: str) -> str:
+    out = io.StringIO()
+    out.write("# Heuristic models (paper Table II)\n\n")
+    out.write(
+        "| Model | Params | Size (MB) ours / paper | Train acc (%) | Val acc (%) ours / paper "
+        "| Val balanced acc (%) | Val AUROC | Val F1 (fail) | ORT 1-thread (ms) | Train (min) |\n"
+    )
+    out.write("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n")
+    for r in rows:
+        out.write(
+            f"| {r['model']} | {r['params']:,} | {r['onnx_mb']:.1f} / {r['paper_size_mb']} "
+            f"| {r['train_acc']:.1f} | {r['val_acc']:.1f} / {r['paper_val_acc']} "
+            f"| {r['val_balanced_acc']:.1f} | {r['val_auroc']:.3f} | {r['val_f1_fail']:.3f} "
+            f"| {r['ort1_ms']:.1f} | {r['train_minutes']:.1f} |\n"
+        )
+    out.write(f"\n{note}\n")
+    return out.getvalue()
+
+
+def training_log(run_dir: str | Path) -> list[dict[str, str]]:
+    """Rows of every CSV log version of a run (one per start, a resumed run adds one)."""
+    rows: list[dict[str, str]] = []
+    for f in sorted((Path(run_dir) / "logs" / "csv").glob("version_*/metrics.csv")):
+        with f.open() as fh:
+            rows += list(csv.DictReader(fh))
+    return rows
+
+
+def plot_curves(runs: list[dict[str, Any]], path: Path) -> Path:
+    """Validation loss and balanced accuracy per epoch of every run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from mlnav.report.pictures import save_figure
+
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
+    for r in runs:
+        rows = training_log(r["dir"])
+        for ax, key in zip(axes, ("train_loss_epoch", "val_loss", "val_balanced_acc"), strict=True):
+            pts = [(int(x["epoch"]), float(x[key])) for x in rows if x.get(key)]
+            if pts:
+                ax.plot(
+                    *zip(*pts, strict=True), marker="o", label=DISPLAY.get(r["model"], r["model"])
+                )
+    for ax, title in zip(
+        axes, ("train loss", "validation loss", "validation balanced accuracy"), strict=True
+    ):
+        ax.set_title(title)
+        ax.set_xlabel("epoch")
+        ax.grid(alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_predictions(
+    runs: list[dict[str, Any]], dataset_dir: str | Path, path: Path, n: int = 2
+) -> Path:
+    """Validation samples: height, ACE label and each model's P(fail) at headings 0 and 90°."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import torch
+
+    from mlnav.data.datamodule import AceMapDataModule
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.report.pictures import save_figure
+
+    dm = AceMapDataModule(dataset_dir, augment=False)
+    dm.setup("validate")
+    modules = [HeuristicModule.load_from_checkpoint(r["best_checkpoint"]).eval() for r in runs]
+    headings = (0, 2)
+    cols = 2 + len(modules)
+    fig, axes = plt.subplots(
+        n * len(headings), cols, figsize=(2.6 * cols, 2.6 * n * len(headings)), squeeze=False
+    )
+    for s in range(n):
+        x, y, mask = dm.val_set[s]
+        with torch.no_grad():
+            probs = [torch.sigmoid(m(x[None]))[0].numpy() for m in modules]
+        for j, k in enumerate(headings):
+            row = axes[s * len(headings) + j]
+            row[0].imshow(
+                np.where(x[1].numpy() > 0, x[0].numpy(), np.nan), origin="lower", cmap="terrain"
+            )
+            row[0].set_title(f"val #{s}: height", fontsize=8)
+            label = np.where(mask[k].numpy(), y[k].numpy(), np.nan)
+            row[1].imshow(label, origin="lower", cmap="Reds", vmin=0, vmax=1)
+            row[1].set_title(f"ACE fails, heading {45 * k}°", fontsize=8)
+            for c, (r, p) in enumerate(zip(runs, probs, strict=True)):
+                row[2 + c].imshow(
+                    np.where(mask[k].numpy(), p[k], np.nan),
+                    origin="lower",
+                    cmap="Reds",
+                    vmin=0,
+                    vmax=1,
+                )
+                row[2 + c].set_title(f"{DISPLAY.get(r['model'], r['model'])} P(fail)", fontsize=8)
+            for ax in row:
+                ax.set_xticks([])
+                ax.set_yticks([])
+    fig.suptitle(
+        "Validation predictions vs ACE labels (north up; grey = outside the footprint mask)"
+    )
+    fig.tight_layout()
+    return save_figure(fig, path, dpi=80)
+
+
+def compare_models(models_dir: str | Path, dataset_dir: str | Path, report_dir: str | Path) -> Path:
+    """Write ``report_dir/models.{md,csv}``, ``model_curves.png``, ``model_predictions.png``."""
+    from mlnav.data.schema import read_index
+
+    dataset_hash = read_index(dataset_dir)["config_hash"]
+    runs = collect_runs(models_dir, dataset_hash)
+    if not runs:
+        raise FileNotFoundError(
+            f"no trained model under {models_dir} for the dataset at {dataset_dir}; run "
+            "python -m pipelines.train -m model=unet,segnet,deeplabv3plus,pspnet"
+        )
+    report_dir = Path(report_dir)
+    report_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        deploy = {r["model"]: measure_deployment(r, Path(tmp)) for r in runs}
+    rows = table_rows(runs, deploy)
+    keys = list(rows[0])
+    tmp_csv = report_dir / "models.csv.tmp"
+    with tmp_csv.open("w", newline="") as f:
+        w = csv.DictWriter(f, keys)
+        w.writeheader()
+        w.writerows(rows)
+    tmp_csv.replace(report_dir / "models.csv")
+    import os
+    import platform
+
+    note = (
+        f"Measured on {platform.machine()} with {os.cpu_count()} CPUs; pixel accuracies inside "
+        "the footprint mask (cells whose ACE windows lie in the crop); ORT latency = median of "
+        "20 single-thread runs at the deployment size through mlnav.planner.heuristic_onnx. "
+        "Paper sizes are TensorFlow models; ours are ONNX fp32."
+    )
+    md = report_dir / "models.md"
+    tmp_md = report_dir / "models.md.tmp"
+    tmp_md.write_text(format_markdown(rows, note))
+    tmp_md.replace(md)
+    plot_curves(runs, report_dir / "model_curves.png")
+    plot_predictions(runs, dataset_dir, report_dir / "model_predictions.png")
+    return md
+
+
+try:
+    from hydra.experimental.callback import Callback
+except ImportError:  # pragma: no cover - hydra-core is a dependency
+    Callback = object  # type: ignore[assignment,misc]
+
+
+class CompareCallback(Callback):
+    """Hydra callback: after a multirun of ``pipelines.train``, compare what it trained."""
+
+    def on_multirun_end(self, config, **kwargs: Any) -> None:
+        out = Path(str(config.out_dir)).parent  # models/<name> → models/
+        md = compare_models(out, str(config.data.dir), str(config.report_dir))
+        print(f"model comparison: {md}")

@@ -1,0 +1,139 @@
+"""Classic U-Net (Ronneberger et al. 2015), the architecture MLNav deploys.
+
+Encoder: ``depth`` times (2×2 max-pool, double conv), widths ``base_channels · 2**level``;
+decoder: upsample ×2, concatenate the encoder feature of the same level (the skip), double conv;
+a 1×1 head gives one logit of P(ACE fails) per heading channel at every input cell.
+
+Input (B, in_channels, H, W) float32, with H and W multiples of ``2**depth`` (every pooling
+halves exactly, so each skip matches its decoder feature without cropping);
+output (B, out_channels, H, W) float32 logits, no activation.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import torch
+import torch.nn as nn
+
+from mlnav.models.components.input_size import DivisibleInputMixin
+
+UpMode = Literal["transpose", "bilinear"]
+
+
+class DoubleConv(nn.Sequential):
+    """(conv 3×3 → BatchNorm → ReLU) × 2: (B, c_in, H, W) → (B, c_out, H, W)."""
+
+    def __init__(self, c_in: int, c_out: int) -> None:
+        super().__init__(
+            # No conv bias: the BatchNorm right after it has its own shift.
+            nn.Conv2d(c_in, c_out, 3, padding=1, bias=False),
+            nn.BatchNorm2d(c_out),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(c_out, c_out, 3, padding=1, bias=False),
+            nn.BatchNorm2d(c_out),
+            nn.ReLU(inplace=True),
+        )
+
+
+class Down(nn.Sequential):
+    """Max-pool 2×2 → double conv: (B, c_in, H, W) → (B, c_out, H/2, W/2)."""
+
+    def __init__(self, c_in: int, c_out: int) -> None:
+        super().__init__(nn.MaxPool2d(2), DoubleConv(c_in, c_out))
+
+
+class Up(nn.Module):
+    """Upsample ×2, concatenate the skip, double conv.
+
+    (B, c_in, H/2, W/2) and skip (B, c_out, H, W) → (B, c_out, H, W).
+    """
+
+    def __init__(self, c_in: int, c_out: int, up_mode: UpMode = "transpose") -> None:
+        super().__init__()
+        if up_mode == "transpose":
+            self.up: nn.Module = nn.ConvTranspose2d(c_in, c_out, kernel_size=2, stride=2)
+        elif up_mode == "bilinear":
+            # 1×1 conv then bilinear = bilinear then 1×1 conv (both linear, bilinear weights sum
+            # to 1 so the bias commutes too), at a quarter of the cost.
+            self.up = nn.Sequential(
+                nn.Conv2d(c_in, c_out, kernel_size=1),
+                nn.Upsample(scale_factor=2, mode="bilinear", align_corners=False),
+            )
+        else:
+            raise ValueError(f"unknown up_mode {up_mode!r}; valid: 'transpose', 'bilinear'")
+        self.conv = DoubleConv(2 * c_out, c_out)
+
+    def forward(self, x: torch.Tensor, skip: torch.Tensor) -> torch.Tensor:
+        return self.conv(torch.cat([self.up(x), skip], dim=1))
+
+
+class UNet(DivisibleInputMixin, nn.Module):
+    """U-Net: (B, in_channels, H, W) → (B, out_channels, H, W) logits.
+
+    Args:
+        in_channels: input channels (2: normalized relative height, known mask).
+        out_channels: output channels (8: one logit of P(ACE fails) per heading channel).
+        base_channels: width of the full-resolution level; level ``l`` has
+            ``base_channels · 2**l`` channels, the bottleneck ``base_channels · 2**depth``.
+            Parameters and compute grow as ``base_channels**2``. Measured single-thread ONNX
+            Runtime latency at 320×320: 8 channels at stride 1 take 34 ms; 12 at stride 2
+            take 18 ms (the default: 1.1 M parameters, 4.5 MB), 16 at stride 2 take 24 ms.
+        depth: number of poolings; H and W must be multiples of ``2**depth``. At 0.05 m/cell
+            depth 4 gives a 16-cell (0.8 m) bottleneck stride and a receptive field wider than
+            the rover's wheelbase, which ACE's bogie and belly checks span.
+        up_mode: ``"transpose"`` (learned 2×2 transposed conv) or ``"bilinear"`` (1×1 conv +
+            bilinear upsample: fewer parameters, no checkerboard artefacts).
+        input_stride: run the U-Net on the input average-pooled by this factor and upsample
+            its logits bilinearly back (1 = the classic U-Net). ACE's answer changes over a
+            wheel window (±0.25 m = ±5 cells at 0.05 m), so a 0.1 m working grid (stride 2)
+            keeps the label's structure at a quarter of the compute: that is what brings a
+            16-channel U-Net under the 25 ms single-thread budget at 320² (measured).
+    """
+
+    def __init__(
+        self,
+        in_channels: int = 2,
+        out_channels: int = 8,
+        base_channels: int = 12,
+        depth: int = 4,
+        up_mode: UpMode = "transpose",
+        input_stride: int = 2,
+    ) -> None:
+        super().__init__()
+        if depth < 1:
+            raise ValueError(f"depth must be ≥ 1, got {depth}")
+        if input_stride < 1:
+            raise ValueError(f"input_stride must be ≥ 1, got {input_stride}")
+        self.input_stride = input_stride
+        widths = [base_channels * 2**level for level in range(depth + 1)]
+        self.depth = depth
+        self.stem = DoubleConv(in_channels, widths[0])
+        self.downs = nn.ModuleList(Down(widths[i], widths[i + 1]) for i in range(depth))
+        self.ups = nn.ModuleList(
+            Up(widths[i + 1], widths[i], up_mode) for i in reversed(range(depth))
+        )
+        self.head = nn.Conv2d(widths[0], out_channels, kernel_size=1)
+
+    @property
+    def required_divisor(self) -> int:
+        return 2**self.depth * self.input_stride
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, in_channels, H, W) float32 → (B, out_channels, H, W) logits."""
+        self.check_input(x)
+        size = x.shape[-2:]
+        if self.input_stride > 1:
+            x = nn.functional.avg_pool2d(x, self.input_stride)
+        skips = [self.stem(x)]
+        for down in self.downs:
+            skips.append(down(skips[-1]))
+        y = skips.pop()
+        for up in self.ups:
+            y = up(y, skips.pop())
+        logits = self.head(y)
+        if self.input_stride > 1:
+            logits = nn.functional.interpolate(
+                logits, size=size, mode="bilinear", align_corners=False
+            )
+        return logits

@@ -1,0 +1,142 @@
+"""Train one heuristic architecture on the ACE-map dataset (``pipelines.train``).
+
+Writes to ``out_dir``: ``best.ckpt`` (lowest val_loss) and ``last.ckpt``, ``logs/`` (CSV and
+TensorBoard), and ``metrics.json`` (final train/val metrics, parameters, wall time). A run
+killed mid-way resumes from ``last.ckpt`` when started again with the same ``out_dir``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+from mlnav.config import as_dict
+
+
+def train(cfg: Any) -> dict[str, Any]:
+    """Train the model of ``cfg`` (``conf/train.yaml``); returns the metrics written."""
+    import lightning as L
+    import torch
+    from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint
+    from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
+
+    from mlnav.data.datamodule import AceMapDataModule
+    from mlnav.data.schema import write_json_atomic
+    from mlnav.grid import code_version
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.normalization import InputNormalization
+
+    cfg = as_dict(cfg, "train")
+    tcfg, dcfg, mcfg = cfg["train"], cfg["data"], cfg["model"]
+    out = Path(cfg["out_dir"])
+    out.mkdir(parents=True, exist_ok=True)
+    if tcfg["accelerator"] == "cpu":
+        torch.set_num_threads(int(tcfg["threads"]))
+    L.seed_everything(int(tcfg["seed"]), workers=True)
+
+    dm = AceMapDataModule(
+        dcfg["dir"],
+        batch_size=int(dcfg["batch_size"]),
+        num_workers=int(dcfg["num_workers"]),
+        augment=bool(dcfg["augment"]),
+        normalization=InputNormalization(),
+        limit_train=dcfg.get("limit_train"),
+        limit_val=dcfg.get("limit_val"),
+    )
+    dm.setup("fit")
+    pos_weight = tcfg["pos_weight"]
+    if pos_weight == "auto":
+        f = dm.fail_fraction()
+        pos_weight = (1.0 - f) / max(f, 1e-6)  # n_pass / n_fail: both classes weigh the same
+    module = HeuristicModule(
+        model_name=mcfg["name"],
+        model_kwargs=mcfg.get("kwargs") or {},
+        lr=float(tcfg["lr"]),
+        weight_decay=float(tcfg["weight_decay"]),
+        loss=tcfg["loss"],
+        pos_weight=float(pos_weight),
+        max_epochs=int(tcfg["max_epochs"]),
+        normalization=dm.normalization.to_json(),
+        resolution=dm.resolution,
+        crop_size=dm.crop_size,
+        dataset_hash=dm.dataset_hash,
+        code_version=code_version(),
+    )
+    n_params = sum(p.numel() for p in module.model.parameters())
+    ckpt = ModelCheckpoint(
+        dirpath=out, filename="best", monitor="val_loss", mode="min", save_last=True
+    )
+    trainer = L.Trainer(
+        max_epochs=int(tcfg["max_epochs"]),
+        accelerator=tcfg["accelerator"],
+        devices=tcfg["devices"],
+        precision=tcfg["precision"],
+        deterministic=bool(tcfg["deterministic"]),
+        limit_train_batches=tcfg["limit_train_batches"],
+        limit_val_batches=tcfg["limit_val_batches"],
+        log_every_n_steps=int(tcfg["log_every_n_steps"]),
+        # A new version directory per (re)start: a resumed run keeps the earlier curves.
+        logger=[
+            CSVLogger(out / "logs", name="csv"),
+            TensorBoardLogger(out / "logs", name="tensorboard"),
+        ],
+        callbacks=[ckpt, EarlyStopping("val_loss", patience=int(tcfg["patience"]))],
+        enable_progress_bar=True,
+        default_root_dir=out,
+    )
+    resume = out / "last.ckpt"
+    t0 = time.perf_counter()
+    trainer.fit(module, datamodule=dm, ckpt_path=str(resume) if resume.is_file() else None)
+    wall = time.perf_counter() - t0
+
+    best = HeuristicModule.load_from_checkpoint(ckpt.best_model_path or str(resume))
+    val = trainer.validate(best, datamodule=dm, verbose=False)[0]
+    train_acc = _train_accuracy(best, dm)
+    metrics = {
+        "model": mcfg["name"],
+        "model_kwargs": mcfg.get("kwargs") or {},
+        "params": n_params,
+        "train_acc": train_acc,
+        **{k: float(v) for k, v in val.items()},
+        "epochs": int(trainer.current_epoch),
+        "train_seconds": wall,
+        "device": str(trainer.strategy.root_device),
+        "threads": torch.get_num_threads(),
+        "best_checkpoint": str(Path(ckpt.best_model_path).resolve())
+        if ckpt.best_model_path
+        else None,
+        "pos_weight": float(pos_weight),
+        "dataset_hash": dm.dataset_hash,
+        "n_train": len(dm.train_set),
+        "n_val": len(dm.val_set),
+        "cpu_count": os.cpu_count(),
+    }
+    write_json_atomic(out / "metrics.json", metrics)
+    return metrics
+
+
+def _train_accuracy(module, dm, max_batches: int = 16) -> float:
+    """Pixel accuracy on (unaugmented) training samples, inside the footprint mask."""
+    import torch
+
+    from mlnav.data.datamodule import AceMapDataset
+
+    ds = AceMapDataset(dm.root, "train", dm.normalization, dm.label_mask, augment=False)
+    loader = torch.utils.data.DataLoader(ds, batch_size=dm.batch_size)
+    module.eval()
+    right = total = 0
+    with torch.no_grad():
+        for i, (x, y, m) in enumerate(loader):
+            if i >= max_batches:
+                break
+            pred = module(x) > 0
+            right += int((pred == y.bool())[m].sum())
+            total += int(m.sum())
+    return right / max(total, 1)
+
+
+def read_metrics(out_dir: str | Path) -> dict[str, Any]:
+    return json.loads((Path(out_dir) / "metrics.json").read_text())

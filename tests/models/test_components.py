@@ -1,0 +1,239 @@
+"""Architecture contract: one shared base class, one small subclass per model (smp habit).
+
+Every model maps (B, 2, H, W) float32 → (B, 8, H, W) float32 logits, names the padding fix
+for a bad input size, is reproducible from a seed, and can overfit one fixed batch (the
+cheapest check that gradients reach every layer and the output can take any value per cell).
+"""
+
+from __future__ import annotations
+
+import inspect
+import time
+from pathlib import Path
+from typing import Any, ClassVar
+
+import pytest
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from omegaconf import OmegaConf
+
+from mlnav.models.components.segnet import max_unpool2x2
+from mlnav.models.factory import MODEL_NAMES, _registry, build_model
+from mlnav.models.normalization import N_INPUT_CHANNELS, N_OUTPUT_CHANNELS
+
+CONF_MODEL = Path(__file__).resolve().parents[2] / "conf" / "model"
+DEPLOYED_SIZE = 320  # cells of the rover-centric crop the planner feeds the network
+SIZE_BUDGET_MB = 13.0  # fp32 weights at the conf defaults (paper's U-Net: 130 MB)
+
+
+# The tests are sized for a 2-core machine, but run on one thread: with 2 OpenMP threads a
+# UNet overfit took 10-70 s whenever another process shared the cores (each parallel region
+# waits for the descheduled thread), against 2.5-3.3 s on 1 thread and 2.3 s on 2 idle cores.
+TORCH_THREADS = 1
+
+
+@pytest.fixture(autouse=True)
+def torch_threads():
+    """Fix the thread count for every test; restore the caller's setting after."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(TORCH_THREADS)
+    yield
+    torch.set_num_threads(before)
+
+
+def fixed_batch(
+    n: int = 2, size: int = 64, block: int = 16, seed: int = 0
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """A height-like input (n, 2, size, size) and random binary targets (n, 8, size, size).
+
+    Input as ``InputNormalization`` makes it: smooth relief plus small roughness in channel 0
+    (0 where unknown), a known mask with ~10% unknown cells in channel 1. Targets are random
+    bits constant on ``block``×``block`` cells: PSPNet's logits are a bilinear ×8 upsample,
+    so per-cell i.i.d. bits would be out of its reach, and real ACE failure maps are coherent
+    over the rover's footprint (~40 cells) anyway.
+    """
+    g = torch.Generator().manual_seed(seed)
+    coarse = torch.randn(n, 1, size // 16, size // 16, generator=g)
+    height = F.interpolate(coarse, size=(size, size), mode="bicubic", align_corners=False)
+    height = height + 0.1 * torch.randn(n, 1, size, size, generator=g)
+    known = (torch.rand(n, 1, size, size, generator=g) > 0.1).float()
+    x = torch.cat([height.clamp(-4.0, 4.0) * known, known], dim=1)
+    bits = torch.rand(n, N_OUTPUT_CHANNELS, size // block, size // block, generator=g) < 0.5
+    y = F.interpolate(bits.float(), scale_factor=block, mode="nearest")
+    return x, y
+
+
+def n_params(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())
+
+
+def conf_entry(name: str) -> dict[str, Any]:
+    return OmegaConf.to_container(OmegaConf.load(CONF_MODEL / f"{name}.yaml"), resolve=True)
+
+
+class ModelContract:
+    """Shared tests; subclasses set the model name and small, fast kwargs."""
+
+    name: ClassVar[str]
+    small_kwargs: ClassVar[dict[str, Any]]
+    overfit_lr: ClassVar[float] = 1e-2
+    overfit_max_steps: ClassVar[int]
+
+    def build(self, seed: int = 0, **overrides: Any) -> nn.Module:
+        torch.manual_seed(seed)
+        return build_model(self.name, **{**self.small_kwargs, **overrides})
+
+    @pytest.mark.parametrize("size", [64, DEPLOYED_SIZE])
+    def test_output_shape_and_dtype(self, size):
+        model = self.build().eval()
+        x = torch.randn(1, N_INPUT_CHANNELS, size, size)
+        with torch.no_grad():
+            y = model(x)
+        assert y.shape == (1, N_OUTPUT_CHANNELS, size, size)
+        assert y.dtype == torch.float32
+        assert torch.isfinite(y).all()
+
+    def test_bad_input_size_names_the_padding(self):
+        model = self.build().eval()
+        d = model.required_divisor
+        assert isinstance(d, int) and 256 % d == 0  # so 250 always pads to 256
+        with (
+            torch.no_grad(),
+            pytest.raises(
+                ValueError, match=f"input 250×250 is not divisible by {d}; pad to 256×256"
+            ),
+        ):
+            model(torch.zeros(1, N_INPUT_CHANNELS, 250, 250))
+        with pytest.raises(
+            ValueError, match=f"input 64×250 is not divisible by {d}; pad to 64×256"
+        ):
+            model.check_input_size(64, 250)
+        model.check_input_size(256, 64)  # multiples pass
+
+    def test_parameter_count_at_conf_defaults(self, record_property):
+        entry = conf_entry(self.name)
+        torch.manual_seed(0)
+        model = build_model(entry["name"], **entry["kwargs"])
+        count = n_params(model)
+        size_mb = 4 * count / 1e6
+        record_property("params", count)
+        print(f"\n{self.name} {entry['kwargs']}: {count:,} params, {size_mb:.2f} MB fp32")
+        assert size_mb <= SIZE_BUDGET_MB
+
+    def test_conf_entry_matches_constructor_defaults(self):
+        # One source of truth for the defaults: the constructor's must equal the conf's.
+        entry = conf_entry(self.name)
+        assert set(entry) == {"name", "kwargs"} and entry["name"] == self.name
+        params = inspect.signature(_registry()[self.name]).parameters
+        for key, value in entry["kwargs"].items():
+            default = params[key].default
+            assert (list(default) if isinstance(default, tuple) else default) == value, key
+
+    def test_every_parameter_gets_a_gradient(self):
+        # At the conf defaults: parameters that never train would inflate the reported size
+        # and trip DDP's unused-parameter check.
+        entry = conf_entry(self.name)
+        model = build_model(entry["name"], **entry["kwargs"]).train()
+        model(fixed_batch()[0]).square().mean().backward()
+        unused = [k for k, p in model.named_parameters() if p.grad is None]
+        assert not unused, unused[:5]
+
+    def test_deterministic_with_fixed_seed(self):
+        a, b = self.build(seed=7).eval(), self.build(seed=7).eval()
+        for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items(), strict=True):
+            assert ka == kb and torch.equal(va, vb), ka
+        x, _ = fixed_batch(n=1)
+        with torch.no_grad():
+            assert torch.equal(a(x), b(x))
+        other = self.build(seed=8)
+        assert not all(
+            torch.equal(p, q) for p, q in zip(a.parameters(), other.parameters(), strict=True)
+        )
+
+    def test_overfits_one_fixed_batch(self, record_property):
+        model = self.build().train()
+        x, y = fixed_batch()
+        optimizer = torch.optim.Adam(model.parameters(), lr=self.overfit_lr)
+        loss_fn = nn.BCEWithLogitsLoss()
+        start = time.perf_counter()
+        losses = []
+        for _ in range(self.overfit_max_steps):
+            optimizer.zero_grad()
+            loss = loss_fn(model(x), y)
+            loss.backward()
+            optimizer.step()
+            losses.append(loss.item())
+            if losses[-1] <= 0.1 * losses[0]:
+                break
+        seconds = time.perf_counter() - start
+        record_property("overfit_steps", len(losses))
+        print(
+            f"\n{self.name}: loss {losses[0]:.3f} → {losses[-1]:.3f} in {len(losses)} steps, {seconds:.1f} s"
+        )
+        assert losses[-1] <= 0.1 * losses[0], losses[:: max(1, len(losses) // 10)]
+
+
+class TestUNet(ModelContract):
+    name = "unet"
+    small_kwargs: ClassVar[dict[str, Any]] = {"base_channels": 8, "depth": 3}
+    overfit_max_steps = 300  # reaches 10% in ~135 steps
+
+    def test_bilinear_up_mode_runs(self):
+        model = self.build(up_mode="bilinear").eval()
+        with torch.no_grad():
+            assert model(torch.zeros(2, 2, 64, 64)).shape == (2, 8, 64, 64)
+
+    def test_unknown_up_mode_is_named(self):
+        with pytest.raises(ValueError, match="'transpose', 'bilinear'"):
+            self.build(up_mode="nearest")
+
+
+class TestSegNet(ModelContract):
+    name = "segnet"
+    small_kwargs: ClassVar[dict[str, Any]] = {"base_channels": 8, "depth": 3}
+    overfit_max_steps = 350  # reaches 10% in ~190 steps
+
+    def test_unpool_equals_max_unpool2d(self):
+        values, indices = nn.MaxPool2d(2, stride=2, return_indices=True)(torch.randn(3, 5, 16, 12))
+        assert torch.equal(
+            max_unpool2x2(values, indices), nn.MaxUnpool2d(2, stride=2)(values, indices)
+        )
+
+
+class SmpContract(ModelContract):
+    def test_pretrained_weights_are_refused(self):
+        with pytest.raises(ValueError, match="must be None"):
+            self.build(encoder_weights="imagenet")
+
+    def test_returns_raw_logits(self):
+        # Logits, not probabilities: some values fall outside [0, 1] for a random input.
+        with torch.no_grad():
+            y = self.build().eval()(3.0 * torch.randn(1, 2, 64, 64))
+        assert (y < 0).any() or (y > 1).any()
+
+
+class TestDeepLabV3Plus(SmpContract):
+    name = "deeplabv3plus"
+    # Dropout off so the fixed-batch loss is a deterministic function of the weights.
+    small_kwargs: ClassVar[dict[str, Any]] = {"decoder_channels": 32, "decoder_aspp_dropout": 0.0}
+    overfit_max_steps = 120  # reaches 10% in ~50 steps
+
+
+class TestPSPNet(SmpContract):
+    name = "pspnet"
+    small_kwargs: ClassVar[dict[str, Any]] = {"psp_out_channels": 64, "psp_dropout": 0.0}
+    overfit_max_steps = 120  # reaches 10% in ~30 steps
+
+
+def test_every_model_has_a_test_class_and_a_conf_file():
+    tested = {cls.name for cls in (TestUNet, TestSegNet, TestDeepLabV3Plus, TestPSPNet)}
+    assert tested == set(MODEL_NAMES) == set(_registry())
+    assert {p.stem for p in CONF_MODEL.glob("*.yaml")} == set(MODEL_NAMES)
+
+
+def test_unknown_model_name_lists_the_valid_ones():
+    with pytest.raises(ValueError, match="unknown model 'unet3'") as err:
+        build_model("unet3")
+    for name in MODEL_NAMES:
+        assert name in str(err.value)

@@ -1,0 +1,462 @@
+"""ONNX export and the planner-side loader: parity torch ↔ onnxruntime for every architecture,
+metadata round trip, refusal of files made for another map, checkpoint → ONNX → planner."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import h5py
+import numpy as np
+import onnx
+import onnxruntime as ort
+import pytest
+import torch
+import torch.nn as nn
+
+from mlnav.models.export import (
+    ExportError,
+    ParityError,
+    check_parity,
+    export_checkpoint,
+    export_onnx,
+    load_model_from_checkpoint,
+)
+from mlnav.models.factory import build_model
+from mlnav.models.normalization import InputNormalization
+from mlnav.planner.heuristic_onnx import (
+    HEADING_CONVENTION,
+    HeuristicLoadError,
+    HeuristicMetadata,
+    HeuristicMismatchError,
+    OnnxHeuristic,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+S = 64  # export size of the fast tests; the deployment size 320 has one test below
+TOL = 1e-4
+
+# Small variants of each architecture: the export path (operators) is the conf models', the
+# weights are few so that a test exports in seconds.
+SMALL_KWARGS = {
+    "unet": {"base_channels": 4, "depth": 2},
+    "segnet": {"base_channels": 4, "depth": 2},
+    "deeplabv3plus": {"decoder_channels": 16},
+    "pspnet": {"psp_out_channels": 16},
+}
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    """Torch eager on one thread here: beside another process (xdist's second worker), two
+    OpenMP threads on two cores wait on each other and a 20 ms forward can take 2 s."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def small_model(name: str, seed: int = 0) -> nn.Module:
+    """Architecture ``name``, eval mode, with non-trivial BatchNorm statistics."""
+    torch.manual_seed(seed)
+    model = build_model(name, **SMALL_KWARGS[name])
+    with torch.no_grad():
+        for m in model.modules():
+            if isinstance(m, nn.BatchNorm2d):  # fresh stats (0, 1) would hide a BN export bug
+                m.running_mean.uniform_(-0.5, 0.5)
+                m.running_var.uniform_(0.5, 2.0)
+    return model.eval()
+
+
+def heights(n: int, size: int = S, seed: int = 0) -> np.ndarray:
+    """(n, size, size) relative heights (m): ±0.5 m relief, 10 % unknown (NaN)."""
+    rng = np.random.default_rng(seed)
+    h = rng.normal(0.0, 0.5, (n, size, size)).astype(np.float32)
+    h[rng.random(h.shape) < 0.1] = np.nan
+    return h
+
+
+def meta(name: str = "tiny", size: int = S, resolution: float = 0.05, **kw) -> HeuristicMetadata:
+    return HeuristicMetadata(
+        resolution=resolution,
+        crop_size=size,
+        model=name,
+        normalization=InputNormalization(height_scale=0.5, clip=3.0),
+        dataset_hash="d41d8cd9",
+        code_version="abc123",
+        **kw,
+    )
+
+
+def torch_logits(model: nn.Module, norm: InputNormalization, height: np.ndarray) -> np.ndarray:
+    with torch.no_grad():
+        return model(torch.from_numpy(norm.apply(height)[None])).numpy()[0]
+
+
+def props_of(path: Path) -> dict[str, str]:
+    return {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+
+
+def rewrite_props(src: Path, dst: Path, drop=(), **changes: str) -> Path:
+    proto = onnx.load(str(src))
+    kept = [(p.key, p.value) for p in proto.metadata_props if p.key not in drop]
+    del proto.metadata_props[:]
+    for k, v in kept:
+        proto.metadata_props.add(key=k, value=changes.get(k.removeprefix("mlnav."), v))
+    onnx.save(proto, str(dst))
+    return dst
+
+
+class Tiny(nn.Module):
+    """(B, 2, H, W) → (B, 8, H, W): conv + BN + ReLU + conv, exports in milliseconds."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.body = nn.Sequential(
+            nn.Conv2d(2, 4, 3, padding=1), nn.BatchNorm2d(4), nn.ReLU(), nn.Conv2d(4, 8, 1)
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.body(x)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory) -> tuple[nn.Module, Path]:
+    torch.manual_seed(0)
+    model = Tiny().eval()
+    path = tmp_path_factory.mktemp("tiny") / "tiny.onnx"
+    # legacy: the fast exporter, for the tests of the file format and the loader's checks
+    export_onnx(model, path, input_size=S, metadata=meta(), exporter="legacy")
+    return model, path
+
+
+# --- every architecture -------------------------------------------------------------------
+class ArchitectureExport:
+    """Shared checks; one subclass per architecture (segmentation_models_pytorch habit)."""
+
+    name: str
+
+    def test_auto_export_parity_metadata_and_loader(self, tmp_path):
+        model = small_model(self.name)
+        md = meta(self.name)
+        path = export_onnx(model, tmp_path / "h.onnx", input_size=S, metadata=md)
+        assert props_of(path)["mlnav.exporter"] == "dynamo"  # auto's first choice works
+        x = md.normalization.apply(heights(2))
+        assert check_parity(model, path, x) <= TOL
+
+        h = OnnxHeuristic(path, threads=1, expected_resolution=0.05, expected_crop_size=S)
+        assert h.metadata == md  # round trip through metadata_props, every field
+        crop = heights(1, seed=7)[0]
+        logits = h.predict_logits(crop)
+        assert logits.shape == (8, S, S) and logits.dtype == np.float32
+        # the loader applies the stored normalization (height_scale 0.5, clip 3), as training did
+        np.testing.assert_allclose(logits, torch_logits(model, md.normalization, crop), atol=TOL)
+        p = h.predict_proba(crop)
+        np.testing.assert_allclose(p, 1 / (1 + np.exp(-logits.astype(np.float64))), atol=1e-6)
+
+
+class TestUNet(ArchitectureExport):
+    name = "unet"
+
+
+class TestSegNet(ArchitectureExport):
+    name = "segnet"
+
+
+class TestDeepLabV3Plus(ArchitectureExport):
+    name = "deeplabv3plus"
+
+
+class TestPSPNet(ArchitectureExport):
+    name = "pspnet"
+
+
+# What AUTO_ORDER's comment says of the legacy exporter (deeplabv3plus works too: 4 s, left out).
+@pytest.mark.parametrize(
+    "name, works",
+    [
+        ("unet", True),
+        ("segnet", True),  # its unpooling is a scatter, not nn.MaxUnpool2d
+        ("pspnet", False),  # adaptive pooling to 3 and 6 bins of an 8×8 map (64 / 2**3)
+    ],
+)
+def test_legacy_exporter(tmp_path, name, works):
+    model = small_model(name)
+    target = tmp_path / "h.onnx"
+    if works:
+        export_onnx(model, target, input_size=S, metadata=meta(), exporter="legacy")
+        assert check_parity(model, target, meta().normalization.apply(heights(1))) <= TOL
+    else:
+        with pytest.raises(
+            ExportError, match="legacy: .*not factor of input size.*try exporter=dynamo"
+        ):
+            export_onnx(model, target, input_size=S, metadata=meta(), exporter="legacy")
+        assert not target.exists()
+
+
+def test_unet_at_deployment_size_320(tmp_path):
+    model = small_model("unet")
+    md = meta("unet", size=320)
+    path = export_onnx(model, tmp_path / "u.onnx", input_size=320, metadata=md)
+    assert check_parity(model, path, md.normalization.apply(heights(1, 320))) <= TOL
+    h = OnnxHeuristic(path, threads=2, expected_crop_size=320)
+    assert h.predict_logits(heights(1, 320)[0]).shape == (8, 320, 320)
+    assert h.metadata.output == "logits of P(ACE fails), shape (1, 8, 320, 320)"
+
+
+# --- the file format ----------------------------------------------------------------------
+def test_metadata_props_keys_and_values(tiny):
+    _, path = tiny
+    p = props_of(path)
+    assert p["mlnav.resolution"] == "0.05"
+    assert p["mlnav.crop_size"] == "64"
+    assert p["mlnav.model"] == "tiny"
+    assert p["mlnav.heading_convention"] == HEADING_CONVENTION
+    assert InputNormalization.from_json(p["mlnav.normalization"]) == InputNormalization(0.5, 3.0)
+    assert p["mlnav.dataset_hash"] == "d41d8cd9" and p["mlnav.code_version"] == "abc123"
+    assert p["mlnav.output"] == "logits of P(ACE fails), shape (1, 8, 64, 64)"
+    assert p["mlnav.format_version"] == "1" and p["mlnav.exporter"] == "legacy"
+    graph = onnx.load(str(path)).graph
+    # fixed deployment shape, no symbolic axes
+    dims = [
+        [d.dim_value for d in v.type.tensor_type.shape.dim]
+        for v in (graph.input[0], graph.output[0])
+    ]
+    assert dims == [[1, 2, 64, 64], [1, 8, 64, 64]]
+    assert [o.version for o in onnx.load(str(path)).opset_import if o.domain == ""] == [18]
+    assert HeuristicMetadata.from_props(p) == meta()
+
+
+def test_heading_convention_is_the_datasets():
+    from mlnav.data.schema import HEADING_CONVENTION as DATASET_CONVENTION
+
+    assert HEADING_CONVENTION == DATASET_CONVENTION
+
+
+def test_dynamic_batch(tmp_path):
+    torch.manual_seed(1)
+    model = Tiny().eval()
+    path = export_onnx(
+        model, tmp_path / "b.onnx", input_size=S, metadata=meta(), dynamic_batch=True
+    )
+    sess = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    assert sess.get_inputs()[0].shape[0] == "batch"
+    x = meta().normalization.apply(heights(3))
+    with torch.no_grad():
+        ref = model(torch.from_numpy(x)).numpy()
+    np.testing.assert_allclose(sess.run(None, {"x": x})[0], ref, atol=TOL)
+    assert props_of(path)["mlnav.output"] == "logits of P(ACE fails), shape (B, 8, 64, 64)"
+
+
+def test_parity_detects_a_different_model(tiny):
+    model, path = tiny
+    other = Tiny().eval()
+    other.load_state_dict(model.state_dict())
+    with torch.no_grad():
+        other.body[3].bias += 0.01  # every logit moves by exactly 0.01
+    x = meta().normalization.apply(heights(1))
+    assert check_parity(other, path, x) == pytest.approx(0.01, abs=1e-5)
+
+
+def test_failed_export_leaves_the_old_file_alone(tmp_path, tiny):
+    _, good = tiny
+    target = tmp_path / "h.onnx"
+    target.write_bytes(good.read_bytes())
+    wrong = nn.Conv2d(2, 3, 1)  # 3 output channels, not 8
+    with pytest.raises(ValueError, match=r"must output \(1, 8, 64, 64\)"):
+        export_onnx(wrong, target, input_size=S, metadata=meta())
+    assert target.read_bytes() == good.read_bytes()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["h.onnx"]  # no temp file left
+
+
+def test_export_argument_errors(tmp_path):
+    with pytest.raises(ValueError, match="input_size 32 differs from metadata.crop_size 64"):
+        export_onnx(Tiny(), tmp_path / "h.onnx", input_size=32, metadata=meta())
+    with pytest.raises(ValueError, match="unknown exporter 'jit'; valid: auto, dynamo, legacy"):
+        export_onnx(Tiny(), tmp_path / "h.onnx", input_size=S, metadata=meta(), exporter="jit")
+    with pytest.raises(ValueError, match="opset 13 < 17"):
+        export_onnx(Tiny(), tmp_path / "h.onnx", input_size=S, metadata=meta(), opset=13)
+
+
+# --- the loader ---------------------------------------------------------------------------
+def test_loader_refuses_another_resolution(tiny):
+    _, path = tiny
+    with pytest.raises(HeuristicMismatchError, match=r"0\.05 m/cell.*0\.1 m/cell.*resample"):
+        OnnxHeuristic(path, threads=1, expected_resolution=0.1)
+
+
+def test_loader_refuses_another_crop_size(tiny):
+    _, path = tiny
+    with pytest.raises(HeuristicMismatchError, match=r"64×64-cell crops.*asks for 320×320"):
+        OnnxHeuristic(path, threads=1, expected_crop_size=320)
+
+
+def test_loader_refuses_another_heading_convention(tiny, tmp_path):
+    _, path = tiny
+    bad = rewrite_props(path, tmp_path / "h.onnx", heading_convention="channel k: k*45 deg CW")
+    with pytest.raises(HeuristicMismatchError, match="heading convention"):
+        OnnxHeuristic(bad, threads=1)
+
+
+def test_missing_file_names_path_and_fix(tmp_path):
+    missing = tmp_path / "none.onnx"
+    with pytest.raises(FileNotFoundError, match=rf"{missing}.*python -m pipelines.export"):
+        OnnxHeuristic(missing, threads=1)
+
+
+def test_corrupt_file(tmp_path, tiny):
+    _, path = tiny
+    junk = tmp_path / "junk.onnx"
+    junk.write_bytes(b"not an onnx model")
+    truncated = tmp_path / "truncated.onnx"
+    truncated.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    for bad in (junk, truncated):
+        with pytest.raises(HeuristicLoadError, match="not a valid ONNX file"):
+            OnnxHeuristic(bad, threads=1)
+    assert issubclass(HeuristicLoadError, ValueError)  # mlnav.cli shows it as a user error
+
+
+def test_missing_metadata_keys_are_listed(tiny, tmp_path):
+    _, path = tiny
+    bad = rewrite_props(path, tmp_path / "h.onnx", drop=("mlnav.resolution", "mlnav.normalization"))
+    with pytest.raises(HeuristicLoadError, match="mlnav.resolution, mlnav.normalization"):
+        OnnxHeuristic(bad, threads=1)
+    newer = rewrite_props(path, tmp_path / "v9.onnx", format_version="9")
+    with pytest.raises(HeuristicLoadError, match="metadata format 9"):
+        OnnxHeuristic(newer, threads=1)
+
+
+def test_threads_are_the_callers(tiny):
+    _, path = tiny
+    opts = OnnxHeuristic(path, threads=2).session_options
+    assert opts.intra_op_num_threads == 2
+    assert opts.inter_op_num_threads == 1
+    assert opts.execution_mode == ort.ExecutionMode.ORT_SEQUENTIAL
+    assert opts.graph_optimization_level == ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    assert OnnxHeuristic(path, threads=1).session_options.intra_op_num_threads == 1
+    with pytest.raises(TypeError):
+        OnnxHeuristic(path)  # no default: the planner decides
+    with pytest.raises(ValueError, match="threads must be a positive int"):
+        OnnxHeuristic(path, threads=0)
+
+
+def test_predict_refuses_a_wrong_shape(tiny):
+    _, path = tiny
+    h = OnnxHeuristic(path, threads=1)
+    with pytest.raises(ValueError, match=r"one \(64, 64\) height crop.*got shape \(1, 64, 64\)"):
+        h.predict_logits(np.zeros((1, S, S), np.float32))
+
+
+def test_planner_module_imports_no_torch():
+    code = (
+        "import sys; import mlnav.planner.heuristic_onnx; "
+        "bad = {'torch', 'onnx', 'h5py'} & set(sys.modules); assert not bad, bad"
+    )
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+
+
+# --- checkpoint → ONNX → planner ----------------------------------------------------------
+def write_checkpoint(path: Path, model: nn.Module, **hp_changes) -> Path:
+    """A checkpoint as HeuristicModule saves it: weights under ``model.``, hyper-parameters."""
+    state = {f"model.{k}": v for k, v in model.state_dict().items()}
+    state["val_metrics.auroc.confmat"] = torch.zeros(3)  # non-network state: ignored
+    hp = {
+        "model_name": "unet",
+        "model_kwargs": SMALL_KWARGS["unet"],
+        "lr": 1e-3,
+        "normalization": InputNormalization(height_scale=0.5, clip=3.0).to_json(),
+        "resolution": 0.1,
+        "crop_size": S,
+        "dataset_hash": "feedbeef",
+    }
+    hp.update(hp_changes)
+    hp = {k: v for k, v in hp.items() if v is not None}
+    torch.save({"state_dict": state, "hyper_parameters": hp, "epoch": 3}, path)
+    return path
+
+
+def test_checkpoint_to_onnx_to_planner(tmp_path):
+    model = small_model("unet", seed=3)
+    ckpt = write_checkpoint(tmp_path / "best.ckpt", model)
+    loaded, md = load_model_from_checkpoint(ckpt)
+    assert not loaded.training
+    for (k, a), b in zip(model.state_dict().items(), loaded.state_dict().values(), strict=True):
+        assert torch.equal(a, b), k
+    assert (md.model, md.resolution, md.crop_size, md.dataset_hash) == ("unet", 0.1, S, "feedbeef")
+    assert md.normalization == InputNormalization(0.5, 3.0)
+    assert md.heading_convention == HEADING_CONVENTION
+
+    # dataset parity: a validation shard as mlnav.data writes it (height + resolution/crop attrs)
+    (tmp_path / "ds" / "val").mkdir(parents=True)
+    with h5py.File(tmp_path / "ds" / "val" / "shard-00000.h5", "w") as f:
+        f["height"] = heights(3, seed=5)
+        f.attrs["resolution"], f.attrs["crop_size"] = 0.1, S
+    out = tmp_path / "models" / "heuristic.onnx"
+    report = export_checkpoint(ckpt, out, dataset_dir=tmp_path / "ds", n_random=2)
+    assert report.path == out and out.is_file()
+    assert report.parity_random <= TOL and report.parity_dataset <= TOL and report.n_dataset == 3
+    assert report.exporter == "dynamo" and report.size_mb == pytest.approx(out.stat().st_size / 1e6)
+
+    h = OnnxHeuristic(out, threads=1, expected_resolution=0.1, expected_crop_size=S)
+    crop = heights(1, seed=9)[0]
+    np.testing.assert_allclose(
+        h.predict_logits(crop), torch_logits(model, md.normalization, crop), atol=TOL
+    )
+
+    with pytest.raises(ParityError, match="not written"):
+        export_checkpoint(ckpt, tmp_path / "strict.onnx", n_random=1, tol=-1.0, exporter="legacy")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["best.ckpt", "ds", "models"]
+
+
+def test_bad_checkpoints(tmp_path):
+    with pytest.raises(FileNotFoundError, match="no checkpoint at .*pipelines.train"):
+        load_model_from_checkpoint(tmp_path / "none.ckpt")
+    junk = tmp_path / "junk.ckpt"
+    junk.write_bytes(b"\x00garbage")
+    with pytest.raises(ValueError, match="cannot read checkpoint"):
+        load_model_from_checkpoint(junk)
+    torch.save({"weights": {}}, tmp_path / "plain.ckpt")
+    with pytest.raises(ValueError, match="not a Lightning checkpoint"):
+        load_model_from_checkpoint(tmp_path / "plain.ckpt")
+
+    model = small_model("unet")
+    ckpt = write_checkpoint(tmp_path / "a.ckpt", model, resolution=None, dataset_hash=None)
+    with pytest.raises(ValueError, match="lacks hyper-parameter.*resolution, dataset_hash"):
+        load_model_from_checkpoint(ckpt)
+    ckpt = write_checkpoint(
+        tmp_path / "b.ckpt", model, model_kwargs={"base_channels": 8, "depth": 2}
+    )
+    with pytest.raises(ValueError, match="do not fit unet.*model_kwargs"):
+        load_model_from_checkpoint(ckpt)
+    ckpt = write_checkpoint(tmp_path / "c.ckpt", model, normalization="{not json")
+    with pytest.raises(ValueError, match="unusable hyper-parameters"):
+        load_model_from_checkpoint(ckpt)
+    torch.save({"state_dict": {"net.w": torch.zeros(1)}, "hyper_parameters": {
+        "model_name": "unet", "model_kwargs": {}, "normalization": "{}", "resolution": 0.05,
+        "crop_size": 64, "dataset_hash": ""}}, tmp_path / "d.ckpt")  # fmt: skip
+    with pytest.raises(ValueError, match="no weights under the prefix 'model.'"):
+        load_model_from_checkpoint(tmp_path / "d.ckpt")
+
+
+def test_cli(tmp_path):
+    from hydra import compose, initialize_config_dir
+
+    from pipelines.export import _export, _summary
+
+    ckpt = write_checkpoint(tmp_path / "best.ckpt", small_model("unet"))
+    out = tmp_path / "h.onnx"
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("export", overrides=[f"checkpoint={ckpt}", f"out={out}", "n_random=1"])
+    text = _summary(_export(cfg), cfg.parity_tol)
+    assert out.is_file() and str(out) in text and "MB" in text and "parity max |Δ logit|" in text
+
+    # a user error: its message alone, exit status 2
+    bad = subprocess.run(
+        [sys.executable, "-m", "pipelines.export", f"checkpoint={tmp_path / 'none.ckpt'}",
+         f"hydra.run.dir={tmp_path / 'hydra'}"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert bad.returncode == 2
+    assert "error: no checkpoint at" in bad.stderr and "Traceback" not in bad.stderr

@@ -1,0 +1,131 @@
+"""Training stage on the test-scale dataset: outputs, resume, determinism, comparison."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from mlnav.data.datamodule import AceMapDataModule
+from mlnav.data.generate import make_dataset
+
+ROOT = Path(__file__).resolve().parents[2]
+CONF = str(ROOT / "conf")
+TINY = {
+    "unet": ["model.kwargs.base_channels=4", "model.kwargs.depth=2"],
+}
+
+
+@pytest.fixture(scope="module")
+def dataset_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("ds") / "dataset"
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose("make_dataset", overrides=["scale=test", f"dataset.out_dir={out}"])
+    make_dataset(OmegaConf.to_container(cfg, resolve=True), progress=False)
+    return out
+
+
+def train_cfg(dataset_dir, out_dir, model="unet", *extra):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(
+            "train",
+            overrides=[
+                f"model={model}",
+                "scale=test",
+                f"data.dir={dataset_dir}",
+                f"out_dir={out_dir}",
+                *TINY.get(model, []),
+                *extra,
+            ],
+        )
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def test_datamodule_samples(dataset_dir):
+    dm = AceMapDataModule(dataset_dir, batch_size=2, augment=True)
+    dm.setup("fit")
+    x, y, mask = dm.train_set[0]
+    c = dm.crop_size
+    assert x.shape == (2, c, c) and y.shape == (8, c, c) and mask.shape == (8, c, c)
+    assert x.dtype == torch.float32 and mask.dtype == torch.bool
+    assert set(np.unique(y.numpy())) <= {0.0, 1.0}
+    # Outside the footprint mask every label is "fail" (the crop ends under a window).
+    assert bool((y[~mask] == 1).all())
+    assert 0.05 < float(mask.float().mean()) < 0.9
+    assert len(dm.train_set) == 6 and len(dm.val_set) == 2
+    batch = next(iter(dm.train_dataloader()))
+    assert batch[0].shape == (2, 2, c, c)
+
+
+def test_train_writes_checkpoints_logs_metrics_and_resumes(dataset_dir, tmp_path):
+    from mlnav.models.train import train
+
+    out = tmp_path / "unet"
+    m = train(train_cfg(dataset_dir, out))
+    for name in ("best.ckpt", "last.ckpt", "metrics.json"):
+        assert (out / name).is_file(), name
+    assert (out / "logs" / "csv" / "version_0" / "metrics.csv").is_file()
+    assert list((out / "logs" / "tensorboard").glob("version_0/events.out.tfevents.*"))
+    saved = json.loads((out / "metrics.json").read_text())
+    for key in (
+        "val_acc_pixel",
+        "val_balanced_acc",
+        "val_auroc",
+        "val_f1_fail",
+        "train_acc",
+        "params",
+    ):
+        assert key in saved
+        assert np.isfinite(saved[key])
+    assert 0 <= m["val_acc_pixel"] <= 1
+    # Started again with the same out_dir: resumes from last.ckpt (already at max_epochs).
+    again = train(train_cfg(dataset_dir, out))
+    assert again["epochs"] == m["epochs"]
+    assert (out / "logs" / "csv" / "version_0" / "metrics.csv").is_file()  # earlier log kept
+
+
+def test_training_is_deterministic_on_cpu(dataset_dir, tmp_path):
+    from mlnav.models.train import train
+
+    a = train(train_cfg(dataset_dir, tmp_path / "a"))
+    b = train(train_cfg(dataset_dir, tmp_path / "b"))
+    assert a["val_loss"] == b["val_loss"]
+
+
+def test_binned_auroc_matches_exact():
+    """Against the rank-sum (Mann-Whitney) AUROC, computed by hand."""
+    from mlnav.models.lightning_module import BinnedAUROC
+
+    g = torch.Generator().manual_seed(0)
+    t = torch.rand(5000, generator=g) < 0.3
+    p = torch.clamp(torch.rand(5000, generator=g) * 0.6 + 0.4 * t, 0, 1)
+    m = BinnedAUROC(bins=10000)
+    m.update(p[:2000], t[:2000])
+    m.update(p[2000:], t[2000:])
+    pos, neg = p[t], p[~t]
+    exact = (pos[:, None] > neg[None]).double().mean() + 0.5 * (
+        pos[:, None] == neg[None]
+    ).double().mean()
+    assert float(m.compute()) == pytest.approx(float(exact), abs=1e-3)
+
+
+def test_compare_writes_table_and_pictures(dataset_dir, tmp_path):
+    """Two tiny models trained on the same data → reports/models.{md,csv} + 2 PNGs."""
+    from mlnav.models.compare import compare_models
+    from mlnav.models.train import train
+
+    models = tmp_path / "models"
+    train(train_cfg(dataset_dir, models / "unet", "unet"))
+    train(train_cfg(dataset_dir, models / "pspnet", "pspnet", "model.kwargs.psp_out_channels=16"))
+    md = compare_models(models, dataset_dir, tmp_path / "reports")
+    text = md.read_text()
+    assert "| U-Net |" in text and "| PSPNet |" in text and "/ 95.1" in text  # paper value beside
+    rows = (tmp_path / "reports" / "models.csv").read_text().splitlines()
+    assert rows[0].startswith("model,params,onnx_mb") and len(rows) == 3
+    for png in ("model_curves.png", "model_predictions.png"):
+        assert (tmp_path / "reports" / png).stat().st_size > 10_000
