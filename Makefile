@@ -26,7 +26,10 @@ demo: $(STAMP)
 	$(PY) -m pipelines.preview_terrain terrain=complex seed=3
 	$(PY) -m pipelines.make_dataset scale=demo
 	$(PY) -m mlnav.data.summary data/dataset --png reports/dataset_samples.png
-	@echo "demo outputs: data/dataset/ (HDF5 shards + index.json), reports/*.png"
+	$(PY) -m pipelines.train -m model=unet,segnet,deeplabv3plus,pspnet scale=demo
+	$(PY) -m pipelines.export checkpoint=models/unet/best.ckpt out=models/heuristic.onnx dataset_dir=data/dataset
+	@echo "demo outputs: data/dataset/ (HDF5 + index.json), models/ (checkpoints, heuristic.onnx),"
+	@echo "              reports/models.md (Table II), reports/*.png"
 
 test: $(STAMP)
 	HF_HUB_OFFLINE=1 $(VENV)/bin/pytest -q -n 2
@@ -37,6 +40,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/bench_ace.py
 	$(PY) benchmarks/bench_dataset.py
+	$(PY) benchmarks/bench_heuristic.py
 
 clean-data:
-	rm -rf data/dataset reports/dataset_samples.png reports/terrain_*
+	rm -rf data/dataset models reports
