@@ -1,0 +1,157 @@
+"""ENav's search (SPEC §6): greedy ACE over ranked paths, with a per-cycle pose cache.
+
+Paths are taken in rank order (C_goal for ENav, α·C_goal + β·C_proxy for MLNav). ACE checks a
+path's poses in driving order and stops at its first failing pose, as ENav's ACE does; a pose
+shared by several paths (the tree's shared prefixes) is checked once per cycle. The search
+stops once a path has passed **and** at least ``min_ace_checks`` pose checks were made (0 for
+the † variants: take the first passing path), or when every path was evaluated, or when the
+per-cycle budget is spent. Among the passing paths it picks the lowest C_goal + ACE cost.
+
+Safety does not depend on the ranking: a path is chosen only if every one of its poses passed
+ACE on the rover's map. A ranking, however wrong, can only cost more checks.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+# check_fn(pose_ids (K,) int) -> (passed (K,) bool, cost (K,) float): ACE of unique tree poses.
+CheckFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+@dataclass(frozen=True)
+class SearchParams:
+    """``min_ace_checks``: keep evaluating until this many pose checks even after a pass (ENav:
+    275; † variants: 0). ``budget_checks``: stop after this many checks in a cycle (None: no
+    limit) — the rover then has no path this cycle unless one passed."""
+
+    min_ace_checks: int = 275
+    budget_checks: int | None = None
+
+
+@dataclass
+class PathOutcome:
+    path: int  # index into the tree
+    rank: int  # position in the evaluation order (0 = first evaluated)
+    passed: bool
+    ace_cost: float  # sum of pose costs; inf if it failed
+    checks: int  # new pose checks this path needed (cache hits are free)
+
+
+@dataclass
+class PlanResult:
+    """One cycle's search: the chosen path (None if none passed) and what it took."""
+
+    chosen: int | None
+    ace_checks: int
+    evaluated: list[PathOutcome] = field(default_factory=list)
+
+    @property
+    def paths_evaluated(self) -> int:
+        return len(self.evaluated)
+
+    @property
+    def first_pass_rank(self) -> int | None:
+        """Rank (0-based) of the first evaluated path that passed."""
+        return next((o.rank for o in self.evaluated if o.passed), None)
+
+
+def enav_search(
+    order: np.ndarray,
+    path_pose_index: np.ndarray,
+    n_poses: np.ndarray,
+    c_goal: np.ndarray,
+    check: CheckFn,
+    n_unique_poses: int,
+    params: SearchParams = SearchParams(),
+) -> PlanResult:
+    """Greedy ACE search over ``order`` (path indices, best first); see the module docstring.
+
+    Args:
+        order: (P,) evaluation order.
+        path_pose_index: (P, L) unique-pose indices of each path in driving order (-1 pad).
+        n_poses: (P,) valid poses per path.
+        c_goal: (P,) goal cost; the choice among passing paths is by C_goal + ACE cost.
+        check: ACE of a batch of unique poses (the caller binds the map and the rover pose).
+        n_unique_poses: size of the per-cycle cache (the tree's number of unique poses).
+    """
+    # Per-cycle cache: 0 unknown, 1 passed, 2 failed; cost of passed poses.
+    state = np.zeros(n_unique_poses, np.int8)
+    cost = np.zeros(n_unique_poses, np.float64)
+    checks = 0
+    result = PlanResult(chosen=None, ace_checks=0)
+    best, best_value = None, np.inf
+    for rank, p in enumerate(np.asarray(order, dtype=np.int64)):
+        if params.budget_checks is not None and checks >= params.budget_checks:
+            break
+        ids = path_pose_index[p, : n_poses[p]]
+        new = 0
+        # Poses already known to fail end the path at once, without a check.
+        known = state[ids]
+        first_known_fail = int(np.argmax(known == 2)) if (known == 2).any() else len(ids)
+        todo_pos = np.flatnonzero(known[:first_known_fail] == 0)
+        if todo_pos.size:
+            passed, pose_cost = check(ids[todo_pos])
+            passed = np.asarray(passed, bool)
+            # Sequential ACE stops at the first failing pose: later poses are not checked
+            # (computed in one batch here, but neither counted nor cached).
+            fail_at = int(np.argmax(~passed)) if (~passed).any() else len(passed)
+            used = todo_pos[: fail_at + 1] if fail_at < len(passed) else todo_pos
+            n_used = len(used)
+            state[ids[used]] = np.where(passed[:n_used], 1, 2)
+            cost[ids[used]] = np.where(passed[:n_used], pose_cost[:n_used], np.inf)
+            new = n_used
+        checks += new
+        path_passed = bool((state[ids] == 1).all())
+        ace_cost = float(cost[ids].sum()) if path_passed else np.inf
+        result.evaluated.append(PathOutcome(int(p), rank, path_passed, ace_cost, new))
+        if path_passed and c_goal[p] + ace_cost < best_value:
+            best, best_value = int(p), float(c_goal[p] + ace_cost)
+        if best is not None and checks >= params.min_ace_checks:
+            break
+    result.chosen = best
+    result.ace_checks = checks
+    return result
+
+
+def enav_search_reference(
+    order: np.ndarray,
+    path_pose_index: np.ndarray,
+    n_poses: np.ndarray,
+    c_goal: np.ndarray,
+    check_one: Callable[[int], tuple[bool, float]],
+    params: SearchParams = SearchParams(),
+) -> PlanResult:
+    """The same search written plainly: one pose at a time, a dict as the cache (tests only)."""
+    seen: dict[int, tuple[bool, float]] = {}
+    checks = 0
+    result = PlanResult(chosen=None, ace_checks=0)
+    best, best_value = None, float("inf")
+    for rank, p in enumerate(order):
+        p = int(p)
+        if params.budget_checks is not None and checks >= params.budget_checks:
+            break
+        new, ok, total = 0, True, 0.0
+        for i in range(int(n_poses[p])):
+            u = int(path_pose_index[p, i])
+            if u not in seen:
+                seen[u] = check_one(u)
+                new += 1
+            passed, c = seen[u]
+            if not passed:
+                ok = False
+                break
+            total += c
+        checks += new
+        ace_cost = total if ok else float("inf")
+        result.evaluated.append(PathOutcome(p, rank, ok, ace_cost, new))
+        if ok and c_goal[p] + ace_cost < best_value:
+            best, best_value = p, float(c_goal[p] + ace_cost)
+        if best is not None and checks >= params.min_ace_checks:
+            break
+    result.chosen = best
+    result.ace_checks = checks
+    return result

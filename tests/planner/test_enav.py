@@ -1,0 +1,113 @@
+"""ENav search: the cached, batched search equals a plain one-pose-at-a-time search, and only
+ever chooses a path all of whose poses passed ACE — whatever the ranking."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mlnav.planner.enav import SearchParams, enav_search, enav_search_reference
+
+
+def random_tree(rng, n_turns=3, n_arcs=3, poses_per_arc=4):
+    """A small tree with shared prefixes: turn node → arc 1 → arc 2, poses numbered uniquely.
+
+    turn t ─┬─ arc (t, a) ─┬─ arc (t, a, b)     P = n_turns · n_arcs², unique poses
+            │              └─ ...               U = n_turns·(1 + n_arcs·k + n_arcs²·k)
+    """
+    paths, u = [], 0
+    for _t in range(n_turns):
+        turn = [u]
+        u += 1
+        for _a in range(n_arcs):
+            a_ids = list(range(u, u + poses_per_arc))
+            u += poses_per_arc
+            for _b in range(n_arcs):
+                b_ids = list(range(u, u + poses_per_arc))
+                u += poses_per_arc
+                paths.append(turn + a_ids + b_ids)
+    idx = np.array(paths, np.int64)
+    return idx, np.full(len(idx), idx.shape[1]), u
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    pass_rate=st.floats(0.5, 1.0),
+    min_checks=st.sampled_from([0, 5, 40, 275]),
+    budget=st.sampled_from([None, 10, 60]),
+)
+def test_cached_search_equals_plain_search(seed, pass_rate, min_checks, budget):
+    rng = np.random.default_rng(seed)
+    idx, n, u = random_tree(rng)
+    pose_pass = rng.uniform(size=u) < pass_rate
+    pose_cost = rng.uniform(0, 1, u)
+    c_goal = rng.uniform(0, 10, len(idx))
+    order = rng.permutation(len(idx))
+    params = SearchParams(min_ace_checks=min_checks, budget_checks=budget)
+    calls = []
+
+    def check(ids):
+        calls.append(len(ids))
+        return pose_pass[ids], pose_cost[ids]
+
+    fast = enav_search(order, idx, n, c_goal, check, u, params)
+    ref = enav_search_reference(
+        order, idx, n, c_goal, lambda i: (bool(pose_pass[i]), float(pose_cost[i])), params
+    )
+    assert fast.chosen == ref.chosen
+    assert fast.ace_checks == ref.ace_checks
+    assert [(o.path, o.passed, o.checks) for o in fast.evaluated] == [
+        (o.path, o.passed, o.checks) for o in ref.evaluated
+    ]
+    for a, b in zip(fast.evaluated, ref.evaluated, strict=True):
+        assert a.ace_cost == b.ace_cost or abs(a.ace_cost - b.ace_cost) < 1e-9
+    if fast.chosen is not None:
+        assert pose_pass[idx[fast.chosen]].all()  # never a path with a failing pose
+
+
+def test_shared_poses_are_checked_once():
+    rng = np.random.default_rng(0)
+    idx, n, u = random_tree(rng)
+    seen = []
+
+    def check(ids):
+        seen.extend(ids.tolist())
+        return np.ones(len(ids), bool), np.zeros(len(ids))
+
+    res = enav_search(
+        np.arange(len(idx)),
+        idx,
+        n,
+        np.zeros(len(idx)),
+        check,
+        u,
+        SearchParams(min_ace_checks=10**9),
+    )
+    assert len(seen) == len(set(seen)) == u  # every unique pose once, none twice
+    assert res.ace_checks == u and res.paths_evaluated == len(idx)
+
+
+def test_dagger_takes_the_first_passing_path_and_threshold_keeps_looking():
+    """Paths 0, 1 fail at their 2nd pose; path 2 passes. With min_ace_checks=0 (†) the search
+    stops at path 2: 2 + 2 + 3 checks (turn pose shared, so 1 + 1 + ... counted by hand)."""
+    idx = np.array([[0, 1, 2], [0, 3, 4], [0, 5, 6], [0, 7, 8]])
+    n = np.full(4, 3)
+    ok = np.array([1, 0, 1, 0, 1, 1, 1, 1, 1], bool)
+    check = lambda ids: (ok[ids], np.zeros(len(ids)))  # noqa: E731
+    dag = enav_search(np.arange(4), idx, n, np.zeros(4), check, 9, SearchParams(min_ace_checks=0))
+    # path 0: poses 0 ✓, 1 ✗ → 2 checks; path 1: 0 cached, 3 ✗ → 1; path 2: 5, 6 ✓ → 2. Total 5.
+    assert dag.chosen == 2 and dag.ace_checks == 5 and dag.first_pass_rank == 2
+    full = enav_search(
+        np.arange(4), idx, n, np.array([0, 0, 5.0, 1.0]), check, 9, SearchParams(min_ace_checks=7)
+    )
+    # keeps going to path 3 (7, 8 ✓: 7 checks) and picks the lower C_goal: path 3.
+    assert full.chosen == 3 and full.ace_checks == 7
+
+
+def test_budget_without_a_pass_chooses_nothing():
+    idx = np.array([[0, 1], [2, 3]])
+    check = lambda ids: (np.zeros(len(ids), bool), np.zeros(len(ids)))  # noqa: E731
+    res = enav_search(
+        np.arange(2), idx, np.full(2, 2), np.zeros(2), check, 4, SearchParams(budget_checks=1)
+    )
+    assert res.chosen is None and res.ace_checks == 1 and res.paths_evaluated == 1
