@@ -1,0 +1,11 @@
+# MLNav: the exported CNN (ONNX, pipelines.export), one inference per planning cycle on the
+# rover-centric crop. The loader refuses a model made for another resolution or crop size.
+kind: learned
+model_path: models/heuristic.onnx
+threads: 1                      # ONNX Runtime intra-op threads (taken from ACE and the search)
+crop_size: ${oc.select:dataset.crop_size,320}
+resolution: ${oc.select:terrain.resolution,0.05}
+heading_interpolation: nearest  # nearest channel (SPEC §7); linear: between the two nearest
+# Input heights are relative to the ground under the rover: the median of the known cells
+# within this radius of the rover (its own footprint is often unseen).
+reference_radius_m: 1.5
