@@ -1,0 +1,124 @@
+"""One ENav / MLNav planning cycle: rank the tree's paths, search them with ACE, choose one.
+
+    tree → world poses (one vectorized transform)
+         → C_goal (traverse time + roughness + cost-to-go)      ┐
+         → heuristic failure scores (one inference) → C_proxy   ┴→ C_total → order
+         → ENav search: greedy ACE on the rover's map, per-cycle pose cache
+         → chosen path (every pose passed ACE) or none
+
+A heuristic that returns garbage (NaN, inf, a constant) is detected by ``total_cost``: the
+cycle falls back to C_goal ordering and says so in its log. It cannot make the rover take a
+path that failed ACE; it can only make the search longer.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from mlnav.ace.ace import Ace
+from mlnav.grid import Grid, Pose
+from mlnav.planner.costs import CostContext, PlannerCosts
+from mlnav.planner.enav import PlanResult, SearchParams, enav_search
+from mlnav.planner.global_planner import CostToGoMap
+from mlnav.planner.tree import PathTree
+
+
+@dataclass
+class CycleLog:
+    """What one planning cycle did (SPEC §8 metrics are computed from these)."""
+
+    pose: Pose
+    search: PlanResult
+    order: np.ndarray  # (P,) ranking used
+    heuristic_fallback: str | None  # why the heuristic's ranking was dropped, if it was
+    timings_ms: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def chosen(self) -> int | None:
+        return self.search.chosen
+
+    @property
+    def ace_checks(self) -> int:
+        return self.search.ace_checks
+
+
+class Planner:
+    """ENav's local planner with a pluggable heuristic (``none`` = Baseline ENav)."""
+
+    def __init__(
+        self,
+        tree: PathTree,
+        ace: Ace,
+        costs: PlannerCosts,
+        heuristic,
+        search: SearchParams = SearchParams(),
+    ):
+        self.tree = tree
+        self.ace = ace
+        self.costs = costs
+        self.heuristic = heuristic
+        self.search = search
+
+    def plan(
+        self,
+        grid: Grid,
+        pose: Pose,
+        goal_xy: tuple[float, float],
+        cost_to_go: CostToGoMap | None = None,
+    ) -> CycleLog:
+        """Plan on the rover's map ``grid`` from ``pose`` towards ``goal_xy``."""
+        t = {}
+        t0 = time.perf_counter()
+        tree = self.tree
+        poses_w = tree.to_world(pose)
+        end_w = tree.to_world(pose, tree.end_pose)
+        if cost_to_go is None:
+            cost_to_go = CostToGoMap.build(grid, goal_xy, self.costs.global_planner)
+        t1 = time.perf_counter()
+        t["global_planner"] = (t1 - t0) * 1e3
+        scores = None
+        if self.costs.beta > 0:
+            scores = self.heuristic.failure_scores(grid, pose, poses_w)
+        t2 = time.perf_counter()
+        t["heuristic"] = (t2 - t1) * 1e3
+        ctx = CostContext(
+            poses_world=poses_w,
+            path_pose_index=tree.path_pose_index,
+            n_poses=tree.n_poses,
+            length=tree.length,
+            turn_angle=tree.turn_angle,
+            end_pose_world=end_w,
+            grid=grid,
+            goal_xy=goal_xy,
+            cost_to_go=cost_to_go,
+            failure_scores=scores,
+        )
+        c_goal, total = self.costs.rank(ctx)
+        # Stable sort: equal costs keep the tree's order, so runs repeat exactly.
+        order = np.argsort(total.cost, kind="stable")
+        t3 = time.perf_counter()
+        t["ranking"] = (t3 - t2) * 1e3
+        filtered = self.ace.filtered(grid)
+
+        def check(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            res = self.ace.poses(grid, poses_w[ids], filtered=filtered)
+            return res.passed, res.cost.astype(np.float64)
+
+        result = enav_search(
+            order, tree.path_pose_index, tree.n_poses, c_goal, check, len(tree.poses), self.search
+        )
+        t4 = time.perf_counter()
+        t["ace_search"] = (t4 - t3) * 1e3
+        t["total"] = (t4 - t0) * 1e3
+        return CycleLog(pose, result, order, total.reason if total.fallback else None, t)
+
+    def motion(self, pose: Pose, path: int, distance_m: float) -> np.ndarray:
+        """World poses the rover passes through executing ``path``: its turn in place, then
+        the first ``distance_m`` of driving (exact end point)."""
+        tree = self.tree
+        turn_ids = tree.path_pose_index[path, : tree.n_turn_poses[path]]
+        body = np.concatenate([tree.poses[turn_ids], tree.prefix(path, distance_m)])
+        return tree.to_world(pose, body)

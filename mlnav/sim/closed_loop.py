@@ -1,0 +1,163 @@
+"""The closed-loop rover simulator (SPEC §8): perceive → fuse → plan → execute 1 m → check the
+truth → repeat, until the goal, a timeout, or too many cycles without a passing path.
+
+The planner sees only the fused map of what the rover perceived. After every executed motion
+(turn in place and drive) the rover's true state on the ground-truth terrain is checked
+(:class:`~mlnav.sim.truth.TruthChecker`): a limit exceeded there is a safety violation, which
+ends the trial as the worst outcome.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from mlnav.grid import CEILING_LAYER, Grid, Pose
+from mlnav.planner.global_planner import CostToGoMap
+from mlnav.planner.planner import CycleLog, Planner
+from mlnav.sim.perception import PerceptionConfig, fuse, perceive
+from mlnav.sim.truth import TruthChecker
+
+OVERTHINK_CHECKS = 275  # SPEC §8: a cycle whose ACE checks exceed this "overthinks"
+
+
+@dataclass(frozen=True)
+class SimParams:
+    goal_radius_m: float = 1.0
+    execute_m: float = 1.0  # driven per cycle after the turn (ENav: ~1 m, then replan)
+    max_cycles: int = 150
+    max_distance_factor: float = 3.0  # timeout once driven > factor × straight-line distance
+    max_stuck_cycles: int = 5  # consecutive cycles without a passing path
+    # Before the first cycle the rover has seen the ground it stands on from its approach (a
+    # view this far behind the start, as in the dataset): no drive starts on unseen ground.
+    approach_view_m: float = 2.0
+
+
+@dataclass
+class TrialResult:
+    """One drive: its outcome and per-cycle log (SPEC §8)."""
+
+    outcome: str  # success | safety_violation | no_path | timeout_cycles | timeout_distance
+    start: Pose
+    goal: tuple[float, float]
+    driven_m: float
+    path: np.ndarray  # (N, 3) world poses the rover passed through
+    cycles: list[CycleLog] = field(default_factory=list)
+    violations: list[tuple[int, list[str]]] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "success"
+
+    @property
+    def straight_m(self) -> float:
+        return math.hypot(self.goal[0] - self.start.x, self.goal[1] - self.start.y)
+
+    def metrics(self) -> dict[str, Any]:
+        """Per-trial metrics exactly as SPEC §8 defines them (inefficiency: successes only)."""
+        checks = np.array([c.ace_checks for c in self.cycles], float)
+        evaluated = np.array([c.search.paths_evaluated for c in self.cycles], float)
+        first = [
+            c.search.first_pass_rank for c in self.cycles if c.search.first_pass_rank is not None
+        ]
+        ms = np.array([c.timings_ms.get("total", np.nan) for c in self.cycles], float)
+        straight = self.straight_m
+        return {
+            "outcome": self.outcome,
+            "success": self.success,
+            "safety_violations": len(self.violations),
+            "cycles": len(self.cycles),
+            "driven_m": self.driven_m,
+            "straight_m": straight,
+            "path_inefficiency_pct": (
+                100.0 * (self.driven_m - straight) / straight
+                if self.success and straight > 0
+                else float("nan")
+            ),
+            "ace_checks_per_cycle": float(checks.mean()) if checks.size else float("nan"),
+            "overthink_rate_pct": 100.0 * float((checks > OVERTHINK_CHECKS).mean())
+            if checks.size
+            else float("nan"),
+            "paths_evaluated_per_cycle": float(evaluated.mean())
+            if evaluated.size
+            else float("nan"),
+            "first_pass_rank_mean": float(np.mean(first)) if first else float("nan"),
+            "planning_ms_per_cycle": float(np.nanmedian(ms)) if ms.size else float("nan"),
+            "heuristic_fallbacks": sum(c.heuristic_fallback is not None for c in self.cycles),
+            "wall_s": self.wall_s,
+        }
+
+
+def empty_map(truth: Grid) -> Grid:
+    """The rover's map before it has seen anything: the truth's lattice, all unknown."""
+    nan = np.full(truth.shape, np.nan, np.float32)
+    return Grid(nan, truth.resolution, truth.origin, {CEILING_LAYER: nan.copy()})
+
+
+def run_trial(
+    truth: Grid,
+    start: Pose,
+    goal: tuple[float, float],
+    planner: Planner,
+    perception: PerceptionConfig,
+    rng: np.random.Generator,
+    params: SimParams = SimParams(),
+    truth_checker: TruthChecker | None = None,
+) -> TrialResult:
+    """Drive from ``start`` to ``goal`` on the true terrain ``truth``."""
+    t0 = time.perf_counter()
+    checker = truth_checker or TruthChecker(truth, planner.ace.rover, planner.ace.params)
+    rover_map = empty_map(truth)
+    if params.approach_view_m > 0:
+        c, s = math.cos(start.psi), math.sin(start.psi)
+        back = Pose(
+            start.x - params.approach_view_m * c, start.y - params.approach_view_m * s, start.psi
+        )
+        rover_map = fuse(rover_map, perceive(truth, back, perception, rng), inplace=True)
+    pose = start
+    trail = [start.as_array()]
+    result = TrialResult("timeout_cycles", start, goal, 0.0, np.empty((0, 3)))
+    straight = result.straight_m
+    stuck = 0
+    for _ in range(params.max_cycles):
+        if math.hypot(goal[0] - pose.x, goal[1] - pose.y) <= params.goal_radius_m:
+            result.outcome = "success"
+            break
+        if result.driven_m > params.max_distance_factor * max(straight, 1.0):
+            result.outcome = "timeout_distance"
+            break
+        rover_map = fuse(rover_map, perceive(truth, pose, perception, rng), inplace=True)
+        cost_to_go = CostToGoMap.build(rover_map, goal, planner.costs.global_planner)
+        cycle = planner.plan(rover_map, pose, goal, cost_to_go)
+        result.cycles.append(cycle)
+        if cycle.chosen is None:
+            stuck += 1
+            if stuck > params.max_stuck_cycles:
+                result.outcome = "no_path"
+                break
+            continue
+        stuck = 0
+        motion = planner.motion(pose, cycle.chosen, params.execute_m)
+        state = checker.state(motion)
+        bad = [(len(result.cycles) - 1, v) for v in state.violations if v]
+        trail.extend(motion)
+        if bad:
+            result.violations.extend(bad)
+            result.outcome = "safety_violation"
+            break
+        step = np.hypot(*np.diff(motion[:, :2], axis=0).T).sum()
+        result.driven_m += float(step)
+        pose = Pose.from_array(motion[-1])
+    if (
+        result.outcome == "timeout_cycles"
+        and math.hypot(goal[0] - pose.x, goal[1] - pose.y) <= params.goal_radius_m
+    ):
+        result.outcome = "success"  # reached with the last cycle's motion
+    result.path = np.array(trail)
+    result.wall_s = time.perf_counter() - t0
+    return result
