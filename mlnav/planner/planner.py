@@ -54,13 +54,13 @@ class Planner:
         ace: Ace,
         costs: PlannerCosts,
         heuristic,
-        search: SearchParams = SearchParams(),
+        search: SearchParams | None = None,
     ):
         self.tree = tree
         self.ace = ace
         self.costs = costs
         self.heuristic = heuristic
-        self.search = search
+        self.search = search or SearchParams()
 
     def plan(
         self,

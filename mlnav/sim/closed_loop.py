@@ -143,6 +143,12 @@ def run_trial(
             continue
         stuck = 0
         motion = planner.motion(pose, cycle.chosen, params.execute_m)
+        # Defence in depth: what is executed passed ACE on the rover's map, every pose of it.
+        if not planner.ace.poses(rover_map, motion).passed.all():
+            raise RuntimeError(
+                f"planner chose path {cycle.chosen} whose executed poses fail ACE on the "
+                "rover's map: a bug in the search, not an input error"
+            )
         state = checker.state(motion)
         bad = [(len(result.cycles) - 1, v) for v in state.violations if v]
         trail.extend(motion)

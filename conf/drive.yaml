@@ -1,0 +1,40 @@
+# python -m pipelines.drive experiment=mlnav terrain=complex seed=3 [video=true]
+defaults:
+  - terrain: complex
+  - rover: perseverance
+  - ace: default
+  - perception: default
+  - tree: default
+  - planner: default
+  - heuristic: none
+  - _self_
+  - experiment: baseline
+
+seed: 3
+terrain:
+  size_m: 70.0            # room for a 30-60 m drive with perception margins
+search:
+  min_ace_checks: 275     # SPEC §6 (experiments override)
+  budget_checks: 20000    # per cycle; then "no path" this cycle unless one passed
+sim:
+  goal_radius_m: 1.0
+  execute_m: 1.0
+  max_cycles: 150
+  max_distance_factor: 3.0
+  max_stuck_cycles: 5
+  approach_view_m: 2.0
+drive:
+  min_distance_m: 30.0    # start-goal distance drawn in [min, max] (SPEC §8 / issue 5)
+  max_distance_m: 60.0
+  edge_margin_m: 6.0      # start and goal this far inside the terrain
+  start: null             # [x, y, psi] to fix the start; null = sampled from the seed
+  goal: null              # [x, y]
+video: false
+out_dir: reports/drives
+threads: 1                # ONNX Runtime / OpenCV threads for the planner
+
+hydra:
+  run:
+    dir: outputs/drive/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

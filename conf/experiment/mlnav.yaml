@@ -1,0 +1,11 @@
+# @package _global_
+# MLNav: alpha·C_goal + beta·C_proxy from the ONNX U-Net, threshold 275.
+defaults:
+  - override /heuristic: learned
+  - override /tree: default
+
+experiment_name: mlnav
+planner:
+  beta: 60.0          # s per unit of C_proxy: a surely-failing pose costs 60 s (~2.5 m of driving)
+search:
+  min_ace_checks: 275   # SPEC §6: ENav's minimum ACE threshold

@@ -1,0 +1,11 @@
+# @package _global_
+# Oracle†: the true ACE map of the perceived map as the heuristic (lower bound).
+defaults:
+  - override /heuristic: oracle
+  - override /tree: default
+
+experiment_name: oracle_dagger
+planner:
+  beta: 60.0          # s per unit of C_proxy: a surely-failing pose costs 60 s (~2.5 m of driving)
+search:
+  min_ace_checks: 0     # † variants: take the first passing path

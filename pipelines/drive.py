@@ -1,0 +1,49 @@
+"""One closed-loop drive with pictures.
+
+python -m pipelines.drive experiment=mlnav terrain=complex seed=3 [video=true]
+"""
+
+from __future__ import annotations
+
+import hydra
+from omegaconf import DictConfig
+
+from mlnav.cli import run_stage
+
+
+def _drive(cfg: DictConfig) -> None:
+    import json
+    from pathlib import Path
+
+    import cv2
+
+    from mlnav.sim.drive import drive_from_config, plot_drive, write_video
+
+    cv2.setNumThreads(int(cfg.threads))
+    trial, planner, truth, meta = drive_from_config(cfg)
+    m = trial.metrics()
+    name = f"{cfg.experiment_name}_{cfg.terrain.name}_{cfg.seed}"
+    out = Path(cfg.out_dir)
+    title = (
+        f"{cfg.experiment_name} on {cfg.terrain.name} seed {cfg.seed} "
+        f"({meta['terrain']['terrain_class']}, slope {meta['terrain']['slope_deg']:.1f}°, "
+        f"k = {meta['terrain']['k']:.3f}):\n{m['outcome']}, {m['driven_m']:.1f} m driven of "
+        f"{m['straight_m']:.1f} m, {m['ace_checks_per_cycle']:.0f} ACE checks/cycle"
+    )
+    png = plot_drive(trial, planner, truth, title, out / f"{name}.png")
+    (out / f"{name}.json").write_text(json.dumps({**m, **meta}, indent=2, default=float))
+    print(title.replace("\n", " "))
+    for k, v in m.items():
+        print(f"  {k:28s} {v:.3f}" if isinstance(v, float) else f"  {k:28s} {v}")
+    print(f"picture: {png}")
+    if cfg.video:
+        print(f"video: {write_video(trial, planner, truth, out / f'{name}.mp4')}")
+
+
+@hydra.main(config_path="../conf", config_name="drive", version_base="1.3")
+def main(cfg: DictConfig) -> None:
+    run_stage(lambda: _drive(cfg))
+
+
+if __name__ == "__main__":
+    main()

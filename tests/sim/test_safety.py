@@ -1,0 +1,104 @@
+"""Safety is absolute (SPEC, guide §1): no heuristic — random, adversarial, constant, NaN or
+inf — may make the rover execute a path that failed ACE on its map or break a limit on the
+true terrain. A bad heuristic may only cost ACE checks."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mlnav.ace.ace import Ace
+from mlnav.grid import Grid, Pose
+from mlnav.planner.costs import PlannerCosts
+from mlnav.planner.enav import SearchParams
+from mlnav.planner.heuristics import OracleHeuristic
+from mlnav.planner.planner import Planner
+from mlnav.planner.tree import load_tree
+from mlnav.sim.closed_loop import SimParams, run_trial
+from mlnav.sim.perception import PerceptionConfig
+from tests.conftest import rough_terrain
+
+
+class Garbage:
+    """Heuristics that lie: ``kind`` random | adversarial | constant | nan | inf | wrong_shape."""
+
+    def __init__(self, kind: str, rng: np.random.Generator, oracle: OracleHeuristic):
+        self.kind, self.rng, self.oracle, self.name = kind, rng, oracle, kind
+
+    def failure_scores(self, grid, pose, poses_world):
+        n = len(poses_world)
+        if self.kind == "random":
+            return self.rng.uniform(0, 1, n)
+        if self.kind == "adversarial":  # the truth inverted: the worst paths rank first
+            return 1.0 - self.oracle.failure_scores(grid, pose, poses_world)
+        if self.kind == "constant":
+            return np.full(n, 0.5)
+        if self.kind == "nan":
+            s = self.rng.uniform(0, 1, n)
+            s[self.rng.uniform(size=n) < 0.3] = np.nan
+            return s
+        if self.kind == "inf":
+            return np.where(self.rng.uniform(size=n) < 0.5, np.inf, -np.inf)
+        return np.zeros(n + 3)  # wrong_shape
+
+
+PERCEPTION = PerceptionConfig()  # defaults: 10 m range, occlusion, range-dependent noise
+
+
+def make_planner(ace, heuristic, min_checks):
+    costs = PlannerCosts.from_config({"beta": 60.0})
+    return Planner(
+        load_tree("default"),
+        ace,
+        costs,
+        heuristic,
+        SearchParams(min_ace_checks=min_checks, budget_checks=4000),
+    )
+
+
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    kind=st.sampled_from(["random", "adversarial", "constant", "nan", "inf", "wrong_shape"]),
+    slope=st.floats(0.0, 12.0),
+    rocks=st.integers(5, 40),
+    min_checks=st.sampled_from([0, 275]),
+)
+def test_no_heuristic_can_cause_an_unsafe_motion(ace: Ace, seed, kind, slope, rocks, min_checks):
+    rng = np.random.default_rng(seed)
+    truth = Grid(rough_terrain(rng, (260, 260), relief=0.06, n_rocks=rocks, slope_deg=slope), 0.05)
+    oracle = OracleHeuristic(ace, crop_size=320)
+    planner = make_planner(ace, Garbage(kind, rng, oracle), min_checks)
+    start, goal = Pose(4.0, 4.0, 0.78), (9.5, 9.5)
+    trial = run_trial(truth, start, goal, planner, PERCEPTION, rng, SimParams(max_cycles=8))
+    # run_trial itself raises if an executed pose failed ACE on the rover's map.
+    assert trial.violations == [], trial.violations
+    assert trial.outcome != "safety_violation"
+    if kind in ("nan", "inf", "wrong_shape"):
+        # garbage is detected and the cycle falls back to C_goal ordering (a constant per-pose
+        # score is no garbage: summed along paths it still penalises long turns)
+        assert all(c.heuristic_fallback for c in trial.cycles)
+
+
+def test_garbage_costs_checks_not_safety(ace):
+    """On one terrain: the adversarial heuristic needs more ACE checks than the oracle, and
+    both drives are safe."""
+    rng = np.random.default_rng(3)
+    truth = Grid(rough_terrain(rng, (300, 300), relief=0.05, n_rocks=30), 0.05)
+    oracle = OracleHeuristic(ace, crop_size=320)
+    start, goal = Pose(4.0, 4.0, 0.78), (11.0, 11.0)
+    out = {}
+    for name, h in (("oracle", oracle), ("adversarial", Garbage("adversarial", rng, oracle))):
+        trial = run_trial(
+            truth,
+            start,
+            goal,
+            make_planner(ace, h, 0),
+            PERCEPTION,
+            np.random.default_rng(0),
+            SimParams(max_cycles=12),
+        )
+        assert trial.violations == []
+        out[name] = trial.metrics()["ace_checks_per_cycle"]
+    assert out["adversarial"] > 2 * out["oracle"], out
