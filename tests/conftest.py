@@ -44,6 +44,19 @@ def rough_terrain(
     return base.astype(np.float32)
 
 
+def random_poses(rng: np.random.Generator, grid, n: int, margin: float) -> np.ndarray:
+    """(n, 3) poses (x, y, psi) drawn uniformly ``margin`` metres inside the grid."""
+    x0, x1, y0, y1 = grid.extent
+    return np.stack(
+        [
+            rng.uniform(x0 + margin, x1 - margin, n),
+            rng.uniform(y0 + margin, y1 - margin, n),
+            rng.uniform(-np.pi, np.pi, n),
+        ],
+        axis=1,
+    )
+
+
 @pytest.fixture(scope="session")
 def rover():
     from mlnav.ace.rover import load_rover

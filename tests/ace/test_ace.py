@@ -8,7 +8,7 @@ import pytest
 from mlnav.ace.ace import FAIL_CLEARANCE, FAIL_UNKNOWN, Ace, AceParams, window_half_cells
 from mlnav.ace.reference import ace_pose_reference
 from mlnav.grid import Grid, heading_of_channel
-from tests.conftest import rough_terrain
+from tests.conftest import random_poses, rough_terrain
 
 RES = 0.05
 
@@ -157,16 +157,7 @@ def test_per_pose_equals_plain_reference(ace, seed):
     grid = Grid(
         rough_terrain(rng, (120, 120), n_rocks=6, slope_deg=6.0, unknown_fraction=unknown), RES
     )
-    n = 150
-    x0, x1, y0, y1 = grid.extent
-    poses = np.stack(
-        [
-            rng.uniform(x0 + 1.5, x1 - 1.5, n),
-            rng.uniform(y0 + 1.5, y1 - 1.5, n),
-            rng.uniform(-np.pi, np.pi, n),
-        ],
-        axis=1,
-    )
+    poses = random_poses(rng, grid, 150, 1.5)
     res = ace.poses(grid, poses)
     n_pass = 0
     for i, (x, y, psi) in enumerate(poses):
@@ -188,7 +179,7 @@ def test_per_pose_equals_plain_reference(ace, seed):
             assert getattr(res, name)[i] == pytest.approx(ref[name], abs=2e-5), name
         assert bool(res.passed[i]) == ref["passed"]
         n_pass += ref["passed"]
-    assert 0 < n_pass < n  # both outcomes were exercised
+    assert 0 < n_pass < len(poses)  # both outcomes were exercised
 
 
 def test_ace_params_validation():

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from mlnav.ace.ace import FAIL_GEOMETRY, AceParams, propagate_bounds
 from mlnav.ace.kinematics import rover_state
 from mlnav.grid import Grid
-from tests.conftest import rough_terrain
+from tests.conftest import random_poses, rough_terrain
 
 TOL = 2e-5  # bounds are computed in float32
 
@@ -68,16 +68,7 @@ def test_conservative_on_random_terrains_1e5_samples(ace):
             ),
             0.05,
         )
-        n = 1200
-        x0, x1, y0, y1 = grid.extent
-        poses = np.stack(
-            [
-                rng.uniform(x0 + 1.7, x1 - 1.7, n),
-                rng.uniform(y0 + 1.7, y1 - 1.7, n),
-                rng.uniform(-np.pi, np.pi, n),
-            ],
-            axis=1,
-        )
+        poses = random_poses(rng, grid, 1200, 1.7)
         z_lo, z_hi, belly_max, unknown = ace.wheel_height_bounds(grid, poses)
         res = ace.poses(grid, poses)
         keep = ~unknown & ((res.fail_bits & FAIL_GEOMETRY) == 0)

@@ -7,7 +7,7 @@ import pytest
 
 from mlnav.grid import Grid
 from mlnav.sim.truth import TruthChecker
-from tests.conftest import rough_terrain
+from tests.conftest import random_poses, rough_terrain
 
 
 def centre(grid, psi=0.0):
@@ -49,16 +49,7 @@ def test_ace_pass_on_the_true_map_implies_truth_safe(ace, seed):
     """ACE on the truth itself is conservative: every pose it passes is truly safe."""
     rng = np.random.default_rng(seed)
     g = Grid(rough_terrain(rng, (140, 140), relief=0.08, n_rocks=20, slope_deg=6.0 * seed), 0.05)
-    n = 400
-    x0, x1, y0, y1 = g.extent
-    poses = np.stack(
-        [
-            rng.uniform(x0 + 1.8, x1 - 1.8, n),
-            rng.uniform(y0 + 1.8, y1 - 1.8, n),
-            rng.uniform(-np.pi, np.pi, n),
-        ],
-        axis=1,
-    )
+    poses = random_poses(rng, g, 400, 1.8)
     passed = ace.poses(g, poses).passed
     st = TruthChecker(g, ace.rover).state(poses[passed])
     assert passed.sum() > 5
