@@ -43,20 +43,48 @@ class PathOutcome:
 
 @dataclass
 class PlanResult:
-    """One cycle's search: the chosen path (None if none passed) and what it took."""
+    """One cycle's search: the chosen path (None if none passed) and what it took.
+
+    The evaluated paths are kept as arrays in evaluation order (``evaluated`` gives them as
+    :class:`PathOutcome` objects): a cycle on rough ground can evaluate thousands of paths
+    that a cached failure decides without a check.
+    """
 
     chosen: int | None
     ace_checks: int
-    evaluated: list[PathOutcome] = field(default_factory=list)
+    eval_path: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
+    eval_passed: np.ndarray = field(default_factory=lambda: np.empty(0, bool))
+    eval_cost: np.ndarray = field(default_factory=lambda: np.empty(0))
+    eval_checks: np.ndarray = field(default_factory=lambda: np.empty(0, np.int64))
 
     @property
     def paths_evaluated(self) -> int:
-        return len(self.evaluated)
+        return len(self.eval_path)
+
+    @property
+    def evaluated(self) -> list[PathOutcome]:
+        return [
+            PathOutcome(int(p), r, bool(ok), float(c), int(n))
+            for r, (p, ok, c, n) in enumerate(
+                zip(self.eval_path, self.eval_passed, self.eval_cost, self.eval_checks, strict=True)
+            )
+        ]
 
     @property
     def first_pass_rank(self) -> int | None:
         """Rank (0-based) of the first evaluated path that passed."""
-        return next((o.rank for o in self.evaluated if o.passed), None)
+        hits = np.flatnonzero(self.eval_passed)
+        return int(hits[0]) if hits.size else None
+
+
+def _decided_by_cache(state: np.ndarray, path_pose_index: np.ndarray) -> np.ndarray:
+    """(P,) True where a path's fate needs no new check because, in driving order, a pose
+    known to fail comes before any unchecked pose (padding counts as passed)."""
+    s = np.where(path_pose_index >= 0, state[np.maximum(path_pose_index, 0)], 1)
+    length = s.shape[1]
+    first_unknown = np.where((s == 0).any(axis=1), np.argmax(s == 0, axis=1), length)
+    first_fail = np.where((s == 2).any(axis=1), np.argmax(s == 2, axis=1), length)
+    return first_fail < first_unknown
 
 
 def enav_search(
@@ -78,43 +106,75 @@ def enav_search(
         check: ACE of a batch of unique poses (the caller binds the map and the rover pose).
         n_unique_poses: size of the per-cycle cache (the tree's number of unique poses).
     """
+    order = np.asarray(order, dtype=np.int64)
     # Per-cycle cache: 0 unknown, 1 passed, 2 failed; cost of passed poses.
     state = np.zeros(n_unique_poses, np.int8)
     cost = np.zeros(n_unique_poses, np.float64)
     checks = 0
-    result = PlanResult(chosen=None, ace_checks=0)
+    out_path: list[np.ndarray] = []
+    out_passed: list[np.ndarray] = []
+    out_cost: list[np.ndarray] = []
+    out_checks: list[np.ndarray] = []
     best, best_value = None, np.inf
-    for rank, p in enumerate(np.asarray(order, dtype=np.int64)):
+    decided = np.zeros(len(path_pose_index), bool)  # nothing is cached yet
+    rank = 0
+    while rank < len(order):
         if params.budget_checks is not None and checks >= params.budget_checks:
             break
+        # Paths a cached failure decides are evaluated in bulk: failed, at no check.
+        run = decided[order[rank:]]
+        n_dead = int(np.argmin(run)) if not run.all() else len(run)
+        if n_dead:
+            dead = order[rank : rank + n_dead]
+            out_path.append(dead)
+            out_passed.append(np.zeros(n_dead, bool))
+            out_cost.append(np.full(n_dead, np.inf))
+            out_checks.append(np.zeros(n_dead, np.int64))
+            rank += n_dead
+            continue
+        p = int(order[rank])
         ids = path_pose_index[p, : n_poses[p]]
-        new = 0
-        # Poses already known to fail end the path at once, without a check.
         known = state[ids]
-        first_known_fail = int(np.argmax(known == 2)) if (known == 2).any() else len(ids)
-        todo_pos = np.flatnonzero(known[:first_known_fail] == 0)
+        # Only poses before the first cached failure could be checked (sequential ACE stops
+        # there). In a tree the poses before a shared failing pose are shared too, but the
+        # search does not rely on it.
+        first_fail = int(np.argmax(known == 2)) if (known == 2).any() else len(ids)
+        todo_pos = np.flatnonzero(known[:first_fail] == 0)
+        new = 0
         if todo_pos.size:
             passed, pose_cost = check(ids[todo_pos])
             passed = np.asarray(passed, bool)
             # Sequential ACE stops at the first failing pose: later poses are not checked
             # (computed in one batch here, but neither counted nor cached).
             fail_at = int(np.argmax(~passed)) if (~passed).any() else len(passed)
-            used = todo_pos[: fail_at + 1] if fail_at < len(passed) else todo_pos
-            n_used = len(used)
+            n_used = min(fail_at + 1, len(passed))
+            used = todo_pos[:n_used]
             state[ids[used]] = np.where(passed[:n_used], 1, 2)
             cost[ids[used]] = np.where(passed[:n_used], pose_cost[:n_used], np.inf)
             new = n_used
+            if fail_at < len(passed):  # a new failure: it may decide other paths
+                decided = _decided_by_cache(state, path_pose_index)
         checks += new
         path_passed = bool((state[ids] == 1).all())
         ace_cost = float(cost[ids].sum()) if path_passed else np.inf
-        result.evaluated.append(PathOutcome(int(p), rank, path_passed, ace_cost, new))
+        out_path.append(np.array([p]))
+        out_passed.append(np.array([path_passed]))
+        out_cost.append(np.array([ace_cost]))
+        out_checks.append(np.array([new]))
+        rank += 1
         if path_passed and c_goal[p] + ace_cost < best_value:
-            best, best_value = int(p), float(c_goal[p] + ace_cost)
+            best, best_value = p, float(c_goal[p] + ace_cost)
         if best is not None and checks >= params.min_ace_checks:
             break
-    result.chosen = best
-    result.ace_checks = checks
-    return result
+    cat = np.concatenate
+    return PlanResult(
+        chosen=best,
+        ace_checks=checks,
+        eval_path=cat(out_path) if out_path else np.empty(0, np.int64),
+        eval_passed=cat(out_passed) if out_passed else np.empty(0, bool),
+        eval_cost=cat(out_cost) if out_cost else np.empty(0),
+        eval_checks=cat(out_checks) if out_checks else np.empty(0, np.int64),
+    )
 
 
 def enav_search_reference(
@@ -128,7 +188,7 @@ def enav_search_reference(
     """The same search written plainly: one pose at a time, a dict as the cache (tests only)."""
     seen: dict[int, tuple[bool, float]] = {}
     checks = 0
-    result = PlanResult(chosen=None, ace_checks=0)
+    evaluated: list[PathOutcome] = []
     best, best_value = None, float("inf")
     for rank, p in enumerate(order):
         p = int(p)
@@ -147,11 +207,16 @@ def enav_search_reference(
             total += c
         checks += new
         ace_cost = total if ok else float("inf")
-        result.evaluated.append(PathOutcome(p, rank, ok, ace_cost, new))
+        evaluated.append(PathOutcome(p, rank, ok, ace_cost, new))
         if ok and c_goal[p] + ace_cost < best_value:
             best, best_value = p, float(c_goal[p] + ace_cost)
         if best is not None and checks >= params.min_ace_checks:
             break
-    result.chosen = best
-    result.ace_checks = checks
-    return result
+    return PlanResult(
+        chosen=best,
+        ace_checks=checks,
+        eval_path=np.array([o.path for o in evaluated], np.int64),
+        eval_passed=np.array([o.passed for o in evaluated], bool),
+        eval_cost=np.array([o.ace_cost for o in evaluated], float),
+        eval_checks=np.array([o.checks for o in evaluated], np.int64),
+    )

@@ -111,3 +111,17 @@ def test_budget_without_a_pass_chooses_nothing():
         np.arange(2), idx, np.full(2, 2), np.zeros(2), check, 4, SearchParams(budget_checks=1)
     )
     assert res.chosen is None and res.ace_checks == 1 and res.paths_evaluated == 1
+
+
+def test_unknown_poses_after_a_cached_failure_are_not_checked():
+    """Not a tree: path 1 reaches pose 2 (failed while evaluating path 0) after an unchecked
+    pose 3, and has pose 4 after it. Sequential ACE checks 3, meets the cached failure at 2,
+    and never checks 4: one new check."""
+    idx = np.array([[0, 2, -1], [3, 2, 4]], dtype=np.int64)
+    n = np.array([2, 3])
+    ok = np.array([1, 1, 0, 1, 1], bool)
+    check = lambda ids: (ok[ids], np.zeros(len(ids)))  # noqa: E731
+    res = enav_search(np.arange(2), idx, n, np.zeros(2), check, 5, SearchParams(min_ace_checks=0))
+    assert res.ace_checks == 2 + 1 and list(res.eval_checks) == [2, 1]
+    ref = enav_search_reference(np.arange(2), idx, n, np.zeros(2), lambda i: (bool(ok[i]), 0.0))
+    assert ref.ace_checks == res.ace_checks
