@@ -197,12 +197,16 @@ class Roughness:
             r0, c0 = max(r0, 0), max(c0, 0)
             r1, c1 = min(r1, grid.shape[0]), min(c1, grid.shape[1])
             if r0 < r1 and c0 < c1:
-                _, rms = plane_fit_map(
-                    grid.height[r0:r1, c0:c1], grid.resolution, k, self.min_known_fraction
-                )
                 rr, cc = r - r0, c - c0
                 inside = (rr >= 0) & (rr < r1 - r0) & (cc >= 0) & (cc < c1 - c0)
-                vals = rms[rr[inside], cc[inside]]
+                # The plane is solved only at the poses' cells, not at every cell of the crop.
+                _, vals = plane_fit_map(
+                    grid.height[r0:r1, c0:c1],
+                    grid.resolution,
+                    k,
+                    self.min_known_fraction,
+                    at=(rr[inside], cc[inside]),
+                )
                 out[inside] = np.where(np.isfinite(vals), vals, self.unknown_roughness_m)
         ctx.cache[key] = out
         return out
@@ -410,13 +414,18 @@ def plane_fit_from_moments(m: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndar
 
 
 def plane_fit_map(
-    height: np.ndarray, resolution: float, window_cells: int, min_known_fraction: float = 0.5
+    height: np.ndarray,
+    resolution: float,
+    window_cells: int,
+    min_known_fraction: float = 0.5,
+    at: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Plane fit over the ``window_cells``² window around every cell of ``height`` (NaN unknown).
 
-    Returns (slope tan, residual RMS m), each (H, W) float64, NaN where fewer than
-    ``min_known_fraction`` of the window is known (off-map cells count as unknown). Ten box
-    filters of the moments (cv2.boxFilter, float64), no loop over cells.
+    Returns (slope tan, residual RMS m), each (H, W) float64 — or, with ``at=(rows, cols)``,
+    only at those cells (the solve then costs per queried cell, not per map cell) — NaN where
+    fewer than ``min_known_fraction`` of the window is known (off-map cells count as unknown).
+    Ten box filters of the moments (cv2.boxFilter, float64), no loop over cells.
     """
     if window_cells < 1 or window_cells % 2 == 0:
         raise ValueError(f"window_cells must be a positive odd number, got {window_cells}")
@@ -437,7 +446,7 @@ def plane_fit_map(
     )
     k = int(window_cells)
     means = cv2.boxFilter(stack, cv2.CV_64F, (k, k), normalize=True, borderType=cv2.BORDER_CONSTANT)
-    moments = np.moveaxis(means, -1, 0)
+    moments = np.moveaxis(means[at] if at is not None else means, -1, 0)
     slope, rms = plane_fit_from_moments(moments)
     enough = moments[0] >= min_known_fraction - 1e-9
     return np.where(enough, slope, np.nan), np.where(enough, rms, np.nan)
