@@ -64,7 +64,7 @@ def main() -> None:
     from mlnav.ace.ace import Ace
     from mlnav.ace.rover import load_rover
     from mlnav.grid import Pose
-    from mlnav.planner.costs import CostContext, PlannerCosts
+    from mlnav.planner.costs import PlannerCosts
     from mlnav.planner.enav import SearchParams
     from mlnav.planner.global_planner import CostToGoMap
     from mlnav.planner.heuristics import build_heuristic
@@ -148,28 +148,17 @@ def main() -> None:
                     ]
                 )
         # ranking alone (C_goal + C_proxy + sort) of the default tree's 1,694 paths
-        tree = load_tree("default")
-        costs = PlannerCosts.from_config({**base_cfg, "beta": 60.0})
-        poses_w = tree.to_world(pose)
-        scores = np.random.default_rng(1).uniform(0, 1, len(poses_w))
-        cost_to_go = CostToGoMap.build(rover_map, goal, costs.global_planner)
         import time
 
+        costs = PlannerCosts.from_config({**base_cfg, "beta": 60.0})
+        planner = Planner(load_tree("default"), ace, costs, heuristics["none"])
+        poses_w = planner.tree.to_world(pose)
+        scores = np.random.default_rng(1).uniform(0, 1, len(poses_w))
+        cost_to_go = CostToGoMap.build(rover_map, goal, costs.global_planner)
         times = []
         for _ in range(20):
             t0 = time.perf_counter()
-            ctx = CostContext(
-                poses_world=poses_w,
-                path_pose_index=tree.path_pose_index,
-                n_poses=tree.n_poses,
-                length=tree.length,
-                turn_angle=tree.turn_angle,
-                end_pose_world=tree.to_world(pose, tree.end_pose),
-                grid=rover_map,
-                goal_xy=goal,
-                cost_to_go=cost_to_go,
-                failure_scores=scores,
-            )
+            ctx = planner.cost_context(rover_map, pose, goal, cost_to_go, scores, poses_w)
             _, total = costs.rank(ctx)
             np.argsort(total.cost, kind="stable")
             times.append((time.perf_counter() - t0) * 1e3)

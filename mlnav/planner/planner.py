@@ -74,7 +74,6 @@ class Planner:
         t0 = time.perf_counter()
         tree = self.tree
         poses_w = tree.to_world(pose)
-        end_w = tree.to_world(pose, tree.end_pose)
         if cost_to_go is None:
             cost_to_go = CostToGoMap.build(grid, goal_xy, self.costs.global_planner)
         t1 = time.perf_counter()
@@ -84,18 +83,7 @@ class Planner:
             scores = self.heuristic.failure_scores(grid, pose, poses_w)
         t2 = time.perf_counter()
         t["heuristic"] = (t2 - t1) * 1e3
-        ctx = CostContext(
-            poses_world=poses_w,
-            path_pose_index=tree.path_pose_index,
-            n_poses=tree.n_poses,
-            length=tree.length,
-            turn_angle=tree.turn_angle,
-            end_pose_world=end_w,
-            grid=grid,
-            goal_xy=goal_xy,
-            cost_to_go=cost_to_go,
-            failure_scores=scores,
-        )
+        ctx = self.cost_context(grid, pose, goal_xy, cost_to_go, scores, poses_w)
         c_goal, total = self.costs.rank(ctx)
         # Stable sort: equal costs keep the tree's order, so runs repeat exactly.
         order = np.argsort(total.cost, kind="stable")
@@ -114,6 +102,30 @@ class Planner:
         t["ace_search"] = (t4 - t3) * 1e3
         t["total"] = (t4 - t0) * 1e3
         return CycleLog(pose, result, order, total.reason if total.fallback else None, t)
+
+    def cost_context(
+        self,
+        grid: Grid,
+        pose: Pose,
+        goal_xy: tuple[float, float],
+        cost_to_go: CostToGoMap,
+        scores: np.ndarray | None,
+        poses_world: np.ndarray | None = None,
+    ) -> CostContext:
+        """What the cost terms see this cycle: the tree in the world at ``pose``."""
+        tree = self.tree
+        return CostContext(
+            poses_world=tree.to_world(pose) if poses_world is None else poses_world,
+            path_pose_index=tree.path_pose_index,
+            n_poses=tree.n_poses,
+            length=tree.length,
+            turn_angle=tree.turn_angle,
+            end_pose_world=tree.to_world(pose, tree.end_pose),
+            grid=grid,
+            goal_xy=goal_xy,
+            cost_to_go=cost_to_go,
+            failure_scores=scores,
+        )
 
     def motion(self, pose: Pose, path: int, distance_m: float) -> np.ndarray:
         """World poses the rover passes through executing ``path``: its turn in place, then
