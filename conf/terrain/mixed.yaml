@@ -9,7 +9,8 @@ slope_azimuth_deg: [0.0, 360.0]  # uphill direction, CCW from +x (east); any dir
 k: [0.02, 0.09]       # Golombek rock abundance; P(<= 0.07) = 0.05/0.07
 fractal:
   enabled: true
-  rms_height_m: [0.03, 0.06]  # between the benign and complex presets
+  rms_height_m: 0.03  # as benign: the class is slope and rocks (paper); measured, 0.04-0.05 m
+                      # of relief alone left ACE no passing path at any drive start tried
   hurst: 0.8          # Hurst exponent of Martian topography at metre scales is ≈ 0.7-0.9
   rolloff_wavelength_m: 5.0  # flat spectrum above 5 m, so the map-scale tilt is the plane's
 rocks:                # per-rock ranges below are drawn independently for every rock
