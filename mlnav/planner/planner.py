@@ -127,6 +127,17 @@ class Planner:
             failure_scores=scores,
         )
 
+    def executed_pose_ids(self, path: int, distance_m: float) -> np.ndarray:
+        """Tree pose indices of what executing ``path`` for ``distance_m`` covers: its turn
+        poses and its arc poses up to that distance — the poses the search checked."""
+        tree = self.tree
+        ids = tree.path_pose_index[path, : tree.n_poses[path]]
+        n_turn = tree.n_turn_poses[path]
+        driven = ids[n_turn:]
+        return np.concatenate(
+            [ids[:n_turn], driven[tree.pose_distance[driven] <= distance_m + 1e-9]]
+        )
+
     def motion(self, pose: Pose, path: int, distance_m: float) -> np.ndarray:
         """World poses the rover passes through executing ``path``: its turn in place, then
         the first ``distance_m`` of driving (exact end point)."""

@@ -5,7 +5,7 @@ true terrain. A bad heuristic may only cost ACE checks."""
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from mlnav.ace.ace import Ace
@@ -65,6 +65,9 @@ def make_planner(ace, heuristic, min_checks):
     rocks=st.integers(5, 40),
     min_checks=st.sampled_from([0, 275]),
 )
+# Regression: the executed motion's start pose (the rover's own, never searched) once tripped
+# the simulator's ACE assertion; it now checks exactly the searched poses it executes.
+@example(seed=45, kind="random", slope=0.0, rocks=33, min_checks=0)
 def test_no_heuristic_can_cause_an_unsafe_motion(ace: Ace, seed, kind, slope, rocks, min_checks):
     rng = np.random.default_rng(seed)
     truth = Grid(rough_terrain(rng, (260, 260), relief=0.06, n_rocks=rocks, slope_deg=slope), 0.05)
