@@ -53,15 +53,14 @@ REQUIRED_HPARAMS = ("model_name", "model_kwargs", "normalization", "resolution",
                     "dataset_hash")  # fmt: skip
 
 # exporter="auto": the torch.export-based (dynamo) exporter first, the TorchScript (legacy) one
-# as fallback with the reason logged. Measured (torch 2.14.1, onnxscript 0.7.2, ORT 1.32; conf
-# default kwargs, 320×320, 1 thread): dynamo exports all four architectures with parity
+# as fallback with the reason logged. Measured (torch 2.14.1, onnxscript 0.7.2, ORT 1.32, 320×320,
+# 1 thread, the architectures' factory defaults of the day): dynamo exports all four with parity
 # ≤ 4e-6. Legacy fails pspnet (adaptive pooling to 3 and 6 bins of a 40×40 map: "output size
 # that are not factor of input size"), and would fail segnet had it used nn.MaxUnpool2d (its
 # size check raises under tracing; mlnav's SegNet unpools with a scatter for that reason). Where
-# both work, dynamo's graph runs as fast (unet 93 vs 92 ms) or faster (deeplabv3plus 52 vs 58
-# ms) and is as small or smaller (segnet 2.4 vs 14.7 MB: legacy constant-folds the unpooling's
-# zero buffers into weights). Dynamo is also the exporter torch maintains (legacy: deprecated
-# since torch 2.9).
+# both work, dynamo's graph ran as fast (unet) or faster (deeplabv3plus: 52 vs 58 ms) and as
+# small or smaller (segnet 2.4 vs 14.7 MB: legacy constant-folds the unpooling's zero buffers
+# into weights). Dynamo is also the exporter torch maintains (legacy: deprecated since 2.9).
 AUTO_ORDER = ("dynamo", "legacy")
 
 
