@@ -41,6 +41,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_ace.py
 	$(PY) benchmarks/bench_dataset.py
 	$(PY) benchmarks/bench_heuristic.py
+	$(PY) benchmarks/bench_planner.py
+	$(PY) benchmarks/bench_ace_slopes.py
 
 clean-data:
 	rm -rf data/dataset models reports
