@@ -17,6 +17,7 @@ goal_cost:
     window_m: 1.0               # about a wheel pair's spacing: wheel-scale rocks, not slopes
     min_known_fraction: 0.5     # fewer known cells in the window: roughness undefined ...
     unknown_roughness_m: 0.03   # ... and the pose counts this (mildly rough; ACE decides)
+    resolution_m: 0.1           # fitted on 0.1 m block means: a quarter of the 0.05 m work
   cost_to_go:
     weight: 23.81               # s per m-equivalent = 1 / speed_m_s: a metre ahead costs its drive
   # Dimensionless multipliers per term (ablations: 0 switches a term off).

@@ -166,6 +166,10 @@ class Roughness:
     window_m: float = 1.0
     min_known_fraction: float = 0.5
     unknown_roughness_m: float = 0.03
+    # Evaluate on a grid this coarse (m) by averaging blocks of the map first; None = the map's
+    # own resolution. The residual of a 1 m plane fit barely changes at 0.1 m, a quarter of
+    # the work of 0.05 m: what keeps the ranking of 1,694 paths within its budget.
+    resolution_m: float | None = None
 
     def __post_init__(self) -> None:
         if not (self.window_m > 0):
@@ -199,13 +203,18 @@ class Roughness:
             if r0 < r1 and c0 < c1:
                 rr, cc = r - r0, c - c0
                 inside = (rr >= 0) & (rr < r1 - r0) & (cc >= 0) & (cc < c1 - c0)
+                height, res, f = grid.height[r0:r1, c0:c1], grid.resolution, 1
+                if self.resolution_m and self.resolution_m >= 1.5 * res:
+                    f = int(round(self.resolution_m / res))
+                    height, res = _block_mean(height, f), res * f
+                    k = self.window_cells(res)
                 # The plane is solved only at the poses' cells, not at every cell of the crop.
                 _, vals = plane_fit_map(
-                    grid.height[r0:r1, c0:c1],
-                    grid.resolution,
+                    height,
+                    res,
                     k,
                     self.min_known_fraction,
-                    at=(rr[inside], cc[inside]),
+                    at=(rr[inside] // f, cc[inside] // f),
                 )
                 out[inside] = np.where(np.isfinite(vals), vals, self.unknown_roughness_m)
         ctx.cache[key] = out
@@ -387,6 +396,18 @@ def total_cost(
 
 
 # --- plane fits ---------------------------------------------------------------------------
+def _block_mean(height: np.ndarray, f: int) -> np.ndarray:
+    """Mean of the known cells of every f × f block (NaN if none); edge blocks may be partial."""
+    h, w = height.shape
+    pad = ((0, -h % f), (0, -w % f))
+    z = np.pad(height, pad, constant_values=np.nan).reshape((h + pad[0][1]) // f, f, -1, f)
+    known = np.isfinite(z)
+    n = known.sum(axis=(1, 3))
+    total = np.where(known, z, 0.0).sum(axis=(1, 3))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(n > 0, total / np.maximum(n, 1), np.nan)
+
+
 def plane_fit_from_moments(m: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Least-squares plane z = a + b·u + c·v from weighted mean moments.
 

@@ -324,3 +324,36 @@ def test_goal_off_the_map_and_lookups_off_the_map():
     corner = CostToGoMap.build(grid, (-20.0, -30.0))
     assert np.isfinite(corner.cost_to_go).all()
     assert corner.lookup(0.25, 0.25) < corner.lookup(9.75, 9.75)
+
+
+def test_block_mean_ignores_unknown_cells():
+    """[[1, 3], [NaN, 5]] → mean of the known cells (1 + 3 + 5) / 3 = 3; an all-NaN block → NaN."""
+    from mlnav.planner.costs import _block_mean
+
+    h = np.array([[1.0, 3.0, np.nan, np.nan], [np.nan, 5.0, np.nan, np.nan]])
+    out = _block_mean(h, 2)
+    assert out.shape == (1, 2) and out[0, 0] == pytest.approx(3.0) and np.isnan(out[0, 1])
+
+
+def test_coarse_roughness_keeps_planes_flat_and_bumps_rough():
+    """Fitted on 0.1 m block means: a tilted plane still scores 0, and a rough patch keeps a
+    roughness close to the full-resolution one (the 1 m fit smooths 5 cm detail anyway)."""
+    from mlnav.planner.costs import Roughness
+
+    rng = np.random.default_rng(0)
+    yy, xx = np.mgrid[0:200, 0:200] * 0.05
+    plane = (0.2 * xx + 0.1 * yy).astype(np.float32)
+    bumps = plane + (0.05 * np.sin(xx * 3.0) * np.cos(yy * 2.5)).astype(np.float32)
+    poses = np.stack([rng.uniform(3, 7, 50), rng.uniform(3, 7, 50), np.zeros(50)], axis=1)
+    idx = np.arange(50).reshape(5, 10)
+    for height, rough in ((plane, False), (bumps, True)):
+        vals = {}
+        for res in (None, 0.1):
+            ctx = make_ctx(Grid(height, 0.05), poses, idx)
+            vals[res] = Roughness(resolution_m=res).pose_roughness(ctx)
+        if rough:
+            assert vals[0.1].mean() == pytest.approx(vals[None].mean(), rel=0.25)
+            assert vals[0.1].mean() > 0.005
+        else:
+            # Partial blocks at the crop's edge have an off-centre mean: < 1 mm of residual.
+            assert np.abs(vals[0.1]).max() < 1e-3 and np.median(vals[0.1]) < 1e-5
