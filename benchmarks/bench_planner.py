@@ -127,8 +127,7 @@ def main() -> None:
                 logs = []
                 for _ in range(args.cycles):
                     # Every cycle sees a new map in a drive: drop the heuristic's score cache.
-                    if hasattr(planner.heuristic, "_cached"):
-                        planner.heuristic._cached = None
+                    planner.heuristic.clear_cache()
                     logs.append(planner.plan(rover_map, pose, goal, cost_to_go))
                 t = {
                     k: float(np.median([c.timings_ms[k] for c in logs])) for k in logs[0].timings_ms

@@ -60,6 +60,9 @@ class Heuristic(ABC):
         """Scores of ``poses_world`` (U, 3) world (x, y, psi) on ``local_map`` (the rover's
         map, NaN unknown) seen from ``rover_pose``."""
 
+    def clear_cache(self) -> None:  # noqa: B027 - a no-op default, not an abstract hook
+        """Forget any per-map result kept between calls (no-op without a cache)."""
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r})"
 
@@ -146,6 +149,9 @@ class MapHeuristic(Heuristic):
                 "the planner map's"
             )
         return local_map.crop_centered(rover_pose.x, rover_pose.y, self.crop_size)
+
+    def clear_cache(self) -> None:
+        self._cached = None
 
     def cached_score_map(self, crop: Grid) -> np.ndarray:
         if self._cached is not None and _same_crop(self._cached[0], crop):

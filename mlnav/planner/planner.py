@@ -32,6 +32,7 @@ class CycleLog:
 
     pose: Pose
     search: PlanResult
+    poses_world: np.ndarray  # (U, 3) the tree's poses in the world this cycle
     order: np.ndarray  # (P,) ranking used
     heuristic_fallback: str | None  # why the heuristic's ranking was dropped, if it was
     timings_ms: dict[str, float] = field(default_factory=dict)
@@ -101,7 +102,10 @@ class Planner:
         t4 = time.perf_counter()
         t["ace_search"] = (t4 - t3) * 1e3
         t["total"] = (t4 - t0) * 1e3
-        return CycleLog(pose, result, order, total.reason if total.fallback else None, t)
+        # Kept until the next cycle for verify_executed (not in the log: it is map-sized).
+        log = CycleLog(pose, result, poses_w, order, total.reason if total.fallback else None, t)
+        self._last_check = (log, filtered)
+        return log
 
     def cost_context(
         self,
@@ -137,6 +141,18 @@ class Planner:
         return np.concatenate(
             [ids[:n_turn], driven[tree.pose_distance[driven] <= distance_m + 1e-9]]
         )
+
+    def verify_executed(self, cycle: CycleLog, grid: Grid, distance_m: float) -> bool:
+        """Re-check with ACE, independently of the search's cache, every searched pose that
+        executing the cycle's chosen path for ``distance_m`` covers (defence in depth)."""
+        if cycle.chosen is None:
+            return False
+        last = getattr(self, "_last_check", None)
+        # The cycle's own filters if this is the cycle just planned (the map has not changed).
+        same = last is not None and last[0] is cycle and last[1].grid is grid
+        filtered = last[1] if same else self.ace.filtered(grid)
+        poses = cycle.poses_world[self.executed_pose_ids(cycle.chosen, distance_m)]
+        return bool(self.ace.poses(grid, poses, filtered=filtered).passed.all())
 
     def motion(self, pose: Pose, path: int, distance_m: float) -> np.ndarray:
         """World poses the rover passes through executing ``path``: its turn in place, then

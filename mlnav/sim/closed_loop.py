@@ -145,10 +145,7 @@ def run_trial(
         motion = planner.motion(pose, cycle.chosen, params.execute_m)
         # Defence in depth: the executed part of the path passed ACE on the rover's map, every
         # pose the search checked of it (the same poses, transformed the same way).
-        executed = planner.tree.to_world(pose)[
-            planner.executed_pose_ids(cycle.chosen, params.execute_m)
-        ]
-        if not planner.ace.poses(rover_map, executed).passed.all():
+        if not planner.verify_executed(cycle, rover_map, params.execute_m):
             raise RuntimeError(
                 f"planner chose path {cycle.chosen} whose executed poses fail ACE on the "
                 "rover's map: a bug in the search, not an input error"

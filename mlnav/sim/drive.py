@@ -126,7 +126,7 @@ def plot_drive(
         k = busiest_cycle(trial) if cycle is None else cycle
         c = trial.cycles[k]
         tree = planner.tree
-        world = tree.to_world(c.pose)
+        world = c.poses_world
         for o in c.search.evaluated:
             ids = tree.path_pose_index[o.path, : tree.n_poses[o.path]]
             xy = world[ids, :2]
@@ -176,7 +176,7 @@ def write_video(
     tree = planner.tree
     for i, c in enumerate(trial.cycles):
         frame = base.copy()
-        world = tree.to_world(c.pose)
+        world = c.poses_world
         for o in c.search.evaluated:
             ids = tree.path_pose_index[o.path, : tree.n_poses[o.path]]
             color = (0, 160, 0) if o.passed else (0, 0, 200)

@@ -105,3 +105,15 @@ def test_garbage_costs_checks_not_safety(ace):
         assert trial.violations == []
         out[name] = trial.metrics()["ace_checks_per_cycle"]
     assert out["adversarial"] > 2 * out["oracle"], out
+
+
+def test_verify_executed_rechecks_the_executed_poses(ace):
+    """On the map it planned on, the chosen path's executed poses pass; on a map with a block
+    under every executed pose they fail (the re-check can fail, it is not the search's cache)."""
+    flat = Grid(np.zeros((240, 240), np.float32), 0.05)
+    planner = make_planner(ace, Garbage("constant", np.random.default_rng(0), None), 0)
+    pose = Pose(6.0, 6.0, 0.0)
+    cycle = planner.plan(flat, pose, (11.0, 6.0))
+    assert cycle.chosen is not None and planner.verify_executed(cycle, flat, 1.0)
+    blocked = Grid(np.full((240, 240), np.nan, np.float32), 0.05)  # nothing known: all fail
+    assert not planner.verify_executed(cycle, blocked, 1.0)
