@@ -71,7 +71,7 @@ def main() -> None:
     from mlnav.planner.planner import Planner
     from mlnav.planner.tree import load_tree
     from mlnav.sim.closed_loop import empty_map
-    from mlnav.sim.perception import PerceptionConfig, fuse, perceive
+    from mlnav.sim.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
     from mlnav.terrain.synthetic import generate_terrain, load_preset
 
     ace = Ace(load_rover())
@@ -117,7 +117,9 @@ def main() -> None:
             view = Pose(
                 pose.x - back * np.cos(pose.psi), pose.y - back * np.sin(pose.psi), pose.psi
             )
-            rover_map = fuse(rover_map, perceive(truth, view, perception, rng), inplace=True)
+            rover_map = fuse(
+                rover_map, perceive(truth, view, perception, rng), inplace=True, method=MAP_FUSION
+            )
         for tree_name in ("default", "vlt"):
             tree = load_tree(tree_name)
             for name, (h, beta, mn) in variants.items():

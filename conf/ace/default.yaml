@@ -16,6 +16,13 @@ belly_margin: 0.02
 # wheel window for the wheel's min: unseen holes deeper than 10 cm under a wheel are assumed
 # absent. The simulator checks every motion on the true terrain, which would expose it.
 occluded_hole_depth: 0.10
+# ... except where an occluded cell has a seen cell within this many cells (Euclidean): a wheel
+# (a 0.263 m-radius, 0.33 m-wide cylinder) resting over it is held by that seen ground, at
+# most its sag over the gap below it: 1.4 cm for 1 cell, 3.8 cm for 2 at 0.05 m (a rigorous
+# bound, mlnav/ace/ace.py:bridge_sags; gaps wider than half the wheel are never bridged).
+# Shadows behind small rocks are slivers of 1-3 cells: without this rule the 10 cm assumption
+# failed ~20 % of poses on seen 12° slopes. 0 switches it off.
+occluded_bridge_cells: 2
 # Cost of a passing pose: sum of weight · (bound / limit)^2 over the checked quantities,
 # so the cost grows smoothly as a pose approaches any limit (0 on flat ground, except
 # clearance whose usage is relative to its flat-ground value).

@@ -1,13 +1,15 @@
 # Complex terrain (paper, Sec. V-B: steeper than 15° or rockier than CFA 7 %).
 # k is drawn above the 7 % boundary, so every terrain of this preset is classified "complex"
-# whatever its slope; slopes reach 20°, past the 15° class boundary. Tuned so that ACE (on
-# the true terrain) passes 5-75 % of poses, median ≈ 35 %: hard, rarely hopeless.
+# by its rocks. Slopes stay at or below 12°: ACE's bounds spread by ±0.25 m·tan α per wheel
+# window, and on the true terrain almost no 6 m path passes past ~14° once rocks are added
+# (benchmarks/bench_ace_slopes.py), so steeper "complex" terrains would only
+# measure ACE's conservativeness, the same for every variant. Use slope_deg=[15,20] for them.
 name: complex
 size_m: 40.0          # map side (m): a dataset terrain; use size_m=70 for long drives
 resolution: 0.05      # m/cell: the paper's DEM resolution
-slope_deg: [5.0, 20.0]  # planar slope (deg): from easy to beyond ACE's reach (~17°)
+slope_deg: [0.0, 12.0]  # planar slope (deg), as benign: the class comes from the rocks
 slope_azimuth_deg: [0.0, 360.0]  # uphill direction, CCW from +x (east); any direction
-k: [0.075, 0.15]       # Golombek rock abundance, above the 7 % class boundary; Jezero 15-20 %
+k: [0.07, 0.13]        # Golombek rock abundance, above the 7 % class boundary; Jezero 15-20 %
 fractal:
   enabled: true
   rms_height_m: 0.03  # as benign: the class is slope and rocks (paper); measured, 0.04-0.05 m

@@ -31,7 +31,7 @@ Two front ends share steps 2–3 exactly:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from functools import cached_property
 from typing import Any
@@ -90,6 +90,7 @@ class AceParams:
     belly_sample_spacing: float = 0.35
     belly_margin: float = 0.02
     occluded_hole_depth: float = 0.10
+    occluded_bridge_cells: float = 2.0
     w_roll: float = 1.0
     w_pitch: float = 1.0
     w_tilt: float = 1.0
@@ -111,7 +112,7 @@ class AceParams:
         for k in ("wheel_contact_length", "belly_sample_spacing"):
             if k in kw and kw[k] <= 0:
                 raise ValueError(f"ace config: {k} must be positive, got {kw[k]}")
-        for k in ("wheel_margin", "belly_margin", "occluded_hole_depth"):
+        for k in ("wheel_margin", "belly_margin", "occluded_hole_depth", "occluded_bridge_cells"):
             if k in kw and kw[k] < 0:
                 raise ValueError(f"ace config: {k} must be >= 0, got {kw[k]}")
         return AceParams(**kw)
@@ -195,6 +196,35 @@ class Footprint:
         return np.stack([r, c], axis=-1)
 
 
+def disk_offsets(radius_cells: int) -> np.ndarray:
+    """(K, 2) integer (dr, dc) with dr² + dc² ≤ radius², centre included."""
+    r = np.arange(-radius_cells, radius_cells + 1)
+    dr, dc = np.meshgrid(r, r, indexing="ij")
+    keep = dr**2 + dc**2 <= radius_cells**2
+    return np.stack([dr[keep], dc[keep]], axis=1)
+
+
+def bridge_sags(
+    max_cells: float, resolution: float, wheel_radius: float, wheel_width: float
+) -> list[tuple[int, float]]:
+    """(radius in cells, sag in m) of the wheel-bridging rule for occluded cells.
+
+    A wheel is a cylinder (radius R, width W). Where the wheel's lowest point lies over an
+    occluded cell that has a seen cell within ρ cells, that seen point lies under the cylinder
+    at most d = ρ·res + res/√2 from the lowest point (the lowest point can be anywhere in its
+    cell), so when d ≤ W/2 the cylinder rests no lower than that seen height minus the sag
+    R − √(R² − d²): a 1-cell gap sags 1.4 cm, a 2-cell gap 3.8 cm at 0.05 m. Radii whose d
+    exceeds W/2 are left to the hole-depth assumption.
+    """
+    out = []
+    for rho in range(1, int(max_cells) + 1):
+        d = rho * resolution + resolution / math.sqrt(2.0)
+        if d > wheel_width / 2 or d >= wheel_radius:
+            break
+        out.append((rho, wheel_radius - math.sqrt(wheel_radius**2 - d**2)))
+    return out
+
+
 class FilteredMap:
     """A grid's sliding-window min/max filters, computed once and shared by many ACE calls.
 
@@ -204,14 +234,22 @@ class FilteredMap:
 
     Unknown cells. A cell with a ``ceiling`` layer value (occluded: the camera's sight line
     passed over it, so the terrain there is no higher than the ceiling, see
-    :mod:`mlnav.sim.perception`) enters the max filters at its ceiling; for the wheel min it
-    is taken as at most ``occluded_hole_depth`` below the lowest known cell of the window (an
-    unseen hole deeper than that is assumed absent: documented, and checked on the true
-    terrain by the simulator). Any other unknown or off-map cell fails the pose, as does a
-    wheel window with no known cell at all.
+    :mod:`mlnav.sim.perception`) enters the max filters at its ceiling. For the wheel min, an
+    occluded cell within a few cells of seen terrain is *bridged* (:func:`bridge_sags`: the
+    wheel cannot sink into a gap narrower than itself by more than its sag, a rigorous bound);
+    any other occluded cell is taken as at most ``occluded_hole_depth`` below the lowest known
+    cell of the window (an unseen hole deeper than that is assumed absent: documented, and
+    checked on the true terrain by the simulator). Any other unknown or off-map cell fails the
+    pose, as does a wheel window with no known cell at all.
     """
 
-    def __init__(self, grid: Grid, footprint: Footprint, occluded_hole_depth: float = 0.10):
+    def __init__(
+        self,
+        grid: Grid,
+        footprint: Footprint,
+        occluded_hole_depth: float = 0.10,
+        bridges: Sequence[tuple[int, float]] = (),
+    ):
         if not math.isclose(grid.resolution, footprint.resolution, rel_tol=1e-9):
             raise ValueError(
                 f"grid resolution {grid.resolution} m differs from the footprint's "
@@ -234,12 +272,27 @@ class FilteredMap:
         # Off-map cells count as unknown: constant border 1 on the unknown masks. The height
         # filters' border value never matters, because those windows are flagged unknown.
         rep, one = cv2.BORDER_REPLICATE, cv2.BORDER_CONSTANT
-        wheel_min = cv2.erode(lower, kw, borderType=rep)
-        no_known = wheel_min >= _NO_HEIGHT / 2
+        wheel_min_known = cv2.erode(lower, kw, borderType=rep)
+        no_known = wheel_min_known >= _NO_HEIGHT / 2
+        wheel_min = wheel_min_known
         if occluded.any():
-            wheel_min = wheel_min - np.float32(occluded_hole_depth) * cv2.dilate(
-                occluded.astype(np.float32), kw, borderType=one, borderValue=0
-            )
+            bridged = np.full(height.shape, -np.inf, np.float32)  # best lower bound per cell
+            for rho, sag in bridges:
+                kern = np.zeros((2 * rho + 1,) * 2, np.uint8)
+                off = disk_offsets(rho) + rho
+                kern[off[:, 0], off[:, 1]] = 1
+                near = cv2.erode(lower, kern, borderType=one, borderValue=float(_NO_HEIGHT))
+                ok = occluded & (near < _NO_HEIGHT / 2)
+                bridged = np.where(ok, np.maximum(bridged, near - np.float32(sag)), bridged)
+            is_bridged = np.isfinite(bridged)
+            far = occluded & ~is_bridged
+            with_bridged = np.where(is_bridged, bridged, lower).astype(np.float32)
+            wheel_min = cv2.erode(with_bridged, kw, borderType=rep)
+            if far.any():
+                hole = np.float32(occluded_hole_depth) * cv2.dilate(
+                    far.astype(np.float32), kw, borderType=one, borderValue=0
+                )
+                wheel_min = np.minimum(wheel_min, wheel_min_known - hole)
         self.wheel_min = np.where(no_known, 0.0, wheel_min).astype(np.float32)
         self.wheel_max = cv2.dilate(upper, kw, borderType=rep)
         self.belly_max = cv2.dilate(upper, kb, borderType=rep)
@@ -454,6 +507,9 @@ class Ace:
         self.rover = rover
         self.params = params or AceParams()
         self.footprint = Footprint.build(rover, self.params, resolution)
+        self.bridges = bridge_sags(
+            self.params.occluded_bridge_cells, resolution, rover.wheel_radius, rover.wheel_width
+        )
 
     @property
     def resolution(self) -> float:
@@ -461,7 +517,7 @@ class Ace:
 
     def filtered(self, grid: Grid) -> FilteredMap:
         """Min/max filters of ``grid``; pass the result to :meth:`poses` to reuse it."""
-        return FilteredMap(grid, self.footprint, self.params.occluded_hole_depth)
+        return FilteredMap(grid, self.footprint, self.params.occluded_hole_depth, self.bridges)
 
     # --- (a) any poses ----------------------------------------------------------------
     def poses(

@@ -17,18 +17,40 @@ from mlnav.ace.kinematics import rover_state
 from mlnav.grid import CEILING_LAYER, Grid
 
 
+def _bridged_lower(grid: Grid, r: int, c: int, bridges) -> float | None:
+    """Lower bound on a wheel resting over occluded cell (r, c) from seen cells near it
+    (:func:`mlnav.ace.ace.bridge_sags`): the best over the bridge radii, or None."""
+    best = None
+    rows, cols = grid.shape
+    for rho, sag in bridges:
+        near = math.inf
+        for dr in range(-rho, rho + 1):
+            for dc in range(-rho, rho + 1):
+                rr, cc = r + dr, c + dc
+                if dr * dr + dc * dc > rho * rho or not (0 <= rr < rows and 0 <= cc < cols):
+                    continue
+                if not math.isnan(grid.height[rr, cc]):
+                    near = min(near, float(grid.height[rr, cc]))
+        if near < math.inf:
+            bound = float(np.float32(near) - np.float32(sag))
+            best = bound if best is None else max(best, bound)
+    return best
+
+
 def _window(
-    grid: Grid, x: float, y: float, half: int, hole_depth: float
+    grid: Grid, x: float, y: float, half: int, hole_depth: float, bridges=()
 ) -> tuple[float, float, bool]:
     """(min, max, unbounded) of the terrain in the (2·half+1)² window around (x, y).
 
-    Occluded cells (finite ``ceiling`` layer) count at their ceiling for the max and as up to
-    ``hole_depth`` below the lowest known cell for the min; other unknown or off-map cells
-    make the window unbounded, as does a window without any known cell.
+    Occluded cells (finite ``ceiling`` layer) count at their ceiling for the max; for the min
+    a bridged one counts at its bridge bound, any other as up to ``hole_depth`` below the
+    lowest known cell; other unknown or off-map cells make the window unbounded, as does a
+    window without any known cell.
     """
     r0, c0 = grid.world_to_cell(np.array(x), np.array(y))
     ceiling = grid.layers.get(CEILING_LAYER)
     lo, hi, unbounded, occluded = math.inf, -math.inf, False, False
+    bridged_lo = math.inf
     rows, cols = grid.shape
     for r in range(int(r0) - half, int(r0) + half + 1):
         for c in range(int(c0) - half, int(c0) + half + 1):
@@ -38,14 +60,21 @@ def _window(
                 v = float(grid.height[r, c])
                 lo, hi = min(lo, v), max(hi, v)
             elif ceiling is not None and not math.isnan(ceiling[r, c]):
-                occluded = True
                 hi = max(hi, float(ceiling[r, c]))
+                bound = _bridged_lower(grid, r, c, bridges)
+                if bound is None:
+                    occluded = True
+                else:
+                    bridged_lo = min(bridged_lo, bound)
             else:
                 unbounded = True
     if lo == math.inf:
         unbounded = True
-    elif occluded:
-        lo -= hole_depth
+        return lo, hi, unbounded
+    known_lo = lo
+    lo = min(lo, bridged_lo)
+    if occluded:
+        lo = min(lo, known_lo - hole_depth)
     return lo, hi, unbounded
 
 
@@ -60,7 +89,7 @@ def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> 
     hole = ace.params.occluded_hole_depth
     lo, hi, unknown = [], [], False
     for bx, by in fp.wheel_xy:
-        a, b, u = _window(grid, *world(bx, by), fp.wheel_half, hole)
+        a, b, u = _window(grid, *world(bx, by), fp.wheel_half, hole, ace.bridges)
         lo.append(a + rover.wheel_radius)
         hi.append(b + rover.wheel_radius)
         unknown |= u

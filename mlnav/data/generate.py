@@ -33,7 +33,7 @@ from mlnav.ace.rover import rover_from_config
 from mlnav.config import as_dict, check_keys
 from mlnav.data import schema
 from mlnav.grid import CEILING_LAYER, Grid, Pose, code_version
-from mlnav.sim.perception import PerceptionConfig, fuse, perceive
+from mlnav.sim.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
 from mlnav.terrain.synthetic import Terrain, generate_terrain, spec_from_config
 
 
@@ -235,15 +235,16 @@ def perceived_crop(truth: Grid, pose: Pose, ctx: _Context, rng: np.random.Genera
     stops; one view alone would leave a ``min_range`` hole under the rover, which a drive
     never has. Earlier views are taken ``approach_views_m`` behind the pose along its heading
     (straight approach), with a shorter range (``approach_view_range_m``): they only need to
-    cover the ground near the pose. The newest view overwrites older ones where it sees.
+    cover the ground near the pose. Views are fused as the simulator fuses them (``MAP_FUSION``).
     """
     crop = truth.crop_centered(pose.x, pose.y, ctx.spec.crop_size)
     fused = Grid(np.full(crop.shape, np.nan, np.float32), crop.resolution, crop.origin)
     c, s = math.cos(pose.psi), math.sin(pose.psi)
     for back in sorted(ctx.spec.approach_views_m, reverse=True):
         view = Pose(pose.x - back * c, pose.y - back * s, pose.psi)
-        fused = fuse(fused, perceive(truth, view, ctx.approach_perception, rng), inplace=True)
-    return fuse(fused, perceive(truth, pose, ctx.perception, rng), inplace=True)
+        view_map = perceive(truth, view, ctx.approach_perception, rng)
+        fused = fuse(fused, view_map, inplace=True, method=MAP_FUSION)
+    return fuse(fused, perceive(truth, pose, ctx.perception, rng), inplace=True, method=MAP_FUSION)
 
 
 def generate_pairs(terrain: Terrain, job: TerrainJob, ctx: _Context) -> list[schema.Sample]:

@@ -19,7 +19,7 @@ import numpy as np
 from mlnav.grid import CEILING_LAYER, Grid, Pose
 from mlnav.planner.global_planner import CostToGoMap
 from mlnav.planner.planner import CycleLog, Planner
-from mlnav.sim.perception import PerceptionConfig, fuse, perceive
+from mlnav.sim.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
 from mlnav.sim.truth import TruthChecker
 
 OVERTHINK_CHECKS = 275  # SPEC §8: a cycle whose ACE checks exceed this "overthinks"
@@ -35,6 +35,7 @@ class SimParams:
     # Before the first cycle the rover has seen the ground it stands on from its approach (a
     # view this far behind the start, as in the dataset): no drive starts on unseen ground.
     approach_view_m: float = 2.0
+    fusion: str = MAP_FUSION  # how views merge into the rover's map (perception.fuse)
 
 
 @dataclass
@@ -118,7 +119,9 @@ def run_trial(
         back = Pose(
             start.x - params.approach_view_m * c, start.y - params.approach_view_m * s, start.psi
         )
-        rover_map = fuse(rover_map, perceive(truth, back, perception, rng), inplace=True)
+        rover_map = fuse(
+            rover_map, perceive(truth, back, perception, rng), inplace=True, method=params.fusion
+        )
     pose = start
     trail = [start.as_array()]
     result = TrialResult("timeout_cycles", start, goal, 0.0, np.empty((0, 3)))
@@ -131,7 +134,9 @@ def run_trial(
         if result.driven_m > params.max_distance_factor * max(straight, 1.0):
             result.outcome = "timeout_distance"
             break
-        rover_map = fuse(rover_map, perceive(truth, pose, perception, rng), inplace=True)
+        rover_map = fuse(
+            rover_map, perceive(truth, pose, perception, rng), inplace=True, method=params.fusion
+        )
         cost_to_go = CostToGoMap.build(rover_map, goal, planner.costs.global_planner)
         cycle = planner.plan(rover_map, pose, goal, cost_to_go)
         result.cycles.append(cycle)
@@ -150,6 +155,10 @@ def run_trial(
                 f"planner chose path {cycle.chosen} whose executed poses fail ACE on the "
                 "rover's map: a bug in the search, not an input error"
             )
+        # The rover stops where its motion first comes within the goal radius.
+        near = np.hypot(motion[:, 0] - goal[0], motion[:, 1] - goal[1]) <= params.goal_radius_m
+        if near.any():
+            motion = motion[: int(np.argmax(near)) + 1]
         state = checker.state(motion)
         bad = [(len(result.cycles) - 1, v) for v in state.violations if v]
         trail.extend(motion)

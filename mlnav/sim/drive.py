@@ -39,7 +39,8 @@ def sample_start_goal(
     truth: Grid, ace: Ace, rng: np.random.Generator, d_min: float, d_max: float, margin: float
 ) -> tuple[Pose, tuple[float, float]]:
     """A start where the rover can stand (ACE passes on the truth) and a goal ``d_min``-``d_max``
-    metres away, both ``margin`` inside the map; the start faces the goal."""
+    metres away where it can stand at some heading, both ``margin`` inside the map; the start
+    faces the goal. Deterministic for a given ``rng`` state."""
     x0, x1, y0, y1 = truth.extent
     filtered = ace.filtered(truth)
     for _ in range(500):
@@ -48,8 +49,14 @@ def sample_start_goal(
         gx, gy = sx + d * math.cos(a), sy + d * math.sin(a)
         if not (x0 + margin <= gx <= x1 - margin and y0 + margin <= gy <= y1 - margin):
             continue
-        start = np.array([[sx, sy, a]])
-        if ace.poses(truth, start, filtered=filtered).passed[0]:
+        # The rover can stand at the start facing the goal, and at the goal at some heading
+        # (a goal on a rock is unreachable for every variant and measures nothing).
+        headings = np.linspace(-math.pi, math.pi, 8, endpoint=False)
+        poses = np.concatenate(
+            [[[sx, sy, a]], np.stack([np.full(8, gx), np.full(8, gy), headings], axis=1)]
+        )
+        ok = ace.poses(truth, poses, filtered=filtered).passed
+        if ok[0] and ok[1:].any():
             return Pose(sx, sy, a), (gx, gy)
     raise ValueError(
         f"no start/goal {d_min}-{d_max} m apart fits a {x1 - x0:.0f} m terrain with a {margin} m "

@@ -72,6 +72,11 @@ _REMAP_MAX = 32767  # OpenCV's remap takes fewer rows and columns than this
 _RANGE_EPS = 1e-9
 
 
+# How the rover's map merges views (simulator and dataset alike): heights seen several times
+# are averaged by inverse variance, so the map sharpens as the rover approaches.
+MAP_FUSION = "inverse_variance"
+
+
 @dataclass(frozen=True)
 class PerceptionConfig:
     """Sensor model of the mast cameras. Metres, except ``fov_deg`` (degrees).
@@ -84,14 +89,14 @@ class PerceptionConfig:
     min_range: float = 1.0  # nearer ground is hidden by the rover's deck
     max_range: float = 10.0  # stereo range used for planning
     fov_deg: float = 360.0  # 360 = navcam panorama; less keeps a wedge centred on the heading
-    noise_sigma0: float = 0.005  # height noise at zero range
-    noise_sigma_per_m2: float = 2.5e-4  # sigma(d) = sigma0 + this * d^2 -> 3 cm at 10 m
+    noise_sigma0: float = 0.003  # height noise at zero range
+    noise_sigma_per_m2: float = 1.0e-4  # sigma(d) = sigma0 + this * d^2 -> 1.3 cm at 10 m
     occlusion_tolerance: float = 0.01  # seen if at most this far below the grazing sight line
     # Added to the ceiling (upper bound) of occluded cells. The simulator draws the sight line
     # over the true occluder, so the bound holds here with 0; a rover only knows its stereo
-    # measurement of the occluder's tip (sigma ~ 1 cm at 4-5 m, so ~3 sigma at mid range is
-    # 3 cm), and the polar lattice samples the horizon at discrete ranges and bearings. The
-    # margin keeps the ceiling a bound the rover could honestly have computed.
+    # measurement of the occluder's tip (sigma ~ 0.5 cm at 4-5 m, 1.3 cm at 10 m: 3 cm is
+    # > 2 sigma at full range), and the polar lattice samples the horizon at discrete ranges
+    # and bearings. The margin keeps the ceiling a bound the rover could honestly have computed.
     ceiling_margin: float = 0.03
 
     def __post_init__(self) -> None:

@@ -1,5 +1,6 @@
 """ACE front ends (per-pose, whole map, plain reference) and the physical sanity cases."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -237,10 +238,26 @@ def test_occluded_cells_are_bounded_by_their_ceiling(ace):
         Grid(h, RES, layers={"ceiling": ceiling}), pose
     )
     rad = ace.rover.wheel_radius
-    # front-left wheel: max = ceiling 0.05, min = lowest known (0) - hole depth 0.10
-    assert z_hi[0, 0] == pytest.approx(0.05 + rad) and z_lo[0, 0] == pytest.approx(-0.10 + rad)
+    # front-left wheel: max = ceiling 0.05; min: the one-cell gap is bridged, the wheel
+    # (R 0.263 m) sags at most R - sqrt(R^2 - d^2), d = 1 cell + half a cell diagonal
+    # = 0.05 + 0.0354 = 0.0854 m: 0.263 - 0.2487 = 0.0143 m below the seen rim at 0
+    d = RES + RES / math.sqrt(2)
+    sag = rad - math.sqrt(rad**2 - d**2)
+    assert sag == pytest.approx(0.0143, abs=1e-4)
+    assert z_hi[0, 0] == pytest.approx(0.05 + rad) and z_lo[0, 0] == pytest.approx(-sag + rad)
     # other wheels untouched
     assert z_hi[1, 0] == pytest.approx(rad) and z_lo[1, 0] == pytest.approx(rad)
+    # a 7 × 7-cell hole (0.35 m) is wider than the wheel can bridge: its inner cells take the
+    # hole-depth rule, lowest known (0) - 0.10
+    wide, wide_ceiling = h.copy(), ceiling.copy()
+    wide[r - 3 : r + 4, c - 3 : c + 4] = np.nan
+    wide_ceiling[r - 3 : r + 4, c - 3 : c + 4] = 0.05
+    z_lo, _, _, _ = ace.wheel_height_bounds(Grid(wide, RES, layers={"ceiling": wide_ceiling}), pose)
+    assert z_lo[0, 0] == pytest.approx(-0.10 + rad)
+    # without bridging every occluded cell takes the hole depth
+    no_bridge = Ace(ace.rover, dataclasses.replace(ace.params, occluded_bridge_cells=0), RES)
+    z_lo, _, _, _ = no_bridge.wheel_height_bounds(Grid(h, RES, layers={"ceiling": ceiling}), pose)
+    assert z_lo[0, 0] == pytest.approx(-0.10 + rad)
     ceiling[r, c] = 1.0  # a ceiling that admits a 1 m rock: the wheel could be on it
     assert not ace.poses(Grid(h, RES, layers={"ceiling": ceiling}), pose).passed[0]
 

@@ -492,9 +492,9 @@ def test_fov_wedge_at_map_resolution():
 
 # --- noise ---------------------------------------------------------------------------------
 def test_noise_grows_with_range_and_is_unbiased():
-    """sigma(d) = 0.005 + 0.00025 d^2: 5.6 mm at 1.5 m, 2.76 cm at 9.5 m (defaults)."""
+    """sigma(d) = 0.003 + 0.0001 d^2: 3.2 mm at 1.5 m, 1.2 cm at 9.5 m (defaults)."""
     cfg = PerceptionConfig()
-    assert float(cfg.noise_sigma(10.0)) == pytest.approx(0.03)
+    assert float(cfg.noise_sigma(10.0)) == pytest.approx(0.013)
     pose = Pose(10.0, 10.0, 0.0)
     truth = world_truth(lambda x, y: np.zeros_like(x), size_m=20.0)
     local = perceive(truth, pose, cfg, np.random.default_rng(3))

@@ -1,0 +1,429 @@
+"""Monte Carlo evaluation (paper Table I): many closed-loop drives of one planner variant.
+
+A run is a list of :class:`TrialSpec` (terrain × start/goal pair), planned from the ``eval``
+config alone, so every variant evaluated with the same ``eval`` section drives the same
+terrains and the same start/goal pairs. Test terrains draw their seeds from ``eval.seed``,
+and :func:`check_disjoint_from_training` proves they are none of the training dataset's
+terrain seeds (from the dataset config, and from the dataset's ``index.json`` when present).
+
+Each finished trial is one JSON file under ``<out_dir>/trials/`` (written to a temporary
+file, then renamed), so a killed run resumes where it stopped: finished trials are skipped,
+none is run twice, and nothing half-written is ever read. At the end the run writes
+``trials.csv`` (one row per trial) and ``aggregate.json`` (per terrain class, with 95 %
+confidence intervals), both atomically.
+
+Execution backends (:mod:`mlnav.sim.runners`) only decide *where* :class:`TrialWorker.run`
+executes: a trial's result depends on its spec and the config alone.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import os
+import time
+import zlib
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from mlnav.config import as_dict
+from mlnav.grid import Grid, Pose
+
+# Fields of a trial row that differ between identical runs (wall-clock timings).
+TIMING_FIELDS = ("wall_s", "planning_ms_per_cycle", "terrain_s")
+CSV_FIELDS = (
+    "variant",
+    "trial_id",
+    "terrain_name",
+    "terrain_class",
+    "terrain_index",
+    "terrain_seed",
+    "pair_index",
+    "slope_deg",
+    "k",
+    "start_x",
+    "start_y",
+    "start_psi",
+    "goal_x",
+    "goal_y",
+    "outcome",
+    "success",
+    "safety_violations",
+    "cycles",
+    "driven_m",
+    "straight_m",
+    "path_inefficiency_pct",
+    "ace_checks_per_cycle",
+    "overthink_rate_pct",
+    "paths_evaluated_per_cycle",
+    "first_pass_rank_mean",
+    "heuristic_fallbacks",
+    "planning_ms_per_cycle",
+    "terrain_s",
+    "wall_s",
+)
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One drive to run: which terrain, which start/goal pair (drawn from ``pair_seed``)."""
+
+    trial_id: str
+    terrain_name: str  # a preset name (benign, complex, ...) or "dem"
+    terrain_index: int
+    terrain_seed: int
+    pair_index: int
+    pair_seed: int
+
+
+def eval_terrain_seed(base_seed: int, preset: str, index: int) -> int:
+    """Seed of test terrain ``index`` of ``preset`` (stable across versions)."""
+    entropy = [base_seed, zlib.crc32(preset.encode()), index]
+    return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0] >> 1)
+
+
+def _pair_seed(terrain_seed: int, pair: int) -> int:
+    return int(
+        np.random.SeedSequence([terrain_seed, pair, 11]).generate_state(1, np.uint64)[0] >> 1
+    )
+
+
+def plan_trials(cfg: Mapping[str, Any]) -> list[TrialSpec]:
+    """The trials of an evaluation config (``terrain`` and ``eval`` sections)."""
+    ev, terrain = cfg["eval"], cfg["terrain"]
+    names = list(terrain["presets"]) if terrain["name"] == "suite" else [terrain["name"]]
+    n_terrains = 1 if terrain["name"] == "dem" else int(ev["n_terrains"])
+    n_pairs = len(ev["pairs"]) if ev.get("pairs") else int(ev["pairs_per_terrain"])
+    if n_terrains < 1 or n_pairs < 1:
+        raise ValueError(
+            f"eval.n_terrains ({n_terrains}) and eval.pairs_per_terrain ({n_pairs}) must be >= 1"
+        )
+    specs = []
+    for name in names:
+        for i in range(n_terrains):
+            seed = eval_terrain_seed(int(ev["seed"]), name, i)
+            for p in range(n_pairs):
+                specs.append(
+                    TrialSpec(f"{name}-{i:04d}-{p:02d}", name, i, seed, p, _pair_seed(seed, p))
+                )
+    return specs
+
+
+def training_terrain_seeds(cfg: Mapping[str, Any]) -> set[int]:
+    """Terrain seeds of the training dataset: from its config and from its ``index.json``."""
+    from mlnav.data.generate import terrain_seed
+
+    seeds: set[int] = set()
+    ds = cfg.get("dataset")
+    if ds:
+        seeds |= {terrain_seed(int(ds["seed"]), i) for i in range(int(ds["n_terrains"]))}
+    index = Path(cfg["eval"].get("dataset_dir") or "") / "index.json"
+    if cfg["eval"].get("dataset_dir") and index.is_file():
+        seeds |= {int(s) for s in json.loads(index.read_text()).get("terrain_seeds", [])}
+    return seeds
+
+
+def check_disjoint_from_training(specs: Iterable[TrialSpec], cfg: Mapping[str, Any]) -> int:
+    """Raise if a test terrain reuses a training terrain seed; returns how many were checked."""
+    train = training_terrain_seeds(cfg)
+    specs = [s for s in specs if s.terrain_name != "dem"]
+    shared = sorted({s.terrain_seed for s in specs} & train)
+    if shared:
+        raise ValueError(
+            f"{len(shared)} test terrain seed(s) are also training terrain seeds (e.g. "
+            f"{shared[0]}): the evaluation would drive on terrains the heuristic was trained on; "
+            "choose another eval.seed"
+        )
+    return len(train)
+
+
+# --- terrains ---------------------------------------------------------------------------------
+def load_truth(spec: TrialSpec, cfg: Mapping[str, Any]) -> tuple[Grid, dict[str, Any]]:
+    """The ground-truth terrain of a trial and a summary of what was drawn (class, slope, k)."""
+    terrain = cfg["terrain"]
+    if spec.terrain_name == "dem":
+        return load_dem_truth(terrain), {
+            "terrain_class": f"dem:{Path(str(terrain['path'])).stem}",
+            "slope_deg": float("nan"),
+            "k": float((terrain.get("rocks") or {}).get("k") or 0.0),
+        }
+    from mlnav.terrain.synthetic import generate_terrain, load_preset
+
+    overrides = {"size_m": float(terrain["size_m"])}
+    if terrain.get("resolution") is not None:
+        overrides["resolution"] = float(terrain["resolution"])
+    t = generate_terrain(load_preset(spec.terrain_name, **overrides), spec.terrain_seed)
+    m = t.meta
+    return t.grid, {"terrain_class": m.terrain_class, "slope_deg": m.slope_deg, "k": m.k}
+
+
+def load_dem_truth(terrain: Mapping[str, Any]) -> Grid:
+    """A real DEM as the simulator's truth (``conf/terrain/dem.yaml``): optionally cropped in
+    the file's frame, resampled to ``target_resolution``, with Golombek rocks overlaid."""
+    from mlnav.terrain.dem import DemError, load_dem, overlay_rocks
+
+    if not terrain.get("path") or str(terrain["path"]) == "???":
+        raise DemError("terrain=dem needs a file: terrain.path=/abs/path/dem.tif (or .npy)")
+    grid = load_dem(
+        terrain["path"], resolution=terrain.get("resolution"), nodata=terrain.get("nodata")
+    )
+    crop = terrain.get("crop")
+    if crop:
+        x0, y0, w, h = (float(v) for v in crop)
+        r0, c0 = int(y0 / grid.resolution), int(x0 / grid.resolution)
+        rows, cols = int(round(h / grid.resolution)), int(round(w / grid.resolution))
+        if r0 < 0 or c0 < 0 or r0 + rows > grid.shape[0] or c0 + cols > grid.shape[1]:
+            raise DemError(
+                f"terrain.crop {list(crop)} (x0, y0, width, height in m) leaves the DEM's "
+                f"{grid.shape[1] * grid.resolution:.0f} × {grid.shape[0] * grid.resolution:.0f} m"
+            )
+        grid = Grid(grid.height[r0 : r0 + rows, c0 : c0 + cols].copy(), grid.resolution)
+    target = float(terrain["target_resolution"])
+    cells = grid.shape[0] * grid.shape[1] * (grid.resolution / target) ** 2
+    if cells > float(terrain["max_cells"]):
+        raise DemError(
+            f"the DEM is {grid.shape[1] * grid.resolution:.0f} × "
+            f"{grid.shape[0] * grid.resolution:.0f} m: {cells / 1e6:.0f} M cells at "
+            f"{target} m/cell (limit terrain.max_cells = {float(terrain['max_cells']) / 1e6:.0f} "
+            "M); pick a window with terrain.crop=[x0,y0,width,height] (m)"
+        )
+    if not math.isclose(grid.resolution, target, rel_tol=1e-9):
+        grid = grid.resampled(target)
+    rocks = terrain.get("rocks") or {}
+    if rocks.get("k"):
+        grid = overlay_rocks(grid, dict(rocks), seed=int(terrain.get("rock_seed", 0)))
+    # Unknown DEM cells are impassable ground the rover cannot see: treat them as high walls.
+    if np.isnan(grid.height).any():
+        raise DemError(
+            "the DEM window has no-data cells; crop them away with terrain.crop=[x0,y0,w,h]"
+        )
+    return grid
+
+
+# --- one trial --------------------------------------------------------------------------------
+class TrialWorker:
+    """Runs trials of one variant: holds its planner (and ONNX Runtime session) and the last
+    terrain, so a worker builds each only once."""
+
+    def __init__(self, cfg: Mapping[str, Any]):
+        self.cfg = as_dict(cfg, "evaluate")
+        self._planner = None
+        self._terrain: tuple[tuple[str, int], Grid, dict[str, Any], Any] | None = None
+
+    def planner(self, resolution: float):
+        if self._planner is None:
+            from mlnav.sim.drive import build_planner
+
+            self._planner = build_planner(self.cfg, resolution)
+        return self._planner
+
+    def run(self, spec: TrialSpec) -> dict[str, Any]:
+        from mlnav.sim.closed_loop import SimParams, run_trial
+        from mlnav.sim.drive import sample_start_goal
+        from mlnav.sim.perception import PerceptionConfig
+        from mlnav.sim.truth import TruthChecker
+
+        cfg, ev = self.cfg, self.cfg["eval"]
+        t0 = time.perf_counter()
+        key = (spec.terrain_name, spec.terrain_seed)
+        if self._terrain is None or self._terrain[0] != key:
+            truth, meta = load_truth(spec, cfg)
+            planner = self.planner(truth.resolution)
+            checker = TruthChecker(truth, planner.ace.rover, planner.ace.params)
+            self._terrain = (key, truth, meta, checker)
+        _, truth, meta, checker = self._terrain
+        planner = self.planner(truth.resolution)
+        terrain_s = time.perf_counter() - t0
+        rng = np.random.default_rng(spec.pair_seed)
+        if ev.get("pairs"):
+            sx, sy, spsi, gx, gy = (float(v) for v in ev["pairs"][spec.pair_index])
+            start, goal = Pose(sx, sy, spsi), (gx, gy)
+        else:
+            start, goal = sample_start_goal(
+                truth,
+                planner.ace,
+                rng,
+                float(ev["min_distance_m"]),
+                float(ev["max_distance_m"]),
+                float(ev["edge_margin_m"]),
+            )
+        planner.heuristic.clear_cache()
+        trial = run_trial(
+            truth,
+            start,
+            goal,
+            planner,
+            PerceptionConfig.from_config(cfg["perception"]),
+            np.random.default_rng(np.random.SeedSequence([spec.pair_seed, 13])),
+            SimParams(**cfg["sim"]),
+            truth_checker=checker,
+        )
+        metrics = trial.metrics()
+        row = {
+            "variant": ev["name"],
+            **asdict(spec),
+            **meta,
+            "start_x": start.x,
+            "start_y": start.y,
+            "start_psi": start.psi,
+            "goal_x": goal[0],
+            "goal_y": goal[1],
+            **metrics,
+            "terrain_s": terrain_s,
+        }
+        row["wall_s"] = time.perf_counter() - t0
+        return row
+
+
+# --- storage ----------------------------------------------------------------------------------
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+
+
+def config_fingerprint(cfg: Mapping[str, Any]) -> str:
+    """Hash of what decides a trial's result (variant, rover, ACE, sim, eval plan)."""
+    keep = {
+        k: cfg.get(k)
+        for k in ("terrain", "rover", "ace", "perception", "tree", "planner", "heuristic")
+    }
+    keep["search"], keep["sim"] = cfg.get("search"), cfg.get("sim")
+    ev = dict(cfg["eval"])
+    for k in ("out_dir", "progress", "dataset_dir", "name"):
+        ev.pop(k, None)
+    keep["eval"] = ev
+    blob = json.dumps(keep, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+class TrialStore:
+    """``<out_dir>/trials/<trial_id>.json``: the finished trials of one run (resumable)."""
+
+    def __init__(self, out_dir: str | Path, fingerprint: str):
+        self.out_dir = Path(out_dir)
+        self.trials_dir = self.out_dir / "trials"
+        self.trials_dir.mkdir(parents=True, exist_ok=True)
+        run = self.out_dir / "run.json"
+        if run.is_file():
+            old = json.loads(run.read_text()).get("fingerprint")
+            if old != fingerprint:
+                raise ValueError(
+                    f"{self.out_dir} holds trials of another configuration (fingerprint {old}, "
+                    f"now {fingerprint}); delete the folder or set eval.out_dir elsewhere"
+                )
+        else:
+            _write_atomic(run, json.dumps({"fingerprint": fingerprint}))
+
+    def done(self) -> set[str]:
+        return {p.stem for p in self.trials_dir.glob("*.json")}
+
+    def save(self, row: Mapping[str, Any]) -> None:
+        _write_atomic(self.trials_dir / f"{row['trial_id']}.json", json.dumps(row, default=float))
+
+    def rows(self, specs: Iterable[TrialSpec]) -> list[dict[str, Any]]:
+        return [json.loads((self.trials_dir / f"{s.trial_id}.json").read_text()) for s in specs]
+
+
+def rows_to_csv(rows: Iterable[Mapping[str, Any]]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: r.get(k) for k in CSV_FIELDS})
+    return buf.getvalue()
+
+
+def read_trials_csv(path: str | Path) -> list[dict[str, Any]]:
+    """Rows of a ``trials.csv`` with numbers and booleans parsed back."""
+
+    def parse(v: str) -> Any:
+        if v in ("True", "False"):
+            return v == "True"
+        try:
+            f = float(v)
+        except ValueError:
+            return v
+        return int(f) if f.is_integer() and "." not in v and "e" not in v.lower() else f
+
+    with open(path, newline="") as f:
+        return [{k: parse(v) for k, v in row.items()} for row in csv.DictReader(f)]
+
+
+# --- the run ----------------------------------------------------------------------------------
+@dataclass
+class EvalSummary:
+    out_dir: Path
+    n_trials: int
+    n_run: int  # trials run by this call (the others were already done)
+    aggregate: dict[str, Any]
+    wall_s: float
+
+
+def evaluate(
+    cfg: Mapping[str, Any],
+    runner: Any = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> EvalSummary:
+    """Run (or resume) the Monte Carlo trials of ``cfg``; write trials.csv and aggregate.json."""
+    from mlnav.sim.metrics import aggregate
+    from mlnav.sim.runners import make_runner
+
+    t0 = time.perf_counter()
+    cfg = as_dict(cfg, "evaluate")
+    specs = plan_trials(cfg)
+    check_disjoint_from_training(specs, cfg)
+    store = TrialStore(cfg["eval"]["out_dir"], config_fingerprint(cfg))
+    done = store.done()
+    todo = [s for s in specs if s.trial_id not in done]
+    runner = runner or make_runner(cfg.get("runner") or {"kind": "local", "workers": 1})
+    bar = None
+    if cfg["eval"].get("progress", True) and todo:
+        from tqdm import tqdm
+
+        bar = tqdm(
+            total=len(specs),
+            initial=len(specs) - len(todo),
+            desc=f"eval {cfg['eval']['name']}",
+            unit="trial",
+        )
+    n = 0
+    try:
+        for row in runner.map(todo, cfg):
+            store.save(row)
+            n += 1
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(f"{row['trial_id']}: {row['outcome']}")
+            if progress is not None:
+                progress(len(specs) - len(todo) + n, len(specs))
+    finally:
+        if bar is not None:
+            bar.close()
+    rows = store.rows(specs)
+    out = Path(cfg["eval"]["out_dir"])
+    _write_atomic(out / "trials.csv", rows_to_csv(rows))
+    agg = {
+        "variant": cfg["eval"]["name"],
+        "experiment": cfg.get("experiment_name"),
+        "trials": len(rows),
+        "by_class": aggregate(rows, ci=True),
+        "all": aggregate(rows, key="variant", ci=True).get(cfg["eval"]["name"], {}),
+        "config": {
+            "tree": (cfg.get("tree") or {}).get("name"),
+            "heuristic": (cfg.get("heuristic") or {}).get("kind"),
+            "alpha": cfg["planner"].get("alpha"),
+            "beta": cfg["planner"].get("beta"),
+            "min_ace_checks": (cfg.get("search") or {}).get("min_ace_checks"),
+            "fingerprint": config_fingerprint(cfg),
+        },
+    }
+    _write_atomic(out / "aggregate.json", json.dumps(agg, indent=2, default=float))
+    return EvalSummary(out, len(rows), n, agg, time.perf_counter() - t0)
