@@ -4,7 +4,8 @@ kind: learned
 model_path: models/heuristic.onnx
 threads: 1                      # ONNX Runtime intra-op threads (taken from ACE and the search)
 crop_size: ${oc.select:dataset.crop_size,320}
-resolution: ${oc.select:terrain.resolution,0.05}
+# The map the planner sees: the terrain resolution (a DEM: its target resolution).
+resolution: ${oc.select:terrain.target_resolution,${oc.select:terrain.resolution,0.05}}
 heading_interpolation: nearest  # nearest channel (SPEC §7); linear: between the two nearest
 # Input heights are relative to the ground under the rover: the median of the known cells
 # within this radius of the rover (its own footprint is often unseen).

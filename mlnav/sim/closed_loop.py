@@ -50,6 +50,7 @@ class TrialResult:
     cycles: list[CycleLog] = field(default_factory=list)
     violations: list[tuple[int, list[str]]] = field(default_factory=list)
     wall_s: float = 0.0
+    goal_radius_m: float = 0.0  # the drive ends this close to the goal
 
     @property
     def success(self) -> bool:
@@ -60,7 +61,8 @@ class TrialResult:
         return math.hypot(self.goal[0] - self.start.x, self.goal[1] - self.start.y)
 
     def metrics(self) -> dict[str, Any]:
-        """Per-trial metrics exactly as SPEC §8 defines them (inefficiency: successes only)."""
+        """Per-trial metrics as SPEC §8 defines them. Path inefficiency (successes only) measures
+        the straight line to the goal circle (straight − goal radius): a trial ends there."""
         checks = np.array([c.ace_checks for c in self.cycles], float)
         evaluated = np.array([c.search.paths_evaluated for c in self.cycles], float)
         first = [
@@ -68,6 +70,8 @@ class TrialResult:
         ]
         ms = np.array([c.timings_ms.get("total", np.nan) for c in self.cycles], float)
         straight = self.straight_m
+        # The shortest drive that succeeds ends on the goal circle, goal_radius_m short of it.
+        reach = max(straight - self.goal_radius_m, 1e-9)
         return {
             "outcome": self.outcome,
             "success": self.success,
@@ -76,8 +80,8 @@ class TrialResult:
             "driven_m": self.driven_m,
             "straight_m": straight,
             "path_inefficiency_pct": (
-                100.0 * (self.driven_m - straight) / straight
-                if self.success and straight > 0
+                100.0 * (self.driven_m - reach) / reach
+                if self.success and straight > self.goal_radius_m
                 else float("nan")
             ),
             "ace_checks_per_cycle": float(checks.mean()) if checks.size else float("nan"),
@@ -124,7 +128,9 @@ def run_trial(
         )
     pose = start
     trail = [start.as_array()]
-    result = TrialResult("timeout_cycles", start, goal, 0.0, np.empty((0, 3)))
+    result = TrialResult(
+        "timeout_cycles", start, goal, 0.0, np.empty((0, 3)), goal_radius_m=params.goal_radius_m
+    )
     straight = result.straight_m
     stuck = 0
     for _ in range(params.max_cycles):

@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from mlnav.config import as_dict
-from mlnav.grid import Grid, Pose
+from mlnav.grid import Grid, Pose, code_version
 
 # Fields of a trial row that differ between identical runs (wall-clock timings).
 TIMING_FIELDS = ("wall_s", "planning_ms_per_cycle", "terrain_s")
@@ -156,7 +156,7 @@ def load_truth(spec: TrialSpec, cfg: Mapping[str, Any]) -> tuple[Grid, dict[str,
         }
     from mlnav.terrain.synthetic import generate_terrain, load_preset
 
-    overrides = {"size_m": float(terrain["size_m"])}
+    overrides = {"size_m": float(cfg["eval"]["terrain_size_m"])}
     if terrain.get("resolution") is not None:
         overrides["resolution"] = float(terrain["resolution"])
     t = generate_terrain(load_preset(spec.terrain_name, **overrides), spec.terrain_seed)
@@ -289,6 +289,17 @@ def _write_atomic(path: Path, text: str) -> None:
     tmp.replace(path)
 
 
+def json_safe(value: Any) -> Any:
+    """``value`` with NaN/inf floats as None (strict JSON, as DVC and browsers read it)."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, Mapping):
+        return {k: json_safe(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [json_safe(v) for v in value]
+    return value
+
+
 def config_fingerprint(cfg: Mapping[str, Any]) -> str:
     """Hash of what decides a trial's result (variant, rover, ACE, sim, eval plan)."""
     keep = {
@@ -380,6 +391,8 @@ def evaluate(
     cfg = as_dict(cfg, "evaluate")
     specs = plan_trials(cfg)
     check_disjoint_from_training(specs, cfg)
+    if cfg["terrain"]["name"] == "dem":
+        load_dem_truth(cfg["terrain"])  # a bad file or window fails here, before any worker
     store = TrialStore(cfg["eval"]["out_dir"], config_fingerprint(cfg))
     done = store.done()
     todo = [s for s in specs if s.trial_id not in done]
@@ -423,7 +436,8 @@ def evaluate(
             "beta": cfg["planner"].get("beta"),
             "min_ace_checks": (cfg.get("search") or {}).get("min_ace_checks"),
             "fingerprint": config_fingerprint(cfg),
+            "code_version": code_version(),
         },
     }
-    _write_atomic(out / "aggregate.json", json.dumps(agg, indent=2, default=float))
+    _write_atomic(out / "aggregate.json", json.dumps(json_safe(agg), indent=2, default=float))
     return EvalSummary(out, len(rows), n, agg, time.perf_counter() - t0)

@@ -1,0 +1,15 @@
+# Monte Carlo evaluation (mlnav/sim/montecarlo.py; paper Table I), demo scale: minutes on
+# 2 cores per variant. Every variant run with the same section drives the same terrains and
+# start/goal pairs.
+name: ${experiment_name}          # results go to out_dir; sweeps set a distinct name
+seed: 900001                      # test terrains: seeds from here, checked against training
+n_terrains: 3                     # per preset of terrain=suite (DEM: 1)
+terrain_size_m: 70.0              # synthetic test terrains (m); room for the drive + 10 m range
+pairs_per_terrain: 1
+pairs: null                       # explicit [[sx, sy, spsi, gx, gy], ...] instead of sampling
+min_distance_m: 30.0              # start-goal distance drawn in [min, max] (issue 5)
+max_distance_m: 60.0
+edge_margin_m: 6.0                # start and goal this far inside the terrain
+out_dir: reports/eval/${eval.name}
+dataset_dir: data/dataset         # the training dataset (its index.json seeds are checked)
+progress: true

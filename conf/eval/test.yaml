@@ -1,0 +1,13 @@
+# Monte Carlo evaluation at test scale (tests, CI): seconds, a 0.1 m map and short drives.
+name: ${experiment_name}
+seed: 900001
+n_terrains: 1
+terrain_size_m: 26.0              # synthetic test terrains (m); room for the drive + 10 m range
+pairs_per_terrain: 2
+pairs: null
+min_distance_m: 8.0
+max_distance_m: 11.0
+edge_margin_m: 5.0
+out_dir: reports/eval/${eval.name}
+dataset_dir: data/dataset
+progress: true

@@ -1,0 +1,42 @@
+# Monte Carlo evaluation of one planner variant (paper Table I; mlnav/sim/montecarlo.py):
+#   python -m pipelines.evaluate experiment=mlnav_dagger [scale=test|demo|paper] [runner=ray]
+#   python -m pipelines.evaluate -m experiment=baseline,mlnav,baseline_dagger,mlnav_dagger
+#   python -m pipelines.evaluate -m experiment=mlnav_dagger planner.beta=20,60,180 \
+#       'eval.name=${experiment_name}_beta${planner.beta}'          (a sensitivity sweep)
+#   python -m pipelines.evaluate terrain=dem terrain.path=FILE terrain.resolution=1.0 ...
+# Results: <eval.out_dir>/trials.csv (one row per trial), aggregate.json (per terrain class,
+# 95 % CIs); pipelines.report gathers every variant into Table I.
+defaults:
+  - dataset: default      # the training dataset's seeds, checked disjoint from the test seeds
+  - scale: demo
+  - terrain: suite        # after scale: a DEM's resolution is its own, not the scale's
+  - rover: perseverance
+  - ace: default
+  - perception: default
+  - tree: default
+  - planner: default
+  - heuristic: none
+  - eval: ${scale}        # conf/eval/<scale>.yaml: how many terrains, pairs, distances
+  - runner: local
+  - _self_
+  - experiment: baseline
+
+search:
+  min_ace_checks: 275     # SPEC §6 (experiments override)
+  budget_checks: 20000    # per cycle; then "no path" this cycle unless one passed
+sim:
+  goal_radius_m: 1.0
+  execute_m: 1.0
+  max_cycles: 150         # 1 m per cycle: 2.5 x the longest (60 m) drive
+  max_distance_factor: 3.0
+  max_stuck_cycles: 5
+  approach_view_m: 2.0
+
+hydra:
+  run:
+    dir: outputs/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/evaluate/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,223 @@
+"""Monte Carlo runner: same trials for every variant, disjoint seeds, resume, backends agree."""
+
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+from mlnav.sim.metrics import aggregate, wilson_interval
+from mlnav.sim.montecarlo import (
+    TIMING_FIELDS,
+    check_disjoint_from_training,
+    evaluate,
+    plan_trials,
+    read_trials_csv,
+)
+from mlnav.sim.runners import LocalRunner, RayRunner, make_runner
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def eval_cfg(tmp_path, *overrides, name="run"):
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose(
+            "evaluate",
+            overrides=[
+                "scale=test",
+                f"eval.out_dir={tmp_path / name}",
+                f"eval.dataset_dir={tmp_path / 'no_dataset'}",
+                "eval.progress=false",
+                *overrides,
+            ],
+        )
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def outcome_fields(rows):
+    """Rows without wall-clock timings, keyed by trial id."""
+    return {
+        r["trial_id"]: {k: v for k, v in r.items() if k not in TIMING_FIELDS and k != "variant"}
+        for r in rows
+    }
+
+
+def same_rows(a, b):
+    a, b = outcome_fields(a), outcome_fields(b)
+    assert a.keys() == b.keys()
+    for tid in a:
+        for k, v in a[tid].items():
+            w = b[tid][k]
+            if isinstance(v, float) and math.isnan(v):
+                assert isinstance(w, float) and math.isnan(w), (tid, k)
+            else:
+                assert v == w, (tid, k, v, w)
+
+
+def test_every_variant_gets_the_same_terrains_and_pairs(tmp_path):
+    base = eval_cfg(tmp_path, "experiment=baseline_dagger", name="a")
+    other = eval_cfg(tmp_path, "experiment=oracle_dagger", name="b")
+    assert plan_trials(base) == plan_trials(other)
+    specs = plan_trials(base)
+    # 2 presets × 1 terrain × 2 pairs, ids name them
+    assert [s.trial_id for s in specs] == [
+        "benign-0000-00",
+        "benign-0000-01",
+        "complex-0000-00",
+        "complex-0000-01",
+    ]
+    a = evaluate(base, LocalRunner(1))
+    b = evaluate(other, LocalRunner(1))
+    ra = read_trials_csv(a.out_dir / "trials.csv")
+    rb = read_trials_csv(b.out_dir / "trials.csv")
+    for x, y in zip(ra, rb, strict=True):
+        for k in ("trial_id", "terrain_seed", "start_x", "start_y", "start_psi", "goal_x", "goal_y"):
+            assert x[k] == y[k]
+        assert 8.0 <= x["straight_m"] <= 11.0  # eval/test.yaml distances
+    assert all(r["safety_violations"] == 0 for r in ra + rb)
+    assert {r["variant"] for r in rb} == {"oracle_dagger"}
+    agg = json.loads((b.out_dir / "aggregate.json").read_text())
+    assert set(agg["by_class"]) == {"benign", "complex"}
+    lo, hi = agg["by_class"]["benign"]["success_rate_pct_ci"]
+    assert lo <= agg["by_class"]["benign"]["success_rate_pct"] <= hi
+    assert agg["config"]["heuristic"] == "oracle" and agg["config"]["min_ace_checks"] == 0
+
+
+def test_test_terrains_are_checked_against_training_seeds(tmp_path):
+    cfg = eval_cfg(tmp_path, "experiment=baseline_dagger")
+    specs = plan_trials(cfg)
+    assert check_disjoint_from_training(specs, cfg) >= cfg["dataset"]["n_terrains"]
+    # a dataset whose index.json lists one of the test seeds: refused, naming the fix
+    ds = tmp_path / "no_dataset"
+    ds.mkdir()
+    (ds / "index.json").write_text(json.dumps({"terrain_seeds": [1, specs[2].terrain_seed]}))
+    with pytest.raises(ValueError, match="choose another eval.seed"):
+        check_disjoint_from_training(specs, cfg)
+    with pytest.raises(ValueError, match="training terrain seeds"):
+        evaluate(cfg, LocalRunner(1))
+    assert not (tmp_path / "run" / "trials.csv").exists()
+
+
+def test_a_killed_run_resumes_without_losing_or_repeating_trials(tmp_path):
+    cfg = eval_cfg(tmp_path, "experiment=baseline_dagger")
+    calls = []
+
+    def kill_after_two(done, total):
+        calls.append(done)
+        if done == 2:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        evaluate(cfg, LocalRunner(1), progress=kill_after_two)
+    trials = tmp_path / "run" / "trials"
+    assert len(list(trials.glob("*.json"))) == 2 and not list(trials.glob(".*tmp"))
+    assert not (tmp_path / "run" / "trials.csv").exists()  # no table from a partial run
+    resumed = evaluate(cfg, LocalRunner(1))
+    assert resumed.n_run == 2 and resumed.n_trials == 4
+    rows = read_trials_csv(resumed.out_dir / "trials.csv")
+    assert sorted(r["trial_id"] for r in rows) == sorted({r["trial_id"] for r in rows})
+    fresh = evaluate(eval_cfg(tmp_path, "experiment=baseline_dagger", name="fresh"), LocalRunner(1))
+    same_rows(rows, read_trials_csv(fresh.out_dir / "trials.csv"))
+    # the same folder with another configuration is refused
+    with pytest.raises(ValueError, match="another configuration"):
+        evaluate(eval_cfg(tmp_path, "experiment=oracle_dagger", "eval.name=x", name="run"))
+
+
+@pytest.mark.parametrize("backend", ["local2", "ray"])
+def test_backends_give_identical_trials(tmp_path, backend):
+    cfg = eval_cfg(tmp_path, "experiment=sobel_dagger", name="serial")
+    serial = read_trials_csv(evaluate(cfg, LocalRunner(1)).out_dir / "trials.csv")
+    runner = LocalRunner(2) if backend == "local2" else RayRunner(num_cpus=2, batch_size=1)
+    cfg2 = eval_cfg(tmp_path, "experiment=sobel_dagger", name=backend)
+    parallel = read_trials_csv(evaluate(cfg2, runner).out_dir / "trials.csv")
+    same_rows(serial, parallel)
+
+
+def test_runner_configs_build_and_bad_ones_name_the_fix():
+    for name in ("local", "ray"):
+        cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "runner" / f"{name}.yaml"))
+        assert type(make_runner(cfg)).__name__.lower().startswith(name)
+    with pytest.raises(ValueError, match="runner=local or runner=ray"):
+        make_runner({"kind": "slurm"})
+    with pytest.raises(ValueError, match="valid: workers"):
+        make_runner({"kind": "local", "wokers": 2})
+
+
+def test_wilson_and_bootstrap_intervals():
+    # Wilson 8/10: centre (0.8 + 1.92/10) / 1.384 = 0.7168, half 0.2266 -> [49.0, 94.3] %
+    lo, hi = wilson_interval(8, 10)
+    assert lo == pytest.approx(49.0, abs=0.1) and hi == pytest.approx(94.3, abs=0.1)
+    assert wilson_interval(0, 5)[0] == 0.0 and wilson_interval(5, 5)[1] == 100.0
+    rng = np.random.default_rng(0)
+    trials = [
+        {
+            "terrain_class": "benign",
+            "success": bool(rng.uniform() < 0.7),
+            "cycles": int(rng.integers(5, 40)),
+            "ace_checks_per_cycle": float(rng.uniform(20, 300)),
+            "overthink_rate_pct": float(rng.uniform(0, 50)),
+            "paths_evaluated_per_cycle": 3.0,
+            "planning_ms_per_cycle": 40.0,
+            "path_inefficiency_pct": float(rng.uniform(0, 30)),
+            "safety_violations": 0,
+        }
+        for _ in range(40)
+    ]
+    a = aggregate(trials, ci=True)["benign"]
+    b = aggregate(trials, ci=True)["benign"]
+    assert json.dumps(a) == json.dumps(b)  # seeded bootstrap (NaN-safe comparison)
+    for m in ("ace_checks_per_cycle", "overthink_rate_pct", "path_inefficiency_pct"):
+        lo, hi = a[f"{m}_ci"]
+        assert lo < a[m] < hi
+
+
+def write_dem(path: Path) -> None:
+    """A 40 m × 40 m hill at 1 m/cell (.npy, Grid convention), 3 m high in the middle."""
+    y, x = np.mgrid[0:40, 0:40].astype(float)
+    np.save(path, (3.0 * np.exp(-((x - 20) ** 2 + (y - 20) ** 2) / 200.0)).astype(np.float32))
+
+
+def test_evaluate_drives_a_real_dem_from_the_command_line(tmp_path):
+    dem = tmp_path / "hill.npy"
+    write_dem(dem)
+    cmd = [
+        sys.executable,
+        "-m",
+        "pipelines.evaluate",
+        "scale=test",
+        "experiment=baseline",
+        "terrain=dem",
+        f"terrain.path={dem}",
+        "terrain.resolution=1.0",
+        "terrain.target_resolution=0.1",
+        "terrain.rocks.k=0.03",
+        f"eval.out_dir={tmp_path / 'dem'}",
+        "eval.progress=false",
+        "eval.edge_margin_m=10",
+        "runner.workers=1",
+    ]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = read_trials_csv(tmp_path / "dem" / "trials.csv")
+    assert len(rows) == 2 and {x["terrain_class"] for x in rows} == {"dem:hill"}
+    assert all(x["safety_violations"] == 0 and x["cycles"] > 0 for x in rows)
+    assert "dem:hill" in r.stdout
+    # a missing DEM, a bad runner: exit 2 with the fix, no traceback
+    for i, (bad, hint) in enumerate(
+        (
+            (["terrain.path=/nope.npy"], "does not exist"),
+            ([f"terrain.path={dem}", "runner.kind=dask"], "runner=local or runner=ray"),
+            ([f"terrain.path={dem}", "terrain.crop=[30,30,20,20]"], "terrain.crop"),
+        )
+    ):
+        keep = [a for a in cmd if not a.startswith(("terrain.path", "runner.", "eval.out_dir"))]
+        argv = [*keep, *bad, f"eval.out_dir={tmp_path / f'bad{i}'}"]
+        r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+        assert r.returncode == 2 and hint in r.stderr and "Traceback" not in r.stderr, r.stderr
