@@ -33,6 +33,8 @@ train:
   limit_train_batches: 1.0
   limit_val_batches: 1.0
   log_every_n_steps: 5
+  # out_dir holding another config's checkpoints: error, or restart (discard; dvc repro)
+  on_config_change: error
 
 out_dir: models/${model.name}
 report_dir: reports

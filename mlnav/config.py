@@ -29,3 +29,75 @@ def check_keys(cfg: Mapping[str, Any], valid: Iterable[str], section: str) -> No
             f"unknown key(s) {', '.join(f'{section}.{u}' for u in unknown)}; "
             f"valid keys: {', '.join(sorted(valid))}"
         )
+
+
+RUN_MARKER = ".mlnav-run.json"
+CONFIG_CHANGE_POLICIES = ("error", "restart")
+
+
+def fingerprint(obj: Any) -> str:
+    """Short stable hash of a JSON-able value (configs: what decides a stage's output)."""
+    import hashlib
+    import json
+
+    blob = json.dumps(obj, sort_keys=True, default=str).encode()
+    return hashlib.sha256(blob).hexdigest()[:16]
+
+
+def claim_run_dir(out_dir: Any, fingerprint: str, on_config_change: str = "error") -> bool:
+    """Make ``out_dir`` the home of the run whose config hashes to ``fingerprint``.
+
+    Returns True when the folder already holds work of this config (the caller resumes it).
+    Work of another config is never mixed in: ``on_config_change="error"`` refuses it with a
+    ValueError naming the fix; ``"restart"`` (what ``dvc repro`` passes: the stage reruns
+    because its config changed) deletes the folder's contents first. An empty or new folder is
+    claimed by writing the marker file ``.mlnav-run.json``.
+    """
+    import json
+    import os
+    import shutil
+    from pathlib import Path
+
+    if on_config_change not in CONFIG_CHANGE_POLICIES:
+        raise ValueError(
+            f"on_config_change={on_config_change!r} unknown; use one of {CONFIG_CHANGE_POLICIES}"
+        )
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    marker = out / RUN_MARKER
+    old = json.loads(marker.read_text()).get("fingerprint") if marker.is_file() else None
+    if old == fingerprint:
+        return True
+    if old is not None or any(p.name != RUN_MARKER for p in out.iterdir()):
+        if on_config_change == "error":
+            raise ValueError(
+                f"{out} holds the output of another configuration (fingerprint {old}, now "
+                f"{fingerprint}); delete it, choose another output folder, or pass "
+                "on_config_change=restart to discard it"
+            )
+        for p in out.iterdir():
+            shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
+    tmp = out / f"{RUN_MARKER}.tmp-{os.getpid()}"
+    tmp.write_text(json.dumps({"fingerprint": fingerprint}))
+    tmp.replace(marker)
+    return False
+
+
+def source_hash() -> str:
+    """Hash of the ``mlnav`` package's Python sources: resumed work must come from the same
+    code (a rerun after a code change starts over instead of mixing old and new outputs)."""
+    import hashlib
+    from pathlib import Path
+
+    global _SOURCE_HASH
+    if _SOURCE_HASH is None:
+        h = hashlib.sha256()
+        root = Path(__file__).resolve().parent
+        for p in sorted(root.rglob("*.py")):
+            h.update(str(p.relative_to(root)).encode())
+            h.update(p.read_bytes())
+        _SOURCE_HASH = h.hexdigest()[:16]
+    return _SOURCE_HASH
+
+
+_SOURCE_HASH: str | None = None

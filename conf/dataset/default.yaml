@@ -25,3 +25,6 @@ approach_view_range_m: 5.0   # those earlier views only need to cover the ground
 pairs_per_shard: 32     # whole terrains per shard; a shard is the unit of work and of resume
 workers: 2              # local process pool (0 or 1 = in-process)
 compression: lzf        # lzf: fast enough to keep up with ACE; gzip for smaller files
+# Shards of another config (or code version) in out_dir: error, or restart (delete them;
+# what dvc repro passes). Finished shards of this config are always kept (resume).
+on_config_change: error

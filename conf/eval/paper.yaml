@@ -13,3 +13,4 @@ edge_margin_m: 6.0                # start and goal this far inside the terrain
 out_dir: reports/eval/${eval.name}
 dataset_dir: data/dataset         # the training dataset (its index.json seeds are checked)
 progress: true
+on_config_change: error             # restart: discard trials of another config (dvc repro)

@@ -11,3 +11,4 @@ edge_margin_m: 5.0
 out_dir: reports/eval/${eval.name}
 dataset_dir: data/dataset
 progress: true
+on_config_change: error             # restart: discard trials of another config (dvc repro)

@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
-from mlnav.config import as_dict, check_keys
+from mlnav.config import as_dict, check_keys, source_hash
 from mlnav.data import schema
 from mlnav.grid import CEILING_LAYER, Grid, Pose, code_version
 from mlnav.sim.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
@@ -59,6 +59,7 @@ class DatasetSpec:
     pairs_per_shard: int = 32
     workers: int = 2
     compression: str = "lzf"
+    on_config_change: str = "error"  # shards of another config: error, or restart (delete them)
 
     @staticmethod
     def from_config(cfg: Mapping[str, Any], resolution: float) -> DatasetSpec:
@@ -333,9 +334,10 @@ def dataset_config_hash(cfg: Mapping[str, Any]) -> str:
     keep["dataset"] = {
         k: v
         for k, v in dict(cfg["dataset"]).items()
-        if k not in ("out_dir", "workers", "compression", "pairs_per_shard")
+        if k not in ("out_dir", "workers", "compression", "pairs_per_shard", "on_config_change")
     }
     keep["dataset"]["pairs_per_shard"] = cfg["dataset"].get("pairs_per_shard")  # shard layout
+    keep["code"] = source_hash()  # labels come from this code: a changed ACE means new shards
     blob = json.dumps(keep, sort_keys=True, default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -359,6 +361,14 @@ def make_dataset(cfg: Any, progress: bool = True) -> dict[str, Any]:
         stale.unlink()  # left by a killed run; never a finished shard
     config_hash = dataset_config_hash(cfg)
     (root / schema.INDEX_FILE).unlink(missing_ok=True)  # stale until this run finishes
+    if spec.on_config_change == "restart":
+        for old in root.glob("*/shard-*.h5"):
+            if schema.shard_config_hash(old) != config_hash:
+                old.unlink()  # another config's (or unreadable) shard: regenerated below
+    elif spec.on_config_change != "error":
+        raise DatasetConfigError(
+            f"dataset.on_config_change={spec.on_config_change!r}: use error or restart"
+        )
     shards = plan_dataset(spec)
     todo = [s for s in shards if not schema.shard_is_complete(s.path(root), s.n_pairs, config_hash)]
     done_pairs = sum(s.n_pairs for s in shards) - sum(s.n_pairs for s in todo)

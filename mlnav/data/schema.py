@@ -140,6 +140,15 @@ def write_shard(
             tmp.unlink()
 
 
+def shard_config_hash(path: Path) -> str | None:
+    """The ``config_hash`` a shard was written with (None if unreadable)."""
+    try:
+        with h5py.File(path, "r") as f:
+            return f.attrs.get("config_hash")
+    except OSError:
+        return None
+
+
 def shard_is_complete(path: Path, expected_samples: int, config_hash: str) -> bool:
     """True if ``path`` is a finished shard of this config with the expected sample count.
 

@@ -1,8 +1,11 @@
 """Train one heuristic architecture on the ACE-map dataset (``pipelines.train``).
 
 Writes to ``out_dir``: ``best.ckpt`` (lowest val_loss) and ``last.ckpt``, ``logs/`` (CSV and
-TensorBoard), and ``metrics.json`` (final train/val metrics, parameters, wall time). A run
-killed mid-way resumes from ``last.ckpt`` when started again with the same ``out_dir``.
+TensorBoard), ``curves.csv`` (per-epoch validation metrics of every start: DVC plots) and
+``metrics.json`` (final train/val metrics, parameters, wall time). A run killed mid-way
+resumes from ``last.ckpt`` when started again with the same config and ``out_dir``; the
+folder is claimed for one config and dataset (:func:`mlnav.config.claim_run_dir`), so a
+changed config never resumes another's checkpoint (``train.on_config_change``).
 """
 
 from __future__ import annotations
@@ -13,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from mlnav.config import as_dict
+from mlnav.config import as_dict, claim_run_dir, fingerprint, source_hash
 
 
 def train(cfg: Any) -> dict[str, Any]:
@@ -47,6 +50,15 @@ def train(cfg: Any) -> dict[str, Any]:
         limit_val=dcfg.get("limit_val"),
     )
     dm.setup("fit")
+    # What decides the weights: the model, the optimisation and the data (not thread counts).
+    decisive = {
+        "model": mcfg,
+        "train": {k: v for k, v in tcfg.items() if k not in ("threads", "on_config_change")},
+        "data": {k: v for k, v in dcfg.items() if k not in ("num_workers", "dir")},
+        "dataset_hash": dm.dataset_hash,
+        "code": source_hash(),
+    }
+    claim_run_dir(out, fingerprint(decisive), tcfg.get("on_config_change", "error"))
     pos_weight = tcfg["pos_weight"]
     if pos_weight == "auto":
         f = dm.fail_fraction()
@@ -114,8 +126,42 @@ def train(cfg: Any) -> dict[str, Any]:
         "n_val": len(dm.val_set),
         "cpu_count": os.cpu_count(),
     }
+    write_curves(out)
     write_json_atomic(out / "metrics.json", metrics)
     return metrics
+
+
+CURVE_FIELDS = (
+    "epoch",
+    "val_loss",
+    "val_acc_pixel",
+    "val_balanced_acc",
+    "val_f1_fail",
+    "val_auroc",
+)
+
+
+def write_curves(out_dir: str | Path) -> Path:
+    """``curves.csv``: one row per validated epoch (all CSV log versions, last value wins)."""
+    import csv
+    import io
+
+    from mlnav.models.compare import training_log
+
+    by_epoch: dict[int, dict[str, str]] = {}
+    for row in training_log(out_dir):
+        if row.get("val_loss") and row.get("epoch") not in (None, ""):
+            by_epoch[int(float(row["epoch"]))] = row
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=CURVE_FIELDS, extrasaction="ignore", lineterminator="\n")
+    w.writeheader()
+    for epoch in sorted(by_epoch):
+        w.writerow({**{k: by_epoch[epoch].get(k, "") for k in CURVE_FIELDS}, "epoch": epoch})
+    path = Path(out_dir) / "curves.csv"
+    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(buf.getvalue())
+    tmp.replace(path)
+    return path
 
 
 def _train_accuracy(module, dm, max_batches: int = 16) -> float:

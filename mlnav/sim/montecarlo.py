@@ -19,7 +19,6 @@ executes: a trial's result depends on its spec and the config alone.
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import math
@@ -33,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from mlnav.config import as_dict
+from mlnav.config import as_dict, claim_run_dir, fingerprint, source_hash
 from mlnav.grid import Grid, Pose, code_version
 
 # Fields of a trial row that differ between identical runs (wall-clock timings).
@@ -308,30 +307,25 @@ def config_fingerprint(cfg: Mapping[str, Any]) -> str:
     }
     keep["search"], keep["sim"] = cfg.get("search"), cfg.get("sim")
     ev = dict(cfg["eval"])
-    for k in ("out_dir", "progress", "dataset_dir", "name"):
+    for k in ("out_dir", "progress", "dataset_dir", "name", "on_config_change"):
         ev.pop(k, None)
     keep["eval"] = ev
-    blob = json.dumps(keep, sort_keys=True, default=str).encode()
-    return hashlib.sha256(blob).hexdigest()[:16]
+    keep["code"] = source_hash()
+    return fingerprint(keep)
 
 
 class TrialStore:
-    """``<out_dir>/trials/<trial_id>.json``: the finished trials of one run (resumable)."""
+    """``<out_dir>/trials/<trial_id>.json``: the finished trials of one run (resumable).
 
-    def __init__(self, out_dir: str | Path, fingerprint: str):
+    The folder is claimed for one configuration (:func:`mlnav.config.claim_run_dir`): trials
+    of another are refused, or discarded with ``on_config_change="restart"``.
+    """
+
+    def __init__(self, out_dir: str | Path, fingerprint: str, on_config_change: str = "error"):
         self.out_dir = Path(out_dir)
+        claim_run_dir(self.out_dir, fingerprint, on_config_change)
         self.trials_dir = self.out_dir / "trials"
         self.trials_dir.mkdir(parents=True, exist_ok=True)
-        run = self.out_dir / "run.json"
-        if run.is_file():
-            old = json.loads(run.read_text()).get("fingerprint")
-            if old != fingerprint:
-                raise ValueError(
-                    f"{self.out_dir} holds trials of another configuration (fingerprint {old}, "
-                    f"now {fingerprint}); delete the folder or set eval.out_dir elsewhere"
-                )
-        else:
-            _write_atomic(run, json.dumps({"fingerprint": fingerprint}))
 
     def done(self) -> set[str]:
         return {p.stem for p in self.trials_dir.glob("*.json")}
@@ -393,7 +387,11 @@ def evaluate(
     check_disjoint_from_training(specs, cfg)
     if cfg["terrain"]["name"] == "dem":
         load_dem_truth(cfg["terrain"])  # a bad file or window fails here, before any worker
-    store = TrialStore(cfg["eval"]["out_dir"], config_fingerprint(cfg))
+    store = TrialStore(
+        cfg["eval"]["out_dir"],
+        config_fingerprint(cfg),
+        cfg["eval"].get("on_config_change", "error"),
+    )
     done = store.done()
     todo = [s for s in specs if s.trial_id not in done]
     runner = runner or make_runner(cfg.get("runner") or {"kind": "local", "workers": 1})

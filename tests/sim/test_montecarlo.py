@@ -77,7 +77,15 @@ def test_every_variant_gets_the_same_terrains_and_pairs(tmp_path):
     ra = read_trials_csv(a.out_dir / "trials.csv")
     rb = read_trials_csv(b.out_dir / "trials.csv")
     for x, y in zip(ra, rb, strict=True):
-        for k in ("trial_id", "terrain_seed", "start_x", "start_y", "start_psi", "goal_x", "goal_y"):
+        for k in (
+            "trial_id",
+            "terrain_seed",
+            "start_x",
+            "start_y",
+            "start_psi",
+            "goal_x",
+            "goal_y",
+        ):
             assert x[k] == y[k]
         assert 8.0 <= x["straight_m"] <= 11.0  # eval/test.yaml distances
     assert all(r["safety_violations"] == 0 for r in ra + rb)
@@ -125,8 +133,11 @@ def test_a_killed_run_resumes_without_losing_or_repeating_trials(tmp_path):
     fresh = evaluate(eval_cfg(tmp_path, "experiment=baseline_dagger", name="fresh"), LocalRunner(1))
     same_rows(rows, read_trials_csv(fresh.out_dir / "trials.csv"))
     # the same folder with another configuration is refused
-    with pytest.raises(ValueError, match="another configuration"):
-        evaluate(eval_cfg(tmp_path, "experiment=oracle_dagger", "eval.name=x", name="run"))
+    other = eval_cfg(tmp_path, "experiment=oracle_dagger", "eval.name=x", name="run")
+    with pytest.raises(ValueError, match="on_config_change=restart"):
+        evaluate(other)
+    other["eval"]["on_config_change"] = "restart"
+    assert evaluate(other, LocalRunner(1)).n_run == 4  # the old trials were discarded
 
 
 @pytest.mark.parametrize("backend", ["local2", "ray"])
