@@ -3,9 +3,11 @@
 Paths are taken in rank order (C_goal for ENav, α·C_goal + β·C_proxy for MLNav). ACE checks a
 path's poses in driving order and stops at its first failing pose, as ENav's ACE does; a pose
 shared by several paths (the tree's shared prefixes) is checked once per cycle. The search
-stops once a path has passed **and** at least ``min_ace_checks`` pose checks were made (0 for
-the † variants: take the first passing path), or when every path was evaluated, or when the
-per-cycle budget is spent. Among the passing paths it picks the lowest C_goal + ACE cost.
+stops once a path has passed **and** ``min_ace_checks`` pose checks were made (0 for the †
+variants: take the first passing path), counting pose by pose, so it may stop mid-path (that
+path is left undecided and cannot be chosen): once a path passed, a cycle makes exactly
+``min_ace_checks`` checks unless the paths run out first. It also stops when every path was
+evaluated, or when the per-cycle budget is spent. Among the passing paths it picks the lowest C_goal + ACE cost.
 
 Safety does not depend on the ranking: a path is chosen only if every one of its poses passed
 ACE on the rover's map. A ranking, however wrong, can only cost more checks.
@@ -140,6 +142,10 @@ def enav_search(
         # search does not rely on it.
         first_fail = int(np.argmax(known == 2)) if (known == 2).any() else len(ids)
         todo_pos = np.flatnonzero(known[:first_fail] == 0)
+        if best is not None:
+            # A path already passed: checking stops the moment the count reaches the minimum,
+            # mid-path if need be (that path stays undecided, so it cannot be chosen).
+            todo_pos = todo_pos[: max(params.min_ace_checks - checks, 0)]
         new = 0
         if todo_pos.size:
             passed, pose_cost = check(ids[todo_pos])
@@ -198,6 +204,9 @@ def enav_search_reference(
         for i in range(int(n_poses[p])):
             u = int(path_pose_index[p, i])
             if u not in seen:
+                if best is not None and checks + new >= params.min_ace_checks:
+                    ok = False  # the minimum is reached mid-path: this path stays undecided
+                    break
                 seen[u] = check_one(u)
                 new += 1
             passed, c = seen[u]

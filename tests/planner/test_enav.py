@@ -125,3 +125,25 @@ def test_unknown_poses_after_a_cached_failure_are_not_checked():
     assert res.ace_checks == 2 + 1 and list(res.eval_checks) == [2, 1]
     ref = enav_search_reference(np.arange(2), idx, n, np.zeros(2), lambda i: (bool(ok[i]), 0.0))
     assert ref.ace_checks == res.ace_checks
+
+
+def test_threshold_is_counted_pose_by_pose():
+    """Everything passes: the first path (1 turn + 4 + 4 poses = 9 checks) passes at once,
+    later paths share the turn pose and add 4 or 8 poses each; with a minimum of 20 the
+    search stops at exactly 20 checks, mid-path, and never chooses the undecided path."""
+    rng = np.random.default_rng(0)
+    idx, n, u = random_tree(rng)  # 3 turns x 3 x 3 arcs of 4 poses
+    ok = lambda ids: (np.ones(len(ids), bool), np.zeros(len(ids)))  # noqa: E731
+    order = np.arange(len(idx))
+    c_goal = np.arange(len(idx), dtype=float)
+    for impl in ("fast", "ref"):
+        params = SearchParams(min_ace_checks=20)
+        if impl == "fast":
+            r = enav_search(order, idx, n, c_goal, ok, u, params)
+        else:
+            r = enav_search_reference(order, idx, n, c_goal, lambda i: (True, 0.0), params)
+        # path 0: 9, path 1: +4 (13), path 2: +4 (17), path 3: +8 would be 25 -> 3 checked
+        assert r.ace_checks == 20
+        assert list(r.eval_checks) == [9, 4, 4, 3]
+        assert list(r.eval_passed) == [True, True, True, False]
+        assert r.chosen == 0
