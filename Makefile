@@ -22,14 +22,11 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 demo: $(STAMP)
-	$(PY) -m pipelines.preview_terrain terrain=benign seed=0
-	$(PY) -m pipelines.preview_terrain terrain=complex seed=3
-	$(PY) -m pipelines.make_dataset scale=demo
-	$(PY) -m mlnav.data.summary data/dataset --png reports/dataset_samples.png
-	$(PY) -m pipelines.train -m model=unet,segnet,deeplabv3plus,pspnet scale=demo
-	$(PY) -m pipelines.export checkpoint=models/unet/best.ckpt out=models/heuristic.onnx dataset_dir=data/dataset
-	@echo "demo outputs: data/dataset/ (HDF5 + index.json), models/ (checkpoints, heuristic.onnx),"
-	@echo "              reports/models.md (Table II), reports/*.png"
+	# The DVC pipeline (dvc.yaml) at the scale in params.yaml (demo): dataset, four networks,
+	# Table II, ONNX export, nine planner variants in Monte Carlo, report. Reruns only what
+	# changed; a killed run resumes. The stages call `python`: the venv goes first on PATH.
+	PATH="$(abspath $(VENV))/bin:$$PATH" $(VENV)/bin/dvc repro
+	@echo "report: $(abspath reports/index.html)  (Table I, Table II, drive pictures)"
 
 test: $(STAMP)
 	HF_HUB_OFFLINE=1 $(VENV)/bin/pytest -q -n 2

@@ -83,21 +83,24 @@ def claim_run_dir(out_dir: Any, fingerprint: str, on_config_change: str = "error
     return False
 
 
-def source_hash() -> str:
-    """Hash of the ``mlnav`` package's Python sources: resumed work must come from the same
-    code (a rerun after a code change starts over instead of mixing old and new outputs)."""
+def source_hash(*parts: str) -> str:
+    """Hash of the Python sources under ``parts`` of the ``mlnav`` package (sub-packages or
+    modules, e.g. ``"ace", "grid.py"``; none: all of it). Resumed work must come from the same
+    code: a rerun after a change to the code that made it starts over instead of mixing."""
     import hashlib
     from pathlib import Path
 
-    global _SOURCE_HASH
-    if _SOURCE_HASH is None:
+    key = tuple(sorted(parts))
+    if key not in _SOURCE_HASH:
         h = hashlib.sha256()
         root = Path(__file__).resolve().parent
-        for p in sorted(root.rglob("*.py")):
-            h.update(str(p.relative_to(root)).encode())
-            h.update(p.read_bytes())
-        _SOURCE_HASH = h.hexdigest()[:16]
-    return _SOURCE_HASH
+        tops = [root / p for p in key] if key else [root]
+        files = sorted({f for t in tops for f in ([t] if t.is_file() else t.rglob("*.py"))})
+        for f in files:
+            h.update(str(f.relative_to(root)).encode())
+            h.update(f.read_bytes())
+        _SOURCE_HASH[key] = h.hexdigest()[:16]
+    return _SOURCE_HASH[key]
 
 
-_SOURCE_HASH: str | None = None
+_SOURCE_HASH: dict[tuple[str, ...], str] = {}

@@ -337,7 +337,8 @@ def dataset_config_hash(cfg: Mapping[str, Any]) -> str:
         if k not in ("out_dir", "workers", "compression", "pairs_per_shard", "on_config_change")
     }
     keep["dataset"]["pairs_per_shard"] = cfg["dataset"].get("pairs_per_shard")  # shard layout
-    keep["code"] = source_hash()  # labels come from this code: a changed ACE means new shards
+    # Labels come from this code: a changed ACE means new shards.
+    keep["code"] = source_hash("ace", "terrain", "data", "sim/perception.py", "grid.py")
     blob = json.dumps(keep, sort_keys=True, default=str).encode()
     return hashlib.sha256(blob).hexdigest()[:16]
 

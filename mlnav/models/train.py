@@ -56,7 +56,7 @@ def train(cfg: Any) -> dict[str, Any]:
         "train": {k: v for k, v in tcfg.items() if k not in ("threads", "on_config_change")},
         "data": {k: v for k, v in dcfg.items() if k not in ("num_workers", "dir")},
         "dataset_hash": dm.dataset_hash,
-        "code": source_hash(),
+        "code": source_hash("models", "data", "grid.py"),
     }
     claim_run_dir(out, fingerprint(decisive), tcfg.get("on_config_change", "error"))
     pos_weight = tcfg["pos_weight"]

@@ -7,7 +7,8 @@ stops once a path has passed **and** ``min_ace_checks`` pose checks were made (0
 variants: take the first passing path), counting pose by pose, so it may stop mid-path (that
 path is left undecided and cannot be chosen): once a path passed, a cycle makes exactly
 ``min_ace_checks`` checks unless the paths run out first. It also stops when every path was
-evaluated, or when the per-cycle budget is spent. Among the passing paths it picks the lowest C_goal + ACE cost.
+evaluated, or when the per-cycle budget is spent. Among the passing paths it picks the lowest
+C_goal + ACE cost.
 
 Safety does not depend on the ranking: a path is chosen only if every one of its poses passed
 ACE on the rover's map. A ranking, however wrong, can only cost more checks.

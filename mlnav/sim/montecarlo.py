@@ -35,6 +35,8 @@ import numpy as np
 from mlnav.config import as_dict, claim_run_dir, fingerprint, source_hash
 from mlnav.grid import Grid, Pose, code_version
 
+# The code a trial's result depends on (its hash is part of the run's fingerprint).
+TRIAL_CODE = ("ace", "planner", "sim", "terrain", "grid.py", "config.py")
 # Fields of a trial row that differ between identical runs (wall-clock timings).
 TIMING_FIELDS = ("wall_s", "planning_ms_per_cycle", "terrain_s")
 CSV_FIELDS = (
@@ -310,7 +312,7 @@ def config_fingerprint(cfg: Mapping[str, Any]) -> str:
     for k in ("out_dir", "progress", "dataset_dir", "name", "on_config_change"):
         ev.pop(k, None)
     keep["eval"] = ev
-    keep["code"] = source_hash()
+    keep["code"] = source_hash(*TRIAL_CODE)
     return fingerprint(keep)
 
 

@@ -1,0 +1,227 @@
+# The MLNav pipeline: dataset -> train (each model) -> compare -> export -> evaluate (each
+# variant) -> report. `dvc repro` runs what is out of date; `make demo` runs it at demo scale.
+# Stages list their script, the code and config files they read (deps), the params.yaml keys
+# they use (params) and their outputs. Long stages keep their outputs between attempts
+# (persist) and resume; `on_config_change=restart` discards work of an older config or code.
+# Run with the venv first on PATH (make demo does): stages call `python -m pipelines.<stage>`.
+# Training curves of every model on one chart: `dvc plots show`.
+plots:
+  - validation pixel accuracy:
+      x: epoch
+      y:
+        models/unet/curves.csv: val_acc_pixel
+        models/segnet/curves.csv: val_acc_pixel
+        models/deeplabv3plus/curves.csv: val_acc_pixel
+        models/pspnet/curves.csv: val_acc_pixel
+
+stages:
+  dataset:
+    cmd: >-
+      python -m pipelines.make_dataset scale=${scale} dataset.workers=${workers}
+      dataset.out_dir=data/dataset dataset.on_config_change=restart
+      && python -m mlnav.data.summary data/dataset --png reports/dataset_samples.png
+    deps:
+      - pipelines/make_dataset.py
+      - mlnav/data/generate.py
+      - mlnav/data/schema.py
+      - mlnav/data/summary.py
+      - mlnav/terrain
+      - mlnav/ace
+      - mlnav/sim/perception.py
+      - mlnav/grid.py
+      - conf/make_dataset.yaml
+      - conf/dataset
+      - conf/terrain/mixed.yaml
+      - conf/rover
+      - conf/ace
+      - conf/perception
+      - conf/scale/${scale}.yaml
+    params:
+      - scale
+      - workers
+    outs:
+      - data/dataset:
+          persist: true
+      - reports/dataset_samples.png:
+          cache: false
+
+  train:
+    foreach: ${models}
+    do:
+      cmd: >-
+        python -m pipelines.train model=${item} scale=${scale} out_dir=models/${item}
+        train.on_config_change=restart
+      deps:
+        - data/dataset
+        - pipelines/train.py
+        - mlnav/models
+        - mlnav/data/datamodule.py
+        - mlnav/data/augment.py
+        - conf/train.yaml
+        - conf/model/${item}.yaml
+        - conf/scale/${scale}.yaml
+      params:
+        - scale
+      outs:
+        - models/${item}/best.ckpt:
+            persist: true
+        - models/${item}/last.ckpt:
+            persist: true
+        - models/${item}/logs:
+            persist: true
+      metrics:
+        - models/${item}/metrics.json:
+            cache: false
+      plots:
+        - models/${item}/curves.csv:
+            cache: false
+            x: epoch
+            y: val_acc_pixel
+
+  compare:
+    cmd: python -m pipelines.compare models_dir=models dataset_dir=data/dataset report_dir=reports
+    deps:
+      - pipelines/compare.py
+      - mlnav/models/compare.py
+      - conf/compare.yaml
+      - data/dataset
+      - models/unet/best.ckpt
+      - models/segnet/best.ckpt
+      - models/deeplabv3plus/best.ckpt
+      - models/pspnet/best.ckpt
+    params:
+      - models
+    outs:
+      - reports/models.md:
+          cache: false
+      - reports/models.csv:
+          cache: false
+      - reports/model_curves.png:
+          cache: false
+      - reports/model_predictions.png:
+          cache: false
+
+  export:
+    cmd: >-
+      python -m pipelines.export checkpoint=models/${deploy_model}/best.ckpt
+      out=models/heuristic.onnx dataset_dir=data/dataset
+    deps:
+      - pipelines/export.py
+      - mlnav/models/export.py
+      - mlnav/planner/heuristic_onnx.py
+      - conf/export.yaml
+      - data/dataset
+      - models/${deploy_model}/best.ckpt
+    params:
+      - deploy_model
+    outs:
+      - models/heuristic.onnx
+
+  evaluate_classic:
+    foreach: ${variants_classic}
+    do:
+      cmd: >-
+        python -m pipelines.evaluate experiment=${item} scale=${scale} runner=local
+        runner.workers=${workers} eval.out_dir=reports/eval/${item}
+        eval.on_config_change=restart eval.progress=true
+      deps:
+        - pipelines/evaluate.py
+        - mlnav/sim
+        - mlnav/planner
+        - mlnav/ace
+        - mlnav/terrain
+        - mlnav/grid.py
+        - mlnav/config.py
+        - conf/evaluate.yaml
+        - conf/eval/${scale}.yaml
+        - conf/experiment/${item}.yaml
+        - conf/planner
+        - conf/tree
+        - conf/heuristic
+        - conf/runner
+        - conf/rover
+        - conf/ace
+        - conf/perception
+        - conf/terrain
+        - conf/dataset
+      params:
+        - scale
+        - workers
+      outs:
+        - reports/eval/${item}/trials:
+            persist: true
+        - reports/eval/${item}/trials.csv:
+            cache: false
+      metrics:
+        - reports/eval/${item}/aggregate.json:
+            cache: false
+
+  evaluate_learned:
+    foreach: ${variants_learned}
+    do:
+      cmd: >-
+        python -m pipelines.evaluate experiment=${item} scale=${scale} runner=local
+        runner.workers=${workers} eval.out_dir=reports/eval/${item}
+        eval.on_config_change=restart eval.progress=true
+      deps:
+        - models/heuristic.onnx
+        - data/dataset/index.json
+        - pipelines/evaluate.py
+        - mlnav/sim
+        - mlnav/planner
+        - mlnav/ace
+        - mlnav/terrain
+        - mlnav/grid.py
+        - mlnav/config.py
+        - conf/evaluate.yaml
+        - conf/eval/${scale}.yaml
+        - conf/experiment/${item}.yaml
+        - conf/planner
+        - conf/tree
+        - conf/heuristic
+        - conf/runner
+        - conf/rover
+        - conf/ace
+        - conf/perception
+        - conf/terrain
+        - conf/dataset
+      params:
+        - scale
+        - workers
+      outs:
+        - reports/eval/${item}/trials:
+            persist: true
+        - reports/eval/${item}/trials.csv:
+            cache: false
+      metrics:
+        - reports/eval/${item}/aggregate.json:
+            cache: false
+
+  report:
+    cmd: >-
+      python -m pipelines.report eval_dir=reports/eval models_md=reports/models.md
+      out_dir=reports 'eval_overrides=["scale=${scale}"]'
+    deps:
+      - pipelines/report.py
+      - mlnav/report
+      - conf/report.yaml
+      - reports/models.md
+      - models/heuristic.onnx
+      - reports/eval/baseline/aggregate.json
+      - reports/eval/baseline_dagger/aggregate.json
+      - reports/eval/oracle_dagger/aggregate.json
+      - reports/eval/sobel_dagger/aggregate.json
+      - reports/eval/mlnav/aggregate.json
+      - reports/eval/mlnav_dagger/aggregate.json
+      - reports/eval/mlnav_dagger_bt/aggregate.json
+      - reports/eval/mlnav_dagger_dt/aggregate.json
+      - reports/eval/mlnav_dagger_vlt/aggregate.json
+    params:
+      - scale
+    outs:
+      - reports/index.html:
+          cache: false
+      - reports/results.md:
+          cache: false
+      - reports/figures:
+          cache: false
