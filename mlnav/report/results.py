@@ -628,44 +628,12 @@ def pick_examples(trials: Sequence[Mapping[str, Any]]) -> list[tuple[str, Mappin
 
 
 def rerun_trial(cfg: Mapping[str, Any], spec: Any) -> tuple[Any, Any, Any]:
-    """Drive the trial ``spec`` again as :meth:`mlnav.sim.montecarlo.TrialWorker.run` does
-    (same terrain, start/goal and noise seeds), keeping what it draws: (trial, planner, truth).
-    """
-    from mlnav.grid import Pose
-    from mlnav.sim.closed_loop import SimParams, run_trial
-    from mlnav.sim.drive import build_planner, sample_start_goal
-    from mlnav.sim.montecarlo import load_truth
-    from mlnav.sim.perception import PerceptionConfig
-    from mlnav.sim.truth import TruthChecker
+    """Drive the trial ``spec`` again exactly as the Monte Carlo did
+    (:meth:`mlnav.sim.montecarlo.TrialWorker.drive`), keeping what it draws:
+    (trial, planner, truth)."""
+    from mlnav.sim.montecarlo import TrialWorker
 
-    ev = cfg["eval"]
-    truth, _ = load_truth(spec, cfg)
-    planner = build_planner(dict(cfg), truth.resolution)
-    checker = TruthChecker(truth, planner.ace.rover, planner.ace.params)
-    rng = np.random.default_rng(spec.pair_seed)
-    if ev.get("pairs"):
-        sx, sy, spsi, gx, gy = (float(v) for v in ev["pairs"][spec.pair_index])
-        start, goal = Pose(sx, sy, spsi), (gx, gy)
-    else:
-        start, goal = sample_start_goal(
-            truth,
-            planner.ace,
-            rng,
-            float(ev["min_distance_m"]),
-            float(ev["max_distance_m"]),
-            float(ev["edge_margin_m"]),
-        )
-    planner.heuristic.clear_cache()
-    trial = run_trial(
-        truth,
-        start,
-        goal,
-        planner,
-        PerceptionConfig.from_config(cfg["perception"]),
-        np.random.default_rng(np.random.SeedSequence([spec.pair_seed, 13])),
-        SimParams(**cfg["sim"]),
-        truth_checker=checker,
-    )
+    trial, planner, truth, _ = TrialWorker(cfg).drive(spec)
     return trial, planner, truth
 
 

@@ -225,7 +225,9 @@ class TrialWorker:
             self._planner = build_planner(self.cfg, resolution)
         return self._planner
 
-    def run(self, spec: TrialSpec) -> dict[str, Any]:
+    def drive(self, spec: TrialSpec) -> tuple[Any, Any, Grid, dict[str, Any]]:
+        """Drive trial ``spec``; returns (TrialResult, planner, truth, row). The result depends
+        only on the spec and the config (terrain, start/goal and noise seeds come from it)."""
         from mlnav.sim.closed_loop import SimParams, run_trial
         from mlnav.sim.drive import sample_start_goal
         from mlnav.sim.perception import PerceptionConfig
@@ -266,7 +268,6 @@ class TrialWorker:
             SimParams(**cfg["sim"]),
             truth_checker=checker,
         )
-        metrics = trial.metrics()
         row = {
             "variant": ev["name"],
             **asdict(spec),
@@ -276,11 +277,15 @@ class TrialWorker:
             "start_psi": start.psi,
             "goal_x": goal[0],
             "goal_y": goal[1],
-            **metrics,
+            **trial.metrics(),
             "terrain_s": terrain_s,
         }
         row["wall_s"] = time.perf_counter() - t0
-        return row
+        return trial, planner, truth, row
+
+    def run(self, spec: TrialSpec) -> dict[str, Any]:
+        """The row of trial ``spec`` (what the Monte Carlo stores)."""
+        return self.drive(spec)[3]
 
 
 # --- storage ----------------------------------------------------------------------------------

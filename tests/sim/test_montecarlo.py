@@ -140,14 +140,29 @@ def test_a_killed_run_resumes_without_losing_or_repeating_trials(tmp_path):
     assert evaluate(other, LocalRunner(1)).n_run == 4  # the old trials were discarded
 
 
-@pytest.mark.parametrize("backend", ["local2", "ray"])
-def test_backends_give_identical_trials(tmp_path, backend):
+def test_backends_give_identical_trials(tmp_path):
+    """In-process, a 2-process pool, a local 2-CPU Ray cluster and an existing cluster joined
+    with address=auto: the same trials, the same results. (One test: Ray clusters on one
+    machine must not overlap.)"""
     cfg = eval_cfg(tmp_path, "experiment=sobel_dagger", name="serial")
     serial = read_trials_csv(evaluate(cfg, LocalRunner(1)).out_dir / "trials.csv")
-    runner = LocalRunner(2) if backend == "local2" else RayRunner(num_cpus=2, batch_size=1)
-    cfg2 = eval_cfg(tmp_path, "experiment=sobel_dagger", name=backend)
-    parallel = read_trials_csv(evaluate(cfg2, runner).out_dir / "trials.csv")
-    same_rows(serial, parallel)
+    for name, runner in (
+        ("local2", LocalRunner(2)),
+        ("ray", RayRunner(num_cpus=2, batch_size=1)),
+    ):
+        cfg2 = eval_cfg(tmp_path, "experiment=sobel_dagger", name=name)
+        same_rows(serial, read_trials_csv(evaluate(cfg2, runner).out_dir / "trials.csv"))
+    ray_bin = str(Path(sys.executable).parent / "ray")
+    env = {**os.environ, "RAY_USAGE_STATS_ENABLED": "0"}
+    head = [ray_bin, "start", "--head", "--num-cpus=2", "--include-dashboard=false"]
+    subprocess.run(head, check=True, capture_output=True, timeout=120, env=env)
+    try:
+        cfg3 = eval_cfg(tmp_path, "experiment=sobel_dagger", "runner=ray", name="joined")
+        cfg3["runner"]["address"] = "auto"
+        joined = evaluate(cfg3)
+        same_rows(serial, read_trials_csv(joined.out_dir / "trials.csv"))
+    finally:
+        subprocess.run([ray_bin, "stop", "--force"], capture_output=True, timeout=120, env=env)
 
 
 def test_runner_configs_build_and_bad_ones_name_the_fix():
@@ -232,3 +247,15 @@ def test_evaluate_drives_a_real_dem_from_the_command_line(tmp_path):
         argv = [*keep, *bad, f"eval.out_dir={tmp_path / f'bad{i}'}"]
         r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
         assert r.returncode == 2 and hint in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_slurm_launcher_config_composes():
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose(
+            "evaluate",
+            overrides=["hydra/launcher=slurm", "scale=test"],
+            return_hydra_config=True,
+        )
+    launcher = cfg.hydra.launcher
+    assert launcher._target_.endswith("SlurmLauncher")
+    assert launcher.cpus_per_task == 32 and launcher.timeout_min == 240
