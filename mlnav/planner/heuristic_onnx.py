@@ -16,6 +16,7 @@ Output: (8, S, S) float32, channel k = logit of P(ACE fails) at heading k·45° 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,7 +67,9 @@ class HeuristicMetadata:
     ``resolution``: map cell size (m/cell); ``crop_size``: side S of the square crop (cells);
     ``normalization``: the training input transform; ``dataset_hash``: the dataset's config
     hash; ``code_version``: git commit of the training code; ``model``: architecture name;
-    ``output``: description of the output tensor (filled from ``crop_size`` when empty).
+    ``output``: description of the output tensor (filled from ``crop_size`` when empty);
+    ``pos_weight``: the fail-class weight of the training loss (class-weighted BCE learns the
+    odds of failing times ``pos_weight``; :meth:`OnnxHeuristic.predict_proba` divides it out).
     """
 
     resolution: float
@@ -78,6 +81,7 @@ class HeuristicMetadata:
     heading_convention: str = HEADING_CONVENTION
     output: str = ""
     format_version: int = FORMAT_VERSION
+    pos_weight: float = 1.0
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.resolution) or self.resolution <= 0:
@@ -90,6 +94,9 @@ class HeuristicMetadata:
         object.__setattr__(self, "crop_size", int(self.crop_size))
         if not self.output:
             object.__setattr__(self, "output", output_description(self.crop_size))
+        if not np.isfinite(self.pos_weight) or self.pos_weight <= 0:
+            raise ValueError(f"pos_weight must be a positive number, got {self.pos_weight!r}")
+        object.__setattr__(self, "pos_weight", float(self.pos_weight))
 
     def to_props(self) -> dict[str, str]:
         """``{"mlnav.<key>": str}`` for ONNX ``metadata_props`` (string → string only)."""
@@ -104,7 +111,9 @@ class HeuristicMetadata:
             "output": self.output,
             "format_version": str(self.format_version),
         }
-        return {PROP_PREFIX + k: values[k] for k in PROP_KEYS}
+        props = {PROP_PREFIX + k: values[k] for k in PROP_KEYS}
+        props[PROP_PREFIX + "pos_weight"] = repr(self.pos_weight)
+        return props
 
     @staticmethod
     def from_props(
@@ -137,6 +146,9 @@ class HeuristicMetadata:
                 heading_convention=p["heading_convention"],
                 output=p["output"],
                 format_version=version,
+                # optional: files exported before it was stored were trained unweighted or
+                # are read uncorrected, as they were
+                pos_weight=float(props.get(PROP_PREFIX + "pos_weight", "1.0")),
             )
         except HeuristicLoadError:
             raise
@@ -262,8 +274,10 @@ class OnnxHeuristic:
         return np.asarray(logits[0], dtype=np.float32)
 
     def predict_proba(self, height: np.ndarray) -> np.ndarray:
-        """(S, S) relative heights → (8, S, S) float32 P(ACE fails) = sigmoid(logits)."""
-        z = self.predict_logits(height)
+        """(S, S) relative heights → (8, S, S) float32 P(ACE fails) = sigmoid(logits − log w),
+        w = ``metadata.pos_weight``: the prior-shift correction that turns the odds a
+        class-weighted loss learns back into calibrated probabilities (C_proxy sums them)."""
+        z = self.predict_logits(height) - np.float32(math.log(self._metadata.pos_weight))
         # tanh form: no overflow warning for large |z|, unlike 1 / (1 + exp(-z)).
         return (0.5 * (np.tanh(0.5 * z) + 1.0)).astype(np.float32)
 

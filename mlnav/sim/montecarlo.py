@@ -444,5 +444,12 @@ def evaluate(
             "code_version": code_version(),
         },
     }
+    # This call's wall time (a resumed run's covers only the trials it ran), and the runner.
+    agg["run"] = {
+        "wall_s": time.perf_counter() - t0,
+        "trials_run": n,
+        "runner": cfg.get("runner"),
+        "trial_wall_s_sum": float(sum(r.get("wall_s") or 0.0 for r in rows)),
+    }
     _write_atomic(out / "aggregate.json", json.dumps(json_safe(agg), indent=2, default=float))
-    return EvalSummary(out, len(rows), n, agg, time.perf_counter() - t0)
+    return EvalSummary(out, len(rows), n, agg, agg["run"]["wall_s"])

@@ -405,6 +405,19 @@ def test_checkpoint_to_onnx_to_planner(tmp_path):
         h.predict_logits(crop), torch_logits(model, md.normalization, crop), atol=TOL
     )
 
+    assert h.metadata.pos_weight == 1.0  # trained without class weights: read as is
+
+    # A fail-class weight w = 4 in the BCE multiplies the learned odds by 4: the planner-side
+    # probability divides it out, sigmoid(logit - ln 4); e.g. logit 0 -> 1 / (1 + 4) = 0.2.
+    weighted = write_checkpoint(tmp_path / "w.ckpt", model, pos_weight=4.0, loss="bce")
+    export_checkpoint(weighted, tmp_path / "w.onnx", n_random=1)
+    hw = OnnxHeuristic(tmp_path / "w.onnx", threads=1)
+    assert hw.metadata.pos_weight == 4.0
+    z = hw.predict_logits(crop).astype(np.float64)
+    np.testing.assert_allclose(hw.predict_proba(crop), 1 / (1 + 4.0 * np.exp(-z)), atol=1e-6)
+    (tmp_path / "w.ckpt").unlink()
+    (tmp_path / "w.onnx").unlink()
+
     with pytest.raises(ParityError, match="not written"):
         export_checkpoint(ckpt, tmp_path / "strict.onnx", n_random=1, tol=-1.0, exporter="legacy")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["best.ckpt", "ds", "models"]

@@ -1,0 +1,94 @@
+"""Per-stage run times of the last `dvc repro` (read from what the stages wrote) and their
+extrapolation to paper scale.
+
+    python benchmarks/bench_pipeline.py [--json reports/bench_pipeline.json]
+
+Reads ``data/dataset/index.json`` (generation time), ``models/<m>/metrics.json`` (training
+time, epochs, samples) and ``reports/eval/<variant>/aggregate.json`` (Monte Carlo wall time,
+trials, summed trial time). Paper scale (conf/scale/paper.yaml, conf/eval/paper.yaml):
+12,000 pairs; 9,500 training samples × 60 epochs; 1,500 trials per variant. The extrapolation
+is linear in work per core (dataset pairs and trials are independent; a training epoch is
+linear in samples); it says nothing about GPU speed, which was not measured here.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from pathlib import Path
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from benchmarks.common import parser, print_table, write_json  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+PAPER_PAIRS, PAPER_TRAIN, PAPER_EPOCHS, PAPER_TRIALS = 12_000, 9_500, 60, 1_500
+
+
+def main() -> None:
+    ap = parser(__doc__.splitlines()[0])
+    ap.add_argument("--root", type=Path, default=ROOT, help="repository with the outputs")
+    ap.add_argument("--cores", type=int, default=16, help="cores of the paper-scale machine")
+    args = ap.parse_args()
+    root = args.root
+    rows, figures = [], {}
+
+    index = json.loads((root / "data/dataset/index.json").read_text())
+    t = float(index["generation_seconds_this_run"])
+    n = int(index["pairs_generated_this_run"]) or int(index["n_pairs"])
+    workers = 2  # params.yaml workers of the measured run
+    core_s_per_pair = t * workers / max(n, 1)
+    paper = core_s_per_pair * PAPER_PAIRS / args.cores
+    rows.append(["dataset", f"{n} pairs", t / 60, f"{PAPER_PAIRS} pairs", paper / 60])
+    figures["dataset_min"], figures["dataset_paper_min"] = t / 60, paper / 60
+
+    for m in sorted((root / "models").glob("*/metrics.json")):
+        d = json.loads(m.read_text())
+        epochs = max(int(d["epochs"]), 1)
+        per_sample_epoch = float(d["train_seconds"]) / epochs / max(int(d["n_train"]), 1)
+        paper = per_sample_epoch * PAPER_TRAIN * PAPER_EPOCHS  # one process, as measured
+        rows.append(
+            [
+                f"train {d['model']}",
+                f"{d['n_train']} samples x {epochs} epochs",
+                float(d["train_seconds"]) / 60,
+                f"{PAPER_TRAIN} x {PAPER_EPOCHS} (CPU, {d['threads']} threads)",
+                paper / 60,
+            ]
+        )
+        figures[f"train_{d['model']}_min"] = float(d["train_seconds"]) / 60
+        figures[f"train_{d['model']}_paper_cpu_h"] = paper / 3600
+
+    total_eval = 0.0
+    for a in sorted((root / "reports/eval").glob("*/aggregate.json")):
+        d = json.loads(a.read_text())
+        run = d.get("run") or {}
+        if not run:
+            continue
+        trials = int(d["trials"])
+        per_trial_core = float(run["trial_wall_s_sum"]) / max(trials, 1)
+        paper = per_trial_core * PAPER_TRIALS / args.cores
+        total_eval += float(run["wall_s"])
+        rows.append(
+            [
+                f"evaluate {d['variant']}",
+                f"{trials} trials",
+                float(run["wall_s"]) / 60,
+                f"{PAPER_TRIALS} trials",
+                paper / 60,
+            ]
+        )
+        figures[f"evaluate_{d['variant']}_min"] = float(run["wall_s"]) / 60
+        figures[f"evaluate_{d['variant']}_paper_min"] = paper / 60
+    figures["evaluate_total_min"] = total_eval / 60
+    print_table(
+        f"pipeline stage times (measured) and paper scale (dataset and trials on "
+        f"{args.cores} cores; training on one CPU process)",
+        ["stage", "measured work", "min", "paper work", "paper min"],
+        rows,
+    )
+    write_json(args.json, figures)
+
+
+if __name__ == "__main__":
+    main()
