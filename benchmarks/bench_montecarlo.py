@@ -69,9 +69,7 @@ def main() -> None:
             s = evaluate(cfg, runner)
             wall[name] = time.perf_counter() - t0
             rows = read_trials_csv(s.out_dir / "trials.csv")
-            outcomes[name] = [
-                {k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows
-            ]
+            outcomes[name] = [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
             n = len(rows)
     first = next(iter(outcomes.values()))
     assert all(o == first for o in outcomes.values()), "backends disagree on trial outcomes"

@@ -9,8 +9,9 @@ from omegaconf import OmegaConf
 from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
 from mlnav.data.generate import DatasetSpec
+from mlnav.sim.montecarlo import plan_trials
 from mlnav.sim.perception import PerceptionConfig
-from mlnav.terrain.synthetic import spec_from_config
+from mlnav.terrain.synthetic import TERRAIN_SOURCES, available_presets, spec_from_config
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -20,7 +21,7 @@ def names(group: str) -> list[str]:
 
 
 @pytest.mark.parametrize("scale", names("scale"))
-@pytest.mark.parametrize("terrain", names("terrain"))
+@pytest.mark.parametrize("terrain", available_presets())
 def test_make_dataset_config_composes_and_validates(scale, terrain):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose("make_dataset", overrides=[f"scale={scale}", f"terrain={terrain}"])
@@ -49,3 +50,24 @@ def test_preview_terrain_config_composes():
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose("preview_terrain", overrides=["terrain=complex", "seed=3"])
     assert cfg.out == "reports/terrain_complex_3.png"
+
+
+def test_terrain_group_is_presets_plus_sources():
+    assert set(names("terrain")) == set(available_presets()) | set(TERRAIN_SOURCES)
+
+
+@pytest.mark.parametrize("scale", names("scale"))
+@pytest.mark.parametrize("experiment", names("experiment"))
+def test_evaluate_config_composes_for_every_variant(scale, experiment):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("evaluate", overrides=[f"scale={scale}", f"experiment={experiment}"])
+    c = OmegaConf.to_container(cfg, resolve=True)
+    assert c["eval"]["name"] == c["experiment_name"] == experiment
+    specs = plan_trials(c)
+    presets = c["terrain"]["presets"]
+    assert len(specs) == len(presets) * c["eval"]["n_terrains"] * c["eval"]["pairs_per_terrain"]
+    assert c["eval"]["min_distance_m"] < c["eval"]["max_distance_m"]
+    # the map the learned heuristic expects is the terrain's
+    assert (
+        c["heuristic"].get("resolution", c["terrain"]["resolution"]) == c["terrain"]["resolution"]
+    )

@@ -12,6 +12,6 @@ dataset:
   pairs_per_shard: 32
   workers: 2
 train:
-  max_epochs: 5         # ~2-5 min per network on 2 cores: the four fit the demo's 20 minutes
+  max_epochs: 4         # 1.7-3 min per network on 2 cores: the whole dvc repro fits 20 minutes
 data:
   batch_size: 8

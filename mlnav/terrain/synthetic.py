@@ -213,9 +213,14 @@ def generate_terrain(spec: TerrainSpec, seed: int) -> Terrain:
 # --- config -> spec ----------------------------------------------------------------------
 
 
+# Members of the Hydra ``terrain`` group that are not synthetic presets: the Monte Carlo suite
+# (a list of presets) and a real DEM, both read by pipelines.evaluate.
+TERRAIN_SOURCES = ("dem", "suite")
+
+
 def available_presets() -> list[str]:
-    """Names of the terrain presets in ``conf/terrain/``."""
-    return sorted(p.stem for p in PRESET_DIR.glob("*.yaml"))
+    """Names of the synthetic terrain presets in ``conf/terrain/``."""
+    return sorted(p.stem for p in PRESET_DIR.glob("*.yaml") if p.stem not in TERRAIN_SOURCES)
 
 
 def load_preset(name: str, **overrides: Any) -> TerrainSpec:
