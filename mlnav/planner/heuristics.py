@@ -79,12 +79,16 @@ class NoHeuristic(Heuristic):
 
 
 def lookup_scores(
-    score_map: np.ndarray, crop: Grid, poses_world: np.ndarray, interpolation: str = "nearest"
+    score_map: np.ndarray,
+    crop: Grid,
+    poses_world: np.ndarray,
+    interpolation: str = "nearest",
+    outside: float = OUTSIDE_SCORE,
 ) -> np.ndarray:
     """(U,) scores of world poses from a (K, S, S) score map on ``crop`` (K = 8 or 1).
 
     Cell: the crop cell containing (x, y) (:meth:`Grid.world_to_cell`). Channel: see the
-    module docstring (ignored when K = 1). Off the crop: :data:`OUTSIDE_SCORE`.
+    module docstring (ignored when K = 1). Off the crop: ``outside``.
     """
     poses = np.asarray(poses_world, dtype=np.float64).reshape(-1, 3)
     k_maps, rows, cols = score_map.shape
@@ -111,7 +115,7 @@ def lookup_scores(
             f"unknown heading_interpolation {interpolation!r}; "
             f"valid: {', '.join(HEADING_INTERPOLATIONS)}"
         )
-    return np.where(inside, s, OUTSIDE_SCORE)
+    return np.where(inside, s, outside)
 
 
 class MapHeuristic(Heuristic):
@@ -135,6 +139,7 @@ class MapHeuristic(Heuristic):
         self.resolution = float(resolution)
         self.heading_interpolation = heading_interpolation
         self._cached: tuple[Grid, np.ndarray] | None = None
+        self.outside_score = OUTSIDE_SCORE  # poses off the crop (heuristic.outside_score)
         self.n_score_maps = 0  # score maps computed (inferences / ACE maps), for tests and logs
 
     @abstractmethod
@@ -166,7 +171,9 @@ class MapHeuristic(Heuristic):
     ) -> np.ndarray:
         crop = self.crop(local_map, rover_pose)
         scores = self.cached_score_map(crop)
-        return lookup_scores(scores, crop, poses_world, self.heading_interpolation)
+        return lookup_scores(
+            scores, crop, poses_world, self.heading_interpolation, self.outside_score
+        )
 
 
 def _same_crop(a: Grid, b: Grid) -> bool:
@@ -386,4 +393,15 @@ def build_heuristic(cfg: Mapping[str, Any] | None, *, ace: Any = None) -> Heuris
             f"unknown heuristic kind {kind!r}; valid kinds: {', '.join(sorted(HEURISTICS))} "
             "(choose with heuristic=<kind>, conf/heuristic/<kind>.yaml)"
         )
-    return HEURISTICS[kind](cfg, ace)
+    outside = cfg.pop("outside_score", None)
+    heuristic = HEURISTICS[kind](cfg, ace)
+    if outside is not None:
+        if not isinstance(heuristic, MapHeuristic):
+            raise ValueError(
+                "heuristic.outside_score applies to the map heuristics (learned, oracle, "
+                f"sobel), not to {kind!r}; remove it"
+            )
+        if not 0.0 <= float(outside) <= 1.0:
+            raise ValueError(f"heuristic.outside_score must be in [0, 1], got {outside!r}")
+        heuristic.outside_score = float(outside)
+    return heuristic

@@ -287,3 +287,20 @@ def test_every_heuristic_config_builds(kind, ace, tiny_model_path):
     assert h.name == kind
     if isinstance(h, MapHeuristic):
         assert h.resolution == RES
+
+
+def test_outside_score_is_configurable_for_map_heuristics(ace):
+    # A 20 x 20 crop of zeros (p = 0 inside); a pose 100 m away is off the crop.
+    h = build_heuristic({"kind": "sobel", "crop_size": 20, "resolution": 0.05}, ace=ace)
+    assert h.outside_score == 1.0
+    h0 = build_heuristic(
+        {"kind": "sobel", "crop_size": 20, "resolution": 0.05, "outside_score": 0.0}, ace=ace
+    )
+    grid = Grid(np.zeros((60, 60), np.float32), 0.05)
+    far = np.array([[100.0, 100.0, 0.0]])
+    assert h.failure_scores(grid, Pose(1.5, 1.5, 0.0), far)[0] == 1.0
+    assert h0.failure_scores(grid, Pose(1.5, 1.5, 0.0), far)[0] == 0.0
+    with pytest.raises(ValueError, match="in \\[0, 1\\]"):
+        build_heuristic({"kind": "sobel", "outside_score": 2.0}, ace=ace)
+    with pytest.raises(ValueError, match="not to 'none'"):
+        build_heuristic({"kind": "none", "outside_score": 0.0})
