@@ -19,6 +19,7 @@ executes: a trial's result depends on its spec and the config alone.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -318,6 +319,10 @@ def config_fingerprint(cfg: Mapping[str, Any]) -> str:
         ev.pop(k, None)
     keep["eval"] = ev
     keep["code"] = source_hash(*TRIAL_CODE)
+    # A learned heuristic is its file: retrained weights under the same path are a new config.
+    model = (cfg.get("heuristic") or {}).get("model_path")
+    if (cfg.get("heuristic") or {}).get("kind") == "learned" and model and Path(model).is_file():
+        keep["model_sha256"] = hashlib.sha256(Path(model).read_bytes()).hexdigest()
     return fingerprint(keep)
 
 

@@ -259,3 +259,15 @@ def test_slurm_launcher_config_composes():
     launcher = cfg.hydra.launcher
     assert launcher._target_.endswith("SlurmLauncher")
     assert launcher.cpus_per_task == 32 and launcher.timeout_min == 240
+
+
+def test_a_new_model_file_is_a_new_configuration(tmp_path):
+    from mlnav.sim.montecarlo import config_fingerprint
+
+    model = tmp_path / "h.onnx"
+    model.write_bytes(b"weights v1")
+    cfg = eval_cfg(tmp_path, "experiment=mlnav_dagger", f"heuristic.model_path={model}")
+    before = config_fingerprint(cfg)
+    assert config_fingerprint(cfg) == before
+    model.write_bytes(b"weights v2")  # retrained, exported to the same path
+    assert config_fingerprint(cfg) != before
