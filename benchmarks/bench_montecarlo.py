@@ -12,6 +12,7 @@ start), as a user sees it. Every run must give the same trial outcomes (checked)
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import tempfile
@@ -71,8 +72,9 @@ def main() -> None:
             rows = read_trials_csv(s.out_dir / "trials.csv")
             outcomes[name] = [{k: v for k, v in r.items() if k not in TIMING_FIELDS} for r in rows]
             n = len(rows)
-    first = next(iter(outcomes.values()))
-    assert all(o == first for o in outcomes.values()), "backends disagree on trial outcomes"
+    # NaN-safe comparison (inefficiency is NaN for failed trials)
+    same = {json.dumps(o, sort_keys=True, default=str) for o in outcomes.values()}
+    assert len(same) == 1, "backends disagree on trial outcomes"
     per_min = 60.0 * n / wall["local, 1 worker"]
     figures = {
         "trials": n,
