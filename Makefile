@@ -40,6 +40,9 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_heuristic.py
 	$(PY) benchmarks/bench_planner.py
 	$(PY) benchmarks/bench_ace_slopes.py
+	$(PY) benchmarks/bench_ace_perceived.py
+	$(PY) benchmarks/bench_montecarlo.py
+	$(PY) benchmarks/bench_pipeline.py  # reads the outputs of the last dvc repro
 
 clean-data:
 	rm -rf data/dataset models reports
