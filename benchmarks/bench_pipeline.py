@@ -36,7 +36,9 @@ def main() -> None:
     index = json.loads((root / "data/dataset/index.json").read_text())
     t = float(index["generation_seconds_this_run"])
     n = int(index["pairs_generated_this_run"]) or int(index["n_pairs"])
-    workers = 2  # params.yaml workers of the measured run
+    from omegaconf import OmegaConf
+
+    workers = int(OmegaConf.load(root / "params.yaml").workers)  # the measured run's processes
     core_s_per_pair = t * workers / max(n, 1)
     paper = core_s_per_pair * PAPER_PAIRS / args.cores
     rows.append(["dataset", f"{n} pairs", t / 60, f"{PAPER_PAIRS} pairs", paper / 60])

@@ -54,9 +54,10 @@ def claim_run_dir(out_dir: Any, fingerprint: str, on_config_change: str = "error
     claimed by writing the marker file ``.mlnav-run.json``.
     """
     import json
-    import os
     import shutil
     from pathlib import Path
+
+    from mlnav.io import write_atomic
 
     if on_config_change not in CONFIG_CHANGE_POLICIES:
         raise ValueError(
@@ -77,9 +78,7 @@ def claim_run_dir(out_dir: Any, fingerprint: str, on_config_change: str = "error
             )
         for p in out.iterdir():
             shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
-    tmp = out / f"{RUN_MARKER}.tmp-{os.getpid()}"
-    tmp.write_text(json.dumps({"fingerprint": fingerprint}))
-    tmp.replace(marker)
+    write_atomic(marker, json.dumps({"fingerprint": fingerprint}))
     return False
 
 

@@ -9,7 +9,8 @@ name: dem
 path: ???               # .tif/.tiff (GeoTIFF) or .npy; absolute, or relative to the repo root
 resolution: null        # m/cell of the file: required for .npy, read from a GeoTIFF
 nodata: null            # a height meaning "no data" besides the file's GDAL_NODATA tag
-crop: null              # [x0, y0, width, height] in m from the file's south-west corner
+crop: null              # [x0, y0, width, height] in m from the file's south-west corner; the
+                        # window keeps those coordinates (eval.pairs are in this frame)
 target_resolution: 0.05 # the simulator's m/cell (the paper's DEM resolution)
 max_cells: 4000000      # refuse windows bigger than this at target_resolution (100 m x 100 m)
 rocks:

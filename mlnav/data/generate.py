@@ -14,7 +14,6 @@ shard is visible, and a rerun does only the missing ones. ``index.json`` is writ
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 import time
@@ -30,7 +29,13 @@ from tqdm import tqdm
 
 from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
-from mlnav.config import as_dict, check_keys, source_hash
+from mlnav.config import (
+    CONFIG_CHANGE_POLICIES,
+    as_dict,
+    check_keys,
+    fingerprint,
+    source_hash,
+)
 from mlnav.data import schema
 from mlnav.grid import CEILING_LAYER, Grid, Pose, code_version
 from mlnav.sim.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
@@ -97,6 +102,11 @@ class DatasetSpec:
                 f"dataset.crop_size={spec.crop_size} cells × {resolution} m = "
                 f"{spec.crop_size * resolution:.2f} m does not cover the path tree "
                 f"(min_crop_m={spec.min_crop_m}); use crop_size={need}"
+            )
+        if spec.on_config_change not in CONFIG_CHANGE_POLICIES:
+            raise DatasetConfigError(
+                f"dataset.on_config_change={spec.on_config_change!r}: use one of "
+                f"{', '.join(CONFIG_CHANGE_POLICIES)}"
             )
         if spec.compression not in ("lzf", "gzip", ""):
             raise DatasetConfigError(
@@ -339,8 +349,7 @@ def dataset_config_hash(cfg: Mapping[str, Any]) -> str:
     keep["dataset"]["pairs_per_shard"] = cfg["dataset"].get("pairs_per_shard")  # shard layout
     # Labels come from this code: a changed ACE means new shards.
     keep["code"] = source_hash("ace", "terrain", "data", "sim/perception.py", "grid.py")
-    blob = json.dumps(keep, sort_keys=True, default=str).encode()
-    return hashlib.sha256(blob).hexdigest()[:16]
+    return fingerprint(keep)
 
 
 def make_dataset(cfg: Any, progress: bool = True) -> dict[str, Any]:
@@ -366,10 +375,6 @@ def make_dataset(cfg: Any, progress: bool = True) -> dict[str, Any]:
         for old in root.glob("*/shard-*.h5"):
             if schema.shard_config_hash(old) != config_hash:
                 old.unlink()  # another config's (or unreadable) shard: regenerated below
-    elif spec.on_config_change != "error":
-        raise DatasetConfigError(
-            f"dataset.on_config_change={spec.on_config_change!r}: use error or restart"
-        )
     shards = plan_dataset(spec)
     todo = [s for s in shards if not schema.shard_is_complete(s.path(root), s.n_pairs, config_hash)]
     done_pairs = sum(s.n_pairs for s in shards) - sum(s.n_pairs for s in todo)

@@ -34,6 +34,7 @@ import h5py
 import numpy as np
 
 from mlnav.grid import HEADING_CONVENTION  # noqa: F401  (re-exported: schema attribute)
+from mlnav.io import write_atomic
 
 SCHEMA_VERSION = 1
 INDEX_FILE = "index.json"
@@ -170,10 +171,7 @@ def shard_is_complete(path: Path, expected_samples: int, config_hash: str) -> bo
 
 
 def write_json_atomic(path: Path, obj: Any) -> None:
-    path = Path(path)
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_json_default))
-    os.replace(tmp, path)
+    write_atomic(path, json.dumps(obj, indent=2, sort_keys=True, default=_json_default))
 
 
 def _json_default(o: Any) -> Any:

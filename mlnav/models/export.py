@@ -362,7 +362,9 @@ def load_model_from_checkpoint(path: str | Path) -> tuple[nn.Module, HeuristicMe
             heading_convention=str(hp.get("heading_convention") or _dataset_heading_convention()),
             # class-weighted BCE shifts the logits by log(pos_weight); focal loss is not a
             # prior shift, so its logits are read as they are
-            pos_weight=float(hp.get("pos_weight") or 1.0 if hp.get("loss", "bce") == "bce" else 1),
+            pos_weight=float(hp.get("pos_weight") or 1.0)
+            if hp.get("loss", "bce") == "bce"
+            else 1.0,
         )
     except (TypeError, ValueError) as e:
         raise ValueError(f"checkpoint {path} has unusable hyper-parameters: {e}") from e

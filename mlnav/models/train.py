@@ -146,6 +146,7 @@ def write_curves(out_dir: str | Path) -> Path:
     import csv
     import io
 
+    from mlnav.io import write_atomic
     from mlnav.models.compare import training_log
 
     by_epoch: dict[int, dict[str, str]] = {}
@@ -157,11 +158,7 @@ def write_curves(out_dir: str | Path) -> Path:
     w.writeheader()
     for epoch in sorted(by_epoch):
         w.writerow({**{k: by_epoch[epoch].get(k, "") for k in CURVE_FIELDS}, "epoch": epoch})
-    path = Path(out_dir) / "curves.csv"
-    tmp = path.with_name(f"{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(buf.getvalue())
-    tmp.replace(path)
-    return path
+    return write_atomic(Path(out_dir) / "curves.csv", buf.getvalue())
 
 
 def _train_accuracy(module, dm, max_batches: int = 16) -> float:

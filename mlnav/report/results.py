@@ -27,6 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from mlnav.io import write_atomic
+
 CONF_DIR = Path(__file__).resolve().parents[2] / "conf"
 
 # The paper's Table I columns, in its order, then the ablations the project adds.
@@ -506,18 +508,6 @@ def to_html(blocks: Sequence[Block], title: str, footer: str) -> str:
         f"<title>{html.escape(title)}</title>\n<style>{_CSS}</style>\n</head>\n<body>\n"
         f"{body}\n<footer><p>{inline_html(footer)}</p></footer>\n</body>\n</html>\n"
     )
-
-
-def write_atomic(path: Path, data: str | bytes) -> Path:
-    """Write ``path`` through a temporary file in its folder, then rename (creates folders)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    if isinstance(data, bytes):
-        tmp.write_bytes(data)
-    else:
-        tmp.write_text(data, encoding="utf-8")
-    tmp.replace(path)
-    return path
 
 
 # --- figures ----------------------------------------------------------------------------------

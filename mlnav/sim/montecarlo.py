@@ -23,7 +23,6 @@ import hashlib
 import io
 import json
 import math
-import os
 import time
 import zlib
 from collections.abc import Callable, Iterable, Mapping
@@ -35,6 +34,7 @@ import numpy as np
 
 from mlnav.config import as_dict, claim_run_dir, fingerprint, source_hash
 from mlnav.grid import Grid, Pose, code_version
+from mlnav.io import write_atomic
 
 # The code a trial's result depends on (its hash is part of the run's fingerprint).
 TRIAL_CODE = ("ace", "planner", "sim", "terrain", "grid.py", "config.py")
@@ -168,40 +168,24 @@ def load_truth(spec: TrialSpec, cfg: Mapping[str, Any]) -> tuple[Grid, dict[str,
 
 def load_dem_truth(terrain: Mapping[str, Any]) -> Grid:
     """A real DEM as the simulator's truth (``conf/terrain/dem.yaml``): optionally cropped in
-    the file's frame, resampled to ``target_resolution``, with Golombek rocks overlaid."""
-    from mlnav.terrain.dem import DemError, load_dem, overlay_rocks
+    the file's frame, resampled to ``target_resolution``, with Golombek rocks overlaid
+    (:func:`mlnav.terrain.dem.load_dem` does each step)."""
+    from mlnav.terrain.dem import DemError, load_dem
 
     if not terrain.get("path") or str(terrain["path"]) == "???":
         raise DemError("terrain=dem needs a file: terrain.path=/abs/path/dem.tif (or .npy)")
-    grid = load_dem(
-        terrain["path"], resolution=terrain.get("resolution"), nodata=terrain.get("nodata")
-    )
-    crop = terrain.get("crop")
-    if crop:
-        x0, y0, w, h = (float(v) for v in crop)
-        r0, c0 = int(y0 / grid.resolution), int(x0 / grid.resolution)
-        rows, cols = int(round(h / grid.resolution)), int(round(w / grid.resolution))
-        if r0 < 0 or c0 < 0 or r0 + rows > grid.shape[0] or c0 + cols > grid.shape[1]:
-            raise DemError(
-                f"terrain.crop {list(crop)} (x0, y0, width, height in m) leaves the DEM's "
-                f"{grid.shape[1] * grid.resolution:.0f} × {grid.shape[0] * grid.resolution:.0f} m"
-            )
-        grid = Grid(grid.height[r0 : r0 + rows, c0 : c0 + cols].copy(), grid.resolution)
-    target = float(terrain["target_resolution"])
-    cells = grid.shape[0] * grid.shape[1] * (grid.resolution / target) ** 2
-    if cells > float(terrain["max_cells"]):
-        raise DemError(
-            f"the DEM is {grid.shape[1] * grid.resolution:.0f} × "
-            f"{grid.shape[0] * grid.resolution:.0f} m: {cells / 1e6:.0f} M cells at "
-            f"{target} m/cell (limit terrain.max_cells = {float(terrain['max_cells']) / 1e6:.0f} "
-            "M); pick a window with terrain.crop=[x0,y0,width,height] (m)"
-        )
-    if not math.isclose(grid.resolution, target, rel_tol=1e-9):
-        grid = grid.resampled(target)
     rocks = terrain.get("rocks") or {}
-    if rocks.get("k"):
-        grid = overlay_rocks(grid, dict(rocks), seed=int(terrain.get("rock_seed", 0)))
-    # Unknown DEM cells are impassable ground the rover cannot see: treat them as high walls.
+    grid = load_dem(
+        terrain["path"],
+        resolution=terrain.get("resolution"),
+        target_resolution=float(terrain["target_resolution"]),
+        nodata=terrain.get("nodata"),
+        rocks=dict(rocks) if rocks.get("k") else None,
+        seed=int(terrain.get("rock_seed", 0)),
+        crop=terrain.get("crop"),
+        max_cells=float(terrain["max_cells"]),
+    )
+    # The truth must be known everywhere: the simulator checks every motion on it.
     if np.isnan(grid.height).any():
         raise DemError(
             "the DEM window has no-data cells; crop them away with terrain.crop=[x0,y0,w,h]"
@@ -239,9 +223,8 @@ class TrialWorker:
         key = (spec.terrain_name, spec.terrain_seed)
         if self._terrain is None or self._terrain[0] != key:
             truth, meta = load_truth(spec, cfg)
-            planner = self.planner(truth.resolution)
-            checker = TruthChecker(truth, planner.ace.rover, planner.ace.params)
-            self._terrain = (key, truth, meta, checker)
+            ace = self.planner(truth.resolution).ace
+            self._terrain = (key, truth, meta, TruthChecker(truth, ace.rover, ace.params))
         _, truth, meta, checker = self._terrain
         planner = self.planner(truth.resolution)
         terrain_s = time.perf_counter() - t0
@@ -290,12 +273,6 @@ class TrialWorker:
 
 
 # --- storage ----------------------------------------------------------------------------------
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-
-
 def json_safe(value: Any) -> Any:
     """``value`` with NaN/inf floats as None (strict JSON, as DVC and browsers read it)."""
     if isinstance(value, float):
@@ -343,7 +320,7 @@ class TrialStore:
         return {p.stem for p in self.trials_dir.glob("*.json")}
 
     def save(self, row: Mapping[str, Any]) -> None:
-        _write_atomic(self.trials_dir / f"{row['trial_id']}.json", json.dumps(row, default=float))
+        write_atomic(self.trials_dir / f"{row['trial_id']}.json", json.dumps(row, default=float))
 
     def rows(self, specs: Iterable[TrialSpec]) -> list[dict[str, Any]]:
         return [json.loads((self.trials_dir / f"{s.trial_id}.json").read_text()) for s in specs]
@@ -432,7 +409,7 @@ def evaluate(
             bar.close()
     rows = store.rows(specs)
     out = Path(cfg["eval"]["out_dir"])
-    _write_atomic(out / "trials.csv", rows_to_csv(rows))
+    write_atomic(out / "trials.csv", rows_to_csv(rows))
     agg = {
         "variant": cfg["eval"]["name"],
         "experiment": cfg.get("experiment_name"),
@@ -456,5 +433,5 @@ def evaluate(
         "runner": cfg.get("runner"),
         "trial_wall_s_sum": float(sum(r.get("wall_s") or 0.0 for r in rows)),
     }
-    _write_atomic(out / "aggregate.json", json.dumps(json_safe(agg), indent=2, default=float))
+    write_atomic(out / "aggregate.json", json.dumps(json_safe(agg), indent=2, default=float))
     return EvalSummary(out, len(rows), n, agg, agg["run"]["wall_s"])

@@ -49,6 +49,8 @@ def load_dem(
     rocks: float | Mapping[str, Any] | None = None,
     seed: int = 0,
     origin: tuple[float, float] = (0.0, 0.0),
+    crop: tuple[float, float, float, float] | None = None,
+    max_cells: float | None = None,
 ) -> Grid:
     """Load a DEM (``.npy`` or GeoTIFF) as a ``Grid`` of heights in metres (NaN = unknown).
 
@@ -64,6 +66,10 @@ def load_dem(
             (layer ``"rock_height"``); unknown cells stay unknown.
         seed: seed of the rock draw.
         origin: world (x, y) of the map's south-west corner (m).
+        crop: ``(x0, y0, width, height)`` (m from the south-west corner) of a window to keep,
+            cut before resampling; the window keeps its position in the map frame.
+        max_cells: refuse a map (after ``crop``) of more cells than this at
+            ``target_resolution``, before resampling allocates it.
 
     Raises:
         DemError: missing/unreadable file, unsupported extension, not a single 2-D band,
@@ -100,6 +106,17 @@ def load_dem(
             "check the nodata value and that the file holds elevations"
         )
     grid = Grid(height, res, origin)
+    if crop is not None:
+        grid = _crop_window(grid, crop, path)
+    if max_cells is not None:
+        target = res if target_resolution is None else float(target_resolution)
+        cells = grid.shape[0] * grid.shape[1] * (res / target) ** 2
+        if cells > max_cells:
+            raise DemError(
+                f"the DEM {path} is {grid.shape[1] * res:.0f} × {grid.shape[0] * res:.0f} m: "
+                f"{cells:,.0f} cells at {target} m/cell (limit {max_cells:,.0f}); "
+                "pick a window with crop=(x0, y0, width, height) in m (terrain.crop)"
+            )
 
     if target_resolution is not None:
         if not np.isfinite(target_resolution) or target_resolution <= 0:
@@ -112,6 +129,27 @@ def load_dem(
     if rocks is not None:
         grid = overlay_rocks(grid, rocks, seed)
     return grid
+
+
+def _crop_window(grid: Grid, crop: tuple[float, float, float, float], path: Path) -> Grid:
+    """The window ``(x0, y0, width, height)`` (m from the map's south-west corner)."""
+    x0, y0, w, h = (float(v) for v in crop)
+    res = grid.resolution
+    r0, c0 = int(round(y0 / res)), int(round(x0 / res))
+    rows, cols = int(round(h / res)), int(round(w / res))
+    if (
+        min(r0, c0) < 0
+        or rows < 1
+        or cols < 1
+        or r0 + rows > grid.shape[0]
+        or c0 + cols > grid.shape[1]
+    ):
+        raise DemError(
+            f"crop {[x0, y0, w, h]} (x0, y0, width, height in m) leaves the DEM {path}, "
+            f"{grid.shape[1] * res:.0f} × {grid.shape[0] * res:.0f} m; pick a window inside it "
+            "(terrain.crop)"
+        )
+    return grid.crop(r0, c0, rows, cols)
 
 
 def overlay_rocks(grid: Grid, rocks: float | Mapping[str, Any], seed: int = 0) -> Grid:

@@ -152,3 +152,22 @@ def test_conflicting_resolutions_and_bad_target(tmp_path):
     with pytest.raises(DemError, match=r"target_resolution must be > 0"):
         load_dem(tmp_path / "dem.tif", target_resolution=-0.05)
     assert issubclass(DemError, ValueError)
+
+
+def test_crop_keeps_the_window_in_place_and_max_cells_refuses_big_maps(tmp_path):
+    # 40 x 30 cells at 1 m, value = 100 * row + col
+    h = (100 * np.arange(30)[:, None] + np.arange(40)[None, :]).astype(np.float32)
+    path = tmp_path / "d.npy"
+    np.save(path, h)
+    g = load_dem(path, resolution=1.0, crop=(10.0, 5.0, 8.0, 4.0))
+    assert g.shape == (4, 8) and g.origin == (10.0, 5.0)
+    assert g.height[0, 0] == 510.0 and g.height[-1, -1] == 817.0  # rows 5-8, cols 10-17
+    # a 40 x 30 m map at 0.05 m is 480,000 cells
+    with pytest.raises(DemError, match="480,000 cells"):
+        load_dem(path, resolution=1.0, target_resolution=0.05, max_cells=100_000)
+    assert load_dem(path, resolution=1.0, target_resolution=0.5, max_cells=100_000).shape == (
+        60,
+        80,
+    )
+    with pytest.raises(DemError, match="leaves the DEM"):
+        load_dem(path, resolution=1.0, crop=(35.0, 0.0, 10.0, 10.0))
