@@ -42,6 +42,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_ace_slopes.py
 	$(PY) benchmarks/bench_ace_perceived.py
 	$(PY) benchmarks/bench_montecarlo.py
+	$(PY) benchmarks/bench_label_information.py  # needs data/dataset (dvc repro dataset)
 	$(PY) benchmarks/bench_pipeline.py  # reads the outputs of the last dvc repro
 
 clean-data:

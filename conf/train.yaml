@@ -12,6 +12,10 @@ data:
   augment: true           # random square symmetry per sample, heading channels permuted
   limit_train: null       # cap on samples (null = all)
   limit_val: null
+  # Train on random train_crop² windows of each crop (null = whole crops). 160 costs a quarter
+  # of the compute per sample: paper-scale data on a CPU (data.train_crop=160). Validation
+  # and export always use the whole crop.
+  train_crop: null
 
 train:
   seed: 0
@@ -30,6 +34,9 @@ train:
   precision: 32-true
   threads: 2              # torch intra-op threads on CPU
   deterministic: true
+  # Wall-clock cap "DD:HH:MM:SS" (null = none), checked after every step; not part of the run's
+  # identity, so a run stopped by it resumes with a larger cap.
+  max_time: null
   limit_train_batches: 1.0
   limit_val_batches: 1.0
   log_every_n_steps: 5

@@ -3,12 +3,18 @@
 Each worker process opens the shards itself on first use (an h5py handle must not cross a
 fork). A sample is ``(x, y, mask)``:
 
-- ``x`` (2, C, C) float32: normalized relative height and known mask
-  (:class:`~mlnav.models.normalization.InputNormalization`);
+- ``x`` (3, C, C) float32: normalized relative height (or ceiling where occluded), known
+  and occluded masks (:class:`~mlnav.models.normalization.InputNormalization`);
 - ``y`` (8, C, C) float32: 1 where ACE fails at heading channel k;
 - ``mask`` (8, C, C) bool: cells whose ACE footprint at heading k lies inside the crop. The
   rest fail trivially (the crop ends under the rover's windows): no pose of the path tree is
   there, so loss and metrics ignore them rather than reward learning the crop's edge.
+
+Training may draw a random ``train_crop`` × ``train_crop`` window of each sample instead of
+the whole crop (the networks are fully convolutional): a 160-cell window costs a quarter of
+the compute, which is what makes paper-scale data trainable on a CPU. The window's mask
+keeps only cells whose footprint lies inside the window too, so every label the loss sees
+is decided by input the network sees. Validation always uses the whole crop.
 """
 
 from __future__ import annotations
@@ -44,6 +50,10 @@ def footprint_mask(
     return mask
 
 
+# Training windows are multiples of the encoders' output stride (2**depth at input_stride 2).
+WINDOW_MULTIPLE = 32
+
+
 class AceMapDataset(Dataset):
     """Samples of one split of a dataset directory, read lazily from its HDF5 shards."""
 
@@ -55,12 +65,16 @@ class AceMapDataset(Dataset):
         mask: np.ndarray,
         augment: bool = False,
         limit: int | None = None,
+        window_mask: np.ndarray | None = None,
     ):
+        """``window_mask`` (8, W, W): the footprint mask of a W-cell window; given, every
+        sample is a random W × W window of the crop (training sub-crops)."""
         self.root = Path(root)
         self.split = split
         self.normalization = normalization
         self.mask = mask
         self.augment = augment
+        self.window_mask = window_mask
         self.shards = schema.list_shards(self.root, split)
         if not self.shards:
             raise FileNotFoundError(
@@ -86,17 +100,25 @@ class AceMapDataset(Dataset):
             self._files[s] = h5py.File(self.shards[s], "r")
         return self._files[s]
 
-    def read(self, idx: int) -> tuple[np.ndarray, np.ndarray]:
-        """Raw (height (C, C), fail (8, C, C) bool) of sample ``idx``."""
+    def read(self, idx: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Raw (height (C, C), ceiling (C, C), fail (8, C, C) bool) of sample ``idx``."""
         s, i = self.index[idx]
         f = self._file(s)
-        return f["height"][i], f["fail"][i].astype(bool)
+        return f["height"][i], f["ceiling"][i], f["fail"][i].astype(bool)
 
     def __getitem__(self, idx: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        height, fail = self.read(idx)
-        x = self.normalization.apply(height)
-        y = fail.astype(np.float32)
+        height, ceiling, fail = self.read(idx)
         mask = self.mask
+        if self.window_mask is not None:
+            # Window first, then the symmetry: half the pixels to transform. The window's
+            # footprint mask, like the crop's, maps onto itself under the square's symmetries.
+            w = self.window_mask.shape[-1]
+            r0, c0 = (int(v) for v in torch.randint(0, height.shape[-1] - w + 1, (2,)))
+            win = np.s_[..., r0 : r0 + w, c0 : c0 + w]
+            height, ceiling, fail = height[win], ceiling[win], fail[win]
+            mask = mask[win] & self.window_mask
+        x = self.normalization.apply(height, ceiling)
+        y = fail.astype(np.float32)
         if self.augment:
             # One of the square's 8 symmetries, drawn from torch's RNG: Lightning seeds it per
             # worker, so a seeded run repeats its augmentations.
@@ -126,6 +148,7 @@ class AceMapDataModule(L.LightningDataModule):
         normalization: InputNormalization | None = None,
         limit_train: int | None = None,
         limit_val: int | None = None,
+        train_crop: int | None = None,
     ):
         super().__init__()
         self.root = Path(root)
@@ -143,12 +166,35 @@ class AceMapDataModule(L.LightningDataModule):
         self.label_mask = footprint_mask(
             config["rover"], config.get("ace"), self.resolution, self.crop_size
         )
+        self.window_mask: np.ndarray | None = None
+        if train_crop is not None and int(train_crop) != self.crop_size:
+            tc = int(train_crop)
+            if not (0 < tc < self.crop_size and tc % WINDOW_MULTIPLE == 0):
+                raise ValueError(
+                    f"data.train_crop={train_crop} does not fit this dataset's "
+                    f"{self.crop_size}-cell crop: use a multiple of {WINDOW_MULTIPLE} below "
+                    f"{self.crop_size} (e.g. data.train_crop=160), or null for whole crops"
+                )
+            self.window_mask = footprint_mask(
+                config["rover"], config.get("ace"), self.resolution, tc
+            )
+            if not self.window_mask.any():
+                raise ValueError(
+                    f"data.train_crop={tc} cells is smaller than the rover's ACE footprint: "
+                    "no label would be trained; use a larger window"
+                )
         self.train_set: AceMapDataset | None = None
         self.val_set: AceMapDataset | None = None
 
     def setup(self, stage: str | None = None) -> None:
         self.train_set = AceMapDataset(
-            self.root, "train", self.normalization, self.label_mask, self.augment, self.limit_train
+            self.root,
+            "train",
+            self.normalization,
+            self.label_mask,
+            self.augment,
+            self.limit_train,
+            window_mask=self.window_mask,
         )
         self.val_set = AceMapDataset(
             self.root, "val", self.normalization, self.label_mask, False, self.limit_val
@@ -160,7 +206,7 @@ class AceMapDataModule(L.LightningDataModule):
             self.root, "train", self.normalization, self.label_mask
         )
         n = min(len(ds), max_samples)
-        fails = sum(float(ds.read(i)[1][self.label_mask].mean()) for i in range(n))
+        fails = sum(float(ds.read(i)[2][self.label_mask].mean()) for i in range(n))
         return fails / max(n, 1)
 
     def _loader(self, ds: Dataset, shuffle: bool) -> DataLoader:

@@ -185,7 +185,8 @@ def plot_predictions(
     for s in range(n):
         x, y, mask = dm.val_set[s]
         with torch.no_grad():
-            probs = [torch.sigmoid(m(x[None]))[0].numpy() for m in modules]
+            # Calibrated P(fail), as the planner reads it (sigmoid(logit - ln w)).
+            probs = [torch.sigmoid(m(x[None]) - m.decision_logit)[0].numpy() for m in modules]
         for j, k in enumerate(headings):
             row = axes[s * len(headings) + j]
             row[0].imshow(
@@ -242,7 +243,9 @@ def compare_models(models_dir: str | Path, dataset_dir: str | Path, report_dir: 
 
     note = (
         f"Measured on {platform.machine()} with {os.cpu_count()} CPUs; pixel accuracies inside "
-        "the footprint mask (cells whose ACE windows lie in the crop); ORT latency = median of "
+        "the footprint mask (cells whose ACE windows lie in the crop), of the calibrated "
+        "P(fail) > 0.5; balanced accuracy and F1 at the balanced decision (raw logit > 0); "
+        "ORT latency = median of "
         "20 single-thread runs at the deployment size through mlnav.planner.heuristic_onnx. "
         "Paper sizes are TensorFlow models; ours are ONNX fp32."
     )

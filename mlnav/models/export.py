@@ -46,7 +46,7 @@ from mlnav.planner.heuristic_onnx import (
 log = logging.getLogger(__name__)
 
 EXPORTERS = ("auto", "dynamo", "legacy")
-INPUT_NAME = "x"  # (1, 2, S, S) normalized height + known mask
+INPUT_NAME = "x"  # (1, 3, S, S) normalized height or ceiling, known and occluded masks
 OUTPUT_NAME = "logits"  # (1, 8, S, S)
 PARITY_TOL = 1e-4  # max |logit difference| accepted between torch and onnxruntime
 REQUIRED_HPARAMS = ("model_name", "model_kwargs", "normalization", "resolution", "crop_size",
@@ -241,10 +241,12 @@ def _device(model: nn.Module) -> torch.device:
 
 def _example_input(model: nn.Module, size: int, batch: int) -> torch.Tensor:
     # Values do not shape the graph (no data-dependent control flow); a fixed seed keeps
-    # exports reproducible. Channel 1 is a 0/1 known mask, as the planner feeds it.
+    # exports reproducible. Channels 1 and 2 are 0/1 known and occluded masks, as the planner
+    # feeds them.
     g = torch.Generator().manual_seed(0)
     x = torch.randn(batch, N_INPUT_CHANNELS, size, size, generator=g)
     x[:, 1] = (x[:, 1] > -1.0).float()
+    x[:, 2] = (1.0 - x[:, 1]) * (x[:, 2] > 0).float()
     return x.to(_device(model))
 
 
@@ -270,7 +272,7 @@ def check_parity(
 ) -> float:
     """Max |logit| difference between torch (eval, no_grad) and ONNX Runtime over ``inputs``.
 
-    ``inputs``: (N, 2, S, S) or (2, S, S) float32 network inputs (already normalized). Runs
+    ``inputs``: (N, 3, S, S) or (3, S, S) float32 network inputs (already normalized). Runs
     the file one sample at a time through the same session setup as the planner's
     (:class:`OnnxHeuristic` options, ``threads`` intra-op threads). A NaN/inf anywhere in
     either output returns inf, so the check cannot pass by accident.
@@ -471,7 +473,7 @@ def export_checkpoint(
     dataset_inputs = None
     if dataset_dir is not None:
         dataset_inputs = metadata.normalization.apply(
-            _val_heights(Path(dataset_dir), metadata, n_dataset)
+            *_val_heights(Path(dataset_dir), metadata, n_dataset)
         )
     out.parent.mkdir(parents=True, exist_ok=True)
     staged = out.with_name(f".{out.name}.staged")
@@ -517,8 +519,9 @@ def _exporter_of(path: Path) -> str:
     return next((p.value for p in proto.metadata_props if p.key == PROP_PREFIX + "exporter"), "?")
 
 
-def _val_heights(root: Path, metadata: HeuristicMetadata, n: int) -> np.ndarray:
-    """(n, S, S) ``height`` crops from the first validation shard under ``root``."""
+def _val_heights(root: Path, metadata: HeuristicMetadata, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n, S, S) ``height`` and ``ceiling`` crops from the first validation shard under
+    ``root``."""
     import h5py
 
     shards = sorted((root / "val").glob("shard-*.h5"))
@@ -528,8 +531,10 @@ def _val_heights(root: Path, metadata: HeuristicMetadata, n: int) -> np.ndarray:
             "written by `python -m pipelines.make_dataset` (dataset_dir=...) or leave it unset"
         )
     with h5py.File(shards[0], "r") as f:
-        if "height" not in f:
-            raise ValueError(f"{shards[0]} has no 'height' dataset; is it an mlnav dataset shard?")
+        if "height" not in f or "ceiling" not in f:
+            raise ValueError(
+                f"{shards[0]} has no 'height' or 'ceiling' dataset; is it an mlnav dataset shard?"
+            )
         res, crop = f.attrs.get("resolution"), f.attrs.get("crop_size")
         if crop is not None and int(crop) != metadata.crop_size:
             raise ValueError(
@@ -541,4 +546,7 @@ def _val_heights(root: Path, metadata: HeuristicMetadata, n: int) -> np.ndarray:
                 f"{shards[0]} is at {float(res)} m/cell, the checkpoint at "
                 f"{metadata.resolution} m/cell; use the dataset it was trained on"
             )
-        return np.asarray(f["height"][:n], dtype=np.float32)
+        return (
+            np.asarray(f["height"][:n], dtype=np.float32),
+            np.asarray(f["ceiling"][:n], dtype=np.float32),
+        )

@@ -21,7 +21,7 @@ MODEL_NAMES = ("unet", "segnet", "deeplabv3plus", "pspnet")
 
 
 def build_model(name: str, **kwargs: Any) -> nn.Module:
-    """Build architecture ``name`` (in 2 channels, out 8 heading logits) with its kwargs."""
+    """Build architecture ``name`` (in 3 channels, out 8 heading logits) with its kwargs."""
     registry = _registry()
     if name not in registry:
         raise ValueError(

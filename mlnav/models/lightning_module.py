@@ -4,10 +4,22 @@ architecture of :mod:`mlnav.models.factory`.
 The network outputs 8 logits per cell, one per heading channel: logit of P(ACE fails).
 Loss and metrics use only the cells of the footprint mask (see
 :mod:`mlnav.data.datamodule`).
+
+Decisions behind the threshold metrics. Class-weighted BCE (fail weight w) makes the raw
+sigmoid estimate w·p / (w·p + 1 − p) rather than p, so the calibrated probability is
+sigmoid(logit − ln w) (what the planner's ``predict_proba`` returns). Each metric is read at
+its own Bayes decision of that one calibrated probability:
+
+- pixel accuracy (the paper's metric; ``val_acc_pixel``, ``train_acc``): fail iff
+  calibrated p > 0.5, i.e. logit > ln w: the rule with the fewest wrong cells;
+- balanced accuracy, recall, specificity, F1 of the fail class: fail iff logit > 0, i.e.
+  calibrated p > the fail prior 1/(1+w): the rule with the best mean of the two recalls;
+- AUROC: threshold-free.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import lightning as L
@@ -79,7 +91,6 @@ class BinnedAUROC(Metric):
 def _metrics() -> MetricCollection:
     return MetricCollection(
         {
-            "acc": BinaryAccuracy(),
             "recall": BinaryRecall(),  # fail class found (true positive rate)
             "specificity": BinarySpecificity(),  # pass class kept (true negative rate)
             "f1_fail": BinaryF1Score(),
@@ -112,7 +123,13 @@ class HeuristicModule(L.LightningModule):
         self.save_hyperparameters()
         self.model = build_model(model_name, **(model_kwargs or {}))
         self.train_acc = BinaryAccuracy()
+        self.val_acc_pixel = BinaryAccuracy()
         self.val_metrics = _metrics()
+
+    @property
+    def decision_logit(self) -> float:
+        """Logit above which calibrated P(fail) > 0.5: ln of the fail-class weight."""
+        return math.log(max(float(self.hparams.pos_weight), 1e-12))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.model(x)
@@ -126,7 +143,7 @@ class HeuristicModule(L.LightningModule):
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         loss, logits = self._loss(batch)
         _, y, mask = batch
-        self.train_acc.update(logits[mask].detach(), y[mask].int())
+        self.train_acc.update((logits[mask].detach() > self.decision_logit).int(), y[mask].int())
         self.log("train_loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(y))
         return loss
 
@@ -138,6 +155,7 @@ class HeuristicModule(L.LightningModule):
         loss, logits = self._loss(batch)
         _, y, mask = batch
         self.val_metrics.update(torch.sigmoid(logits[mask]), y[mask].int())
+        self.val_acc_pixel.update((logits[mask] > self.decision_logit).int(), y[mask].int())
         self.log("val_loss", loss, on_epoch=True, prog_bar=True, batch_size=len(y))
 
     def on_validation_epoch_end(self) -> None:
@@ -146,7 +164,8 @@ class HeuristicModule(L.LightningModule):
         self.log_dict({f"val_{k}": v for k, v in m.items()})
         # Balanced accuracy: mean of the two classes' recalls, blind to class frequency.
         self.log("val_balanced_acc", (m["recall"] + m["specificity"]) / 2, prog_bar=True)
-        self.log("val_acc_pixel", m["acc"], prog_bar=True)
+        self.log("val_acc_pixel", self.val_acc_pixel.compute(), prog_bar=True)
+        self.val_acc_pixel.reset()
 
     def configure_optimizers(self):
         opt = torch.optim.AdamW(

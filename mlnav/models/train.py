@@ -48,12 +48,15 @@ def train(cfg: Any) -> dict[str, Any]:
         normalization=InputNormalization(),
         limit_train=dcfg.get("limit_train"),
         limit_val=dcfg.get("limit_val"),
+        train_crop=dcfg.get("train_crop"),
     )
     dm.setup("fit")
     # What decides the weights: the model, the optimisation and the data (not thread counts).
     decisive = {
         "model": mcfg,
-        "train": {k: v for k, v in tcfg.items() if k not in ("threads", "on_config_change")},
+        "train": {
+            k: v for k, v in tcfg.items() if k not in ("threads", "on_config_change", "max_time")
+        },
         "data": {k: v for k, v in dcfg.items() if k not in ("num_workers", "dir")},
         "dataset_hash": dm.dataset_hash,
         "code": source_hash("models", "data", "grid.py"),
@@ -87,6 +90,7 @@ def train(cfg: Any) -> dict[str, Any]:
         devices=tcfg["devices"],
         precision=tcfg["precision"],
         deterministic=bool(tcfg["deterministic"]),
+        max_time=tcfg.get("max_time"),
         limit_train_batches=tcfg["limit_train_batches"],
         limit_val_batches=tcfg["limit_val_batches"],
         log_every_n_steps=int(tcfg["log_every_n_steps"]),
@@ -162,7 +166,8 @@ def write_curves(out_dir: str | Path) -> Path:
 
 
 def _train_accuracy(module, dm, max_batches: int = 16) -> float:
-    """Pixel accuracy on (unaugmented) training samples, inside the footprint mask."""
+    """Pixel accuracy on (unaugmented, whole-crop) training samples, inside the footprint
+    mask, of the calibrated prediction (as ``val_acc_pixel``)."""
     import torch
 
     from mlnav.data.datamodule import AceMapDataset
@@ -175,7 +180,7 @@ def _train_accuracy(module, dm, max_batches: int = 16) -> float:
         for i, (x, y, m) in enumerate(loader):
             if i >= max_batches:
                 break
-            pred = module(x) > 0
+            pred = module(x) > module.decision_logit
             right += int((pred == y.bool())[m].sum())
             total += int(m.sum())
     return right / max(total, 1)

@@ -258,9 +258,11 @@ class OnnxHeuristic:
         """The options the session runs with (threads, execution mode, optimization level)."""
         return self._session.get_session_options()
 
-    def predict_logits(self, height: np.ndarray) -> np.ndarray:
-        """(S, S) relative heights (m, NaN unknown) → (8, S, S) float32 logits of P(ACE fails),
-        channel k at heading k·45° CCW from east; same cell layout as ``height``."""
+    def predict_logits(self, height: np.ndarray, ceiling: np.ndarray | None = None) -> np.ndarray:
+        """(S, S) relative heights (m, NaN unknown) and optional relative ceilings of the
+        occluded cells (the map's ``ceiling`` layer minus the same reference; NaN none) →
+        (8, S, S) float32 logits of P(ACE fails), channel k at heading k·45° CCW from east;
+        same cell layout as ``height``."""
         h = np.asarray(height)
         s = self._metadata.crop_size
         if h.shape != (s, s):
@@ -269,15 +271,16 @@ class OnnxHeuristic:
                 f"({s * self._metadata.resolution:g} m at {self._metadata.resolution} m/cell), "
                 f"got shape {h.shape}; crop with Grid.crop_centered(x, y, {s})"
             )
-        x = self._metadata.normalization.apply(h)[None]  # (1, 2, S, S) float32
+        x = self._metadata.normalization.apply(h, ceiling)[None]  # (1, 3, S, S) float32
         (logits,) = self._session.run([self._output_name], {self._input_name: x})
         return np.asarray(logits[0], dtype=np.float32)
 
-    def predict_proba(self, height: np.ndarray) -> np.ndarray:
-        """(S, S) relative heights → (8, S, S) float32 P(ACE fails) = sigmoid(logits − log w),
+    def predict_proba(self, height: np.ndarray, ceiling: np.ndarray | None = None) -> np.ndarray:
+        """(S, S) relative heights (and ceilings, as :meth:`predict_logits`) → (8, S, S)
+        float32 P(ACE fails) = sigmoid(logits − log w),
         w = ``metadata.pos_weight``: the prior-shift correction that turns the odds a
         class-weighted loss learns back into calibrated probabilities (C_proxy sums them)."""
-        z = self.predict_logits(height) - np.float32(math.log(self._metadata.pos_weight))
+        z = self.predict_logits(height, ceiling) - np.float32(math.log(self._metadata.pos_weight))
         # tanh form: no overflow warning for large |z|, unlike 1 / (1 + exp(-z)).
         return (0.5 * (np.tanh(0.5 * z) + 1.0)).astype(np.float32)
 

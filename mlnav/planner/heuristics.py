@@ -40,7 +40,7 @@ import cv2
 import numpy as np
 
 from mlnav.config import as_dict, check_keys
-from mlnav.grid import HEADING_STEP, N_HEADINGS, Grid, Pose, channel_of_heading
+from mlnav.grid import CEILING_LAYER, HEADING_STEP, N_HEADINGS, Grid, Pose, channel_of_heading
 
 log = logging.getLogger(__name__)
 
@@ -221,9 +221,10 @@ def reference_height(crop: Grid, radius_m: float) -> float:
 class LearnedHeuristic(MapHeuristic):
     """The ONNX network: P(ACE fails) per cell and heading channel, one inference per crop.
 
-    Input: the crop's heights minus :func:`reference_height` (NaN unknown), as in training.
-    ``model`` is an :class:`OnnxHeuristic` (or anything with ``metadata.crop_size``,
-    ``metadata.resolution`` and ``predict_proba((S, S)) -> (8, S, S)``).
+    Input: the crop's heights and the ceilings of its occluded cells, both minus
+    :func:`reference_height` (NaN unknown), as in training. ``model`` is an
+    :class:`OnnxHeuristic` (or anything with ``metadata.crop_size``, ``metadata.resolution``
+    and ``predict_proba(height (S, S), ceiling (S, S) | None) -> (8, S, S)``).
     """
 
     name = "learned"
@@ -238,8 +239,11 @@ class LearnedHeuristic(MapHeuristic):
         self.reference_radius_m = float(reference_radius_m)
 
     def score_map(self, crop: Grid) -> np.ndarray:
-        relative = crop.height - np.float32(reference_height(crop, self.reference_radius_m))
-        return self.model.predict_proba(relative)
+        z_ref = np.float32(reference_height(crop, self.reference_radius_m))
+        ceiling = crop.layers.get(CEILING_LAYER)
+        return self.model.predict_proba(
+            crop.height - z_ref, None if ceiling is None else ceiling - z_ref
+        )
 
 
 def sobel_slope(height: np.ndarray, resolution: float) -> np.ndarray:

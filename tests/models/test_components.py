@@ -1,6 +1,6 @@
 """Architecture contract: one shared base class, one small subclass per model (smp habit).
 
-Every model maps (B, 2, H, W) float32 → (B, 8, H, W) float32 logits, names the padding fix
+Every model maps (B, 3, H, W) float32 → (B, 8, H, W) float32 logits, names the padding fix
 for a bad input size, is reproducible from a seed, and can overfit one fixed batch (the
 cheapest check that gradients reach every layer and the output can take any value per cell).
 """
@@ -45,10 +45,11 @@ def torch_threads():
 def fixed_batch(
     n: int = 2, size: int = 64, block: int = 16, seed: int = 0
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """A height-like input (n, 2, size, size) and random binary targets (n, 8, size, size).
+    """A height-like input (n, 3, size, size) and random binary targets (n, 8, size, size).
 
     Input as ``InputNormalization`` makes it: smooth relief plus small roughness in channel 0
-    (0 where unknown), a known mask with ~10% unknown cells in channel 1. Targets are random
+    (0 where unknown, a ceiling above the relief where occluded), a known mask with ~10%
+    unknown cells in channel 1, the occluded half of those in channel 2. Targets are random
     bits constant on ``block``×``block`` cells: PSPNet's logits are a bilinear ×8 upsample,
     so per-cell i.i.d. bits would be out of its reach, and real ACE failure maps are coherent
     over the rover's footprint (~40 cells) anyway.
@@ -58,7 +59,9 @@ def fixed_batch(
     height = F.interpolate(coarse, size=(size, size), mode="bicubic", align_corners=False)
     height = height + 0.1 * torch.randn(n, 1, size, size, generator=g)
     known = (torch.rand(n, 1, size, size, generator=g) > 0.1).float()
-    x = torch.cat([height.clamp(-4.0, 4.0) * known, known], dim=1)
+    occluded = (1 - known) * (torch.rand(n, 1, size, size, generator=g) > 0.5).float()
+    value = torch.where(occluded > 0, height + 0.2, height * known)
+    x = torch.cat([value.clamp(-4.0, 4.0), known, occluded], dim=1)
     bits = torch.rand(n, N_OUTPUT_CHANNELS, size // block, size // block, generator=g) < 0.5
     y = F.interpolate(bits.float(), scale_factor=block, mode="nearest")
     return x, y
@@ -182,7 +185,7 @@ class TestUNet(ModelContract):
     def test_bilinear_up_mode_runs(self):
         model = self.build(up_mode="bilinear").eval()
         with torch.no_grad():
-            assert model(torch.zeros(2, 2, 64, 64)).shape == (2, 8, 64, 64)
+            assert model(torch.zeros(2, N_INPUT_CHANNELS, 64, 64)).shape == (2, 8, 64, 64)
 
     def test_unknown_up_mode_is_named(self):
         with pytest.raises(ValueError, match="'transpose', 'bilinear'"):
@@ -209,7 +212,7 @@ class SmpContract(ModelContract):
     def test_returns_raw_logits(self):
         # Logits, not probabilities: some values fall outside [0, 1] for a random input.
         with torch.no_grad():
-            y = self.build().eval()(3.0 * torch.randn(1, 2, 64, 64))
+            y = self.build().eval()(3.0 * torch.randn(1, N_INPUT_CHANNELS, 64, 64))
         assert (y < 0).any() or (y > 1).any()
 
 

@@ -24,7 +24,7 @@ from mlnav.models.export import (
     load_model_from_checkpoint,
 )
 from mlnav.models.factory import build_model
-from mlnav.models.normalization import InputNormalization
+from mlnav.models.normalization import N_INPUT_CHANNELS, InputNormalization
 from mlnav.planner.heuristic_onnx import (
     HEADING_CONVENTION,
     HeuristicLoadError,
@@ -109,12 +109,15 @@ def rewrite_props(src: Path, dst: Path, drop=(), **changes: str) -> Path:
 
 
 class Tiny(nn.Module):
-    """(B, 2, H, W) → (B, 8, H, W): conv + BN + ReLU + conv, exports in milliseconds."""
+    """(B, 3, H, W) → (B, 8, H, W): conv + BN + ReLU + conv, exports in milliseconds."""
 
     def __init__(self) -> None:
         super().__init__()
         self.body = nn.Sequential(
-            nn.Conv2d(2, 4, 3, padding=1), nn.BatchNorm2d(4), nn.ReLU(), nn.Conv2d(4, 8, 1)
+            nn.Conv2d(N_INPUT_CHANNELS, 4, 3, padding=1),
+            nn.BatchNorm2d(4),
+            nn.ReLU(),
+            nn.Conv2d(4, 8, 1),
         )
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -223,7 +226,7 @@ def test_metadata_props_keys_and_values(tiny):
         [d.dim_value for d in v.type.tensor_type.shape.dim]
         for v in (graph.input[0], graph.output[0])
     ]
-    assert dims == [[1, 2, 64, 64], [1, 8, 64, 64]]
+    assert dims == [[1, N_INPUT_CHANNELS, 64, 64], [1, 8, 64, 64]]
     assert [o.version for o in onnx.load(str(path)).opset_import if o.domain == ""] == [18]
     assert HeuristicMetadata.from_props(p) == meta()
 
@@ -263,7 +266,7 @@ def test_failed_export_leaves_the_old_file_alone(tmp_path, tiny):
     _, good = tiny
     target = tmp_path / "h.onnx"
     target.write_bytes(good.read_bytes())
-    wrong = nn.Conv2d(2, 3, 1)  # 3 output channels, not 8
+    wrong = nn.Conv2d(N_INPUT_CHANNELS, 3, 1)  # 3 output channels, not 8
     with pytest.raises(ValueError, match=r"must output \(1, 8, 64, 64\)"):
         export_onnx(wrong, target, input_size=S, metadata=meta())
     assert target.read_bytes() == good.read_bytes()
@@ -392,6 +395,7 @@ def test_checkpoint_to_onnx_to_planner(tmp_path):
     (tmp_path / "ds" / "val").mkdir(parents=True)
     with h5py.File(tmp_path / "ds" / "val" / "shard-00000.h5", "w") as f:
         f["height"] = heights(3, seed=5)
+        f["ceiling"] = heights(3, seed=6) + 0.3  # read where height is unknown
         f.attrs["resolution"], f.attrs["crop_size"] = 0.1, S
     out = tmp_path / "models" / "heuristic.onnx"
     report = export_checkpoint(ckpt, out, dataset_dir=tmp_path / "ds", n_random=2)

@@ -51,7 +51,7 @@ def test_datamodule_samples(dataset_dir):
     dm.setup("fit")
     x, y, mask = dm.train_set[0]
     c = dm.crop_size
-    assert x.shape == (2, c, c) and y.shape == (8, c, c) and mask.shape == (8, c, c)
+    assert x.shape == (3, c, c) and y.shape == (8, c, c) and mask.shape == (8, c, c)
     assert x.dtype == torch.float32 and mask.dtype == torch.bool
     assert set(np.unique(y.numpy())) <= {0.0, 1.0}
     # Outside the footprint mask every label is "fail" (the crop ends under a window).
@@ -59,7 +59,67 @@ def test_datamodule_samples(dataset_dir):
     assert 0.05 < float(mask.float().mean()) < 0.9
     assert len(dm.train_set) == 6 and len(dm.val_set) == 2
     batch = next(iter(dm.train_dataloader()))
-    assert batch[0].shape == (2, 2, c, c)
+    assert batch[0].shape == (2, 3, c, c)
+
+
+def test_training_windows_keep_only_labels_their_input_decides(dataset_dir):
+    """A random ``train_crop`` window (after the symmetry) carries labels that equal ACE
+    recomputed on the window's own input, wherever its mask is set."""
+    import h5py
+
+    from mlnav.ace.ace import Ace, AceParams
+    from mlnav.ace.rover import rover_from_config
+    from mlnav.data import schema
+    from mlnav.grid import CEILING_LAYER, Grid
+
+    dm = AceMapDataModule(dataset_dir, batch_size=2, augment=True, train_crop=96)
+    dm.setup("fit")
+    with h5py.File(schema.list_shards(dataset_dir)[0], "r") as f:
+        config = json.loads(f.attrs["config"])
+    ace = Ace(
+        rover_from_config(config["rover"]), AceParams.from_config(config.get("ace")), dm.resolution
+    )
+    torch.manual_seed(3)
+    checked = 0
+    for i in range(4):
+        x, y, mask = (t.numpy() for t in dm.train_set[i])
+        assert x.shape == (3, 96, 96) and y.shape == mask.shape == (8, 96, 96)
+        value = x[0] * dm.normalization.height_scale
+        height = np.where(x[1] > 0, value, np.nan).astype(np.float32)
+        ceiling = np.where(x[2] > 0, value, np.nan).astype(np.float32)
+        grid = Grid(height, dm.resolution, layers={CEILING_LAYER: ceiling})
+        expected = ace.map(grid, bounds=False).fail
+        assert mask.any()
+        agree = (expected == y.astype(bool))[mask].mean()
+        assert agree > 0.995, agree  # half-cell ties as in the augmentation test
+        checked += int(mask.sum())
+    assert checked > 1000
+    # Validation keeps the whole crop.
+    assert dm.val_set[0][0].shape[-1] == dm.crop_size
+
+
+@pytest.mark.parametrize("bad", [100, 192, 8])
+def test_bad_training_window_is_refused_with_the_fix(dataset_dir, bad):
+    with pytest.raises(ValueError, match="data.train_crop"):
+        AceMapDataModule(dataset_dir, train_crop=bad)
+
+
+def test_pixel_accuracy_reads_the_calibrated_decision():
+    """Weighted BCE (w = 4) shifts the raw logit by ln 4: pixel accuracy thresholds at ln w
+    (calibrated p > 0.5), balanced accuracy at 0."""
+    from mlnav.models.lightning_module import HeuristicModule
+
+    m = HeuristicModule("unet", {"base_channels": 4, "depth": 2}, pos_weight=4.0)
+    assert m.decision_logit == pytest.approx(np.log(4.0))
+    y = torch.tensor([0.0, 0.0, 1.0, 1.0]).view(1, 1, 2, 2).repeat(1, 8, 1, 1)
+    mask = torch.ones_like(y, dtype=torch.bool)
+    # Raw logits 1.0 on the passing cells: fail at the balanced decision, pass when calibrated.
+    logits = torch.tensor([1.0, -1.0, 2.0, 3.0]).view(1, 1, 2, 2).repeat(1, 8, 1, 1)
+    m.val_metrics.update(torch.sigmoid(logits[mask]), y[mask].int())
+    m.val_acc_pixel.update((logits[mask] > m.decision_logit).int(), y[mask].int())
+    assert float(m.val_acc_pixel.compute()) == 1.0  # raw logit > 0 would get 0.75
+    out = m.val_metrics.compute()
+    assert float(out["specificity"]) == pytest.approx(0.5) and float(out["recall"]) == 1.0
 
 
 def test_train_writes_checkpoints_logs_metrics_and_resumes(dataset_dir, tmp_path):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
-from mlnav.grid import Grid, Pose, channel_of_heading, heading_of_channel
+from mlnav.grid import CEILING_LAYER, Grid, Pose, channel_of_heading, heading_of_channel
 from mlnav.planner.heuristics import (
     HEURISTICS,
     LearnedHeuristic,
@@ -304,3 +304,24 @@ def test_outside_score_is_configurable_for_map_heuristics(ace):
         build_heuristic({"kind": "sobel", "outside_score": 2.0}, ace=ace)
     with pytest.raises(ValueError, match="not to 'none'"):
         build_heuristic({"kind": "none", "outside_score": 0.0})
+
+
+def test_learned_input_carries_the_ceilings_of_occluded_cells():
+    """The map's ceiling layer reaches the network, relative to the same ground height."""
+    from types import SimpleNamespace
+
+    seen = {}
+
+    class Recorder:
+        metadata = SimpleNamespace(crop_size=8, resolution=0.1)
+
+        def predict_proba(self, height, ceiling=None):
+            seen["height"], seen["ceiling"] = height, ceiling
+            return np.zeros((8, 8, 8), np.float32)
+
+    h = np.full((8, 8), 2.0, np.float32)
+    h[0, 0] = np.nan
+    ceiling = np.full((8, 8), np.nan, np.float32)
+    ceiling[0, 0] = 2.5
+    LearnedHeuristic(Recorder()).score_map(Grid(h, 0.1, layers={CEILING_LAYER: ceiling}))
+    assert seen["height"][4, 4] == 0.0 and seen["ceiling"][0, 0] == pytest.approx(0.5)

@@ -54,7 +54,7 @@ class SegNet(DivisibleInputMixin, nn.Module):
     """SegNet: (B, in_channels, H, W) → (B, out_channels, H, W) logits.
 
     Args:
-        in_channels: input channels (2: normalized relative height, known mask).
+        in_channels: input channels (3: relative height or ceiling, known and occluded masks).
         out_channels: output channels (8: one logit of P(ACE fails) per heading channel).
         base_channels: width of the first stage; stage ``s`` has ``base_channels · 2**s``.
         depth: number of pool/unpool pairs; H and W must be multiples of ``2**depth``.
@@ -64,7 +64,7 @@ class SegNet(DivisibleInputMixin, nn.Module):
 
     def __init__(
         self,
-        in_channels: int = 2,
+        in_channels: int = 3,
         out_channels: int = 8,
         base_channels: int = 16,
         depth: int = 4,

@@ -1,12 +1,12 @@
 """DeepLabV3+ and PSPNet from segmentation_models_pytorch, the paper's comparison architectures.
 
 Thin wrappers so that every architecture has the same interface as ``UNet``: constructor
-``(in_channels=2, out_channels=8, **own kwargs)``, ``required_divisor``, and
+``(in_channels=3, out_channels=8, **own kwargs)``, ``required_divisor``, and
 (B, in_channels, H, W) float32 → (B, out_channels, H, W) raw logits (no activation).
 
 Encoders are always randomly initialized (``encoder_weights=None``): pretrained weights would
 be downloaded at build time, which offline training and CI cannot do, and ImageNet RGB filters
-do not transfer to a 2-channel (relative height, known mask) input anyway.
+do not transfer to a 3-channel (relative height, known and occluded masks) input anyway.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ def _no_pretrained_weights(encoder_weights: str | None, model: str) -> None:
     if encoder_weights is not None:
         raise ValueError(
             f"{model}: encoder_weights={encoder_weights!r} is not supported; it must be None "
-            "(no downloads, and pretrained RGB filters do not fit a 2-channel heightmap input)"
+            "(no downloads, and pretrained RGB filters do not fit a 3-channel heightmap input)"
         )
 
 
@@ -64,7 +64,7 @@ class DeepLabV3Plus(_SmpWrapper):
     """DeepLabV3+ (Chen et al. 2018): (B, in_channels, H, W) → (B, out_channels, H, W) logits.
 
     Args:
-        in_channels: input channels (2: normalized relative height, known mask).
+        in_channels: input channels (3: relative height or ceiling, known and occluded masks).
         out_channels: output channels (8: one logit of P(ACE fails) per heading channel).
         encoder_name: any smp encoder; ``mobilenet_v2`` keeps the model near U-Net's size.
         encoder_output_stride: 16 or 8 (dilated last stages); H and W must be multiples of it.
@@ -77,7 +77,7 @@ class DeepLabV3Plus(_SmpWrapper):
 
     def __init__(
         self,
-        in_channels: int = 2,
+        in_channels: int = 3,
         out_channels: int = 8,
         encoder_name: str = "mobilenet_v2",
         encoder_output_stride: int = 16,
@@ -109,7 +109,7 @@ class PSPNet(_SmpWrapper):
     upsampled from there, so the output is smooth at that scale.
 
     Args:
-        in_channels: input channels (2: normalized relative height, known mask).
+        in_channels: input channels (3: relative height or ceiling, known and occluded masks).
         out_channels: output channels (8: one logit of P(ACE fails) per heading channel).
         encoder_name: any smp encoder; ``mobilenet_v2`` keeps the model near U-Net's size.
         encoder_depth: encoder stages used (3 to 5); H and W must be multiples of
@@ -122,7 +122,7 @@ class PSPNet(_SmpWrapper):
 
     def __init__(
         self,
-        in_channels: int = 2,
+        in_channels: int = 3,
         out_channels: int = 8,
         encoder_name: str = "mobilenet_v2",
         encoder_depth: int = 3,

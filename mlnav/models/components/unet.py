@@ -72,7 +72,7 @@ class UNet(DivisibleInputMixin, nn.Module):
     """U-Net: (B, in_channels, H, W) → (B, out_channels, H, W) logits.
 
     Args:
-        in_channels: input channels (2: normalized relative height, known mask).
+        in_channels: input channels (3: relative height or ceiling, known and occluded masks).
         out_channels: output channels (8: one logit of P(ACE fails) per heading channel).
         base_channels: width of the full-resolution level; level ``l`` has
             ``base_channels · 2**l`` channels, the bottleneck ``base_channels · 2**depth``.
@@ -93,7 +93,7 @@ class UNet(DivisibleInputMixin, nn.Module):
 
     def __init__(
         self,
-        in_channels: int = 2,
+        in_channels: int = 3,
         out_channels: int = 8,
         base_channels: int = 12,
         depth: int = 4,
