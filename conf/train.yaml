@@ -38,7 +38,7 @@ train:
   # identity, so a run stopped by it resumes with a larger cap.
   max_time: null
   limit_train_batches: 1.0
-  limit_val_batches: 1.0
+  limit_val_batches: 1.0   # per-epoch validation only; metrics.json always sees the whole split
   log_every_n_steps: 5
   # out_dir holding another config's checkpoints: error, or restart (discard; dvc repro)
   on_config_change: error

@@ -200,14 +200,27 @@ class AceMapDataModule(L.LightningDataModule):
             self.root, "val", self.normalization, self.label_mask, False, self.limit_val
         )
 
-    def fail_fraction(self, max_samples: int = 64) -> float:
-        """Share of failing labels inside the footprint mask, over the first training samples."""
+    def fail_fraction(self, max_samples: int = 256) -> float:
+        """Share of failing labels inside the footprint mask, over up to ``max_samples``
+        training samples spread evenly over the split (its shards run terrain by terrain, and
+        terrains differ: the first few alone misjudge it, 15 % instead of 41 % at paper
+        scale)."""
         ds = self.train_set or AceMapDataset(
             self.root, "train", self.normalization, self.label_mask
         )
         n = min(len(ds), max_samples)
-        fails = sum(float(ds.read(i)[2][self.label_mask].mean()) for i in range(n))
-        return fails / max(n, 1)
+        picks = np.unique(np.linspace(0, len(ds) - 1, n).round().astype(int))
+        fails = sum(float(ds.read(int(i))[2][self.label_mask].mean()) for i in picks)
+        return fails / max(len(picks), 1)
+
+    def whole_crop_loader(self, n_samples: int = 256) -> DataLoader:
+        """Up to ``n_samples`` unaugmented whole training crops, spread evenly over the split:
+        what :class:`~mlnav.models.lightning_module.WholeCropBatchNorm` re-estimates the
+        BatchNorm statistics on."""
+        ds = AceMapDataset(self.root, "train", self.normalization, self.label_mask)
+        n = min(len(ds), n_samples)
+        picks = np.unique(np.linspace(0, len(ds) - 1, n).round().astype(int)).tolist()
+        return DataLoader(torch.utils.data.Subset(ds, picks), batch_size=self.batch_size)
 
     def _loader(self, ds: Dataset, shuffle: bool) -> DataLoader:
         return DataLoader(

@@ -25,13 +25,7 @@ from typing import Any
 import lightning as L
 import torch
 import torch.nn.functional as F
-from torchmetrics import Metric, MetricCollection
-from torchmetrics.classification import (
-    BinaryAccuracy,
-    BinaryF1Score,
-    BinaryRecall,
-    BinarySpecificity,
-)
+from torchmetrics import Metric
 
 from mlnav.models.factory import build_model
 
@@ -76,8 +70,10 @@ class BinnedAUROC(Metric):
     def update(self, probs: torch.Tensor, target: torch.Tensor) -> None:
         idx = (probs.detach().flatten().clamp(0, 1) * (self.bins - 1)).round().long()
         t = target.flatten().bool()
-        self.pos += torch.bincount(idx[t], minlength=self.bins).double()
-        self.neg += torch.bincount(idx[~t], minlength=self.bins).double()
+        # One pass: bins [0, bins) count the negatives, [bins, 2 bins) the positives.
+        both = torch.bincount(idx + self.bins * t.long(), minlength=2 * self.bins).double()
+        self.neg += both[: self.bins]
+        self.pos += both[self.bins :]
 
     def compute(self) -> torch.Tensor:
         n_pos, n_neg = self.pos.sum(), self.neg.sum()
@@ -88,15 +84,90 @@ class BinnedAUROC(Metric):
         return (wins / (n_pos * n_neg)).float()
 
 
-def _metrics() -> MetricCollection:
-    return MetricCollection(
-        {
-            "recall": BinaryRecall(),  # fail class found (true positive rate)
-            "specificity": BinarySpecificity(),  # pass class kept (true negative rate)
-            "f1_fail": BinaryF1Score(),
-            "auroc": BinnedAUROC(),
+class BinaryCounts(Metric):
+    """Confusion counts of the decision ``logit > threshold``; ``compute`` gives accuracy,
+    recall (fail class found), specificity (pass class kept) and F1 of the fail class.
+
+    Four sums per batch: torchmetrics' classification metrics check their arguments with
+    ``torch.unique`` over every cell, which cost 5x the network's forward pass per
+    validation batch at paper scale.
+    """
+
+    full_state_update = False
+
+    def __init__(self, threshold: float = 0.0):
+        super().__init__()
+        self.threshold = float(threshold)
+        for name in ("tp", "fp", "tn", "fn"):
+            self.add_state(name, default=torch.tensor(0, dtype=torch.long), dist_reduce_fx="sum")
+
+    def update(self, logits: torch.Tensor, target: torch.Tensor) -> None:
+        pred = logits.detach().flatten() > self.threshold
+        t = target.detach().flatten().bool()
+        tp, n_pred, n_true = (pred & t).sum(), pred.sum(), t.sum()
+        self.tp += tp
+        self.fp += n_pred - tp
+        self.fn += n_true - tp
+        self.tn += t.numel() - n_pred - n_true + tp
+
+    def compute(self) -> dict[str, torch.Tensor]:
+        tp, fp, tn, fn = (v.double() for v in (self.tp, self.fp, self.tn, self.fn))
+
+        def ratio(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+            return (a / b if b > 0 else torch.tensor(float("nan"), dtype=torch.float64)).float()
+
+        return {
+            "acc": ratio(tp + tn, tp + fp + tn + fn),
+            "recall": ratio(tp, tp + fn),
+            "specificity": ratio(tn, tn + fp),
+            "f1_fail": ratio(2 * tp, 2 * tp + fp + fn),
         }
-    )
+
+
+class WholeCropBatchNorm(L.Callback):
+    """Before each validation: BatchNorm statistics re-estimated on whole training crops.
+
+    Training on windows (``data.train_crop``) leaves running statistics of windows, which
+    see less of the crop's unknown periphery than the whole crop the planner feeds; the
+    shifted normalization moved the logits of every cell (on 100 paper-scale validation
+    crops after 2 epochs, balanced accuracy 79.6 % before, 87.2 % after). The statistics are
+    a plain average over ``loader`` (momentum None, as ``torch.optim.swa_utils.update_bn``);
+    validation, checkpoints and the ONNX export all carry them, and training goes on with
+    batch statistics as before.
+    """
+
+    def __init__(self, loader: Any):
+        super().__init__()
+        self.loader = loader
+
+    def on_validation_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking:
+            return
+        # Lightning validates in inference mode; BatchNorm buffers must stay normal tensors.
+        with torch.inference_mode(False), torch.no_grad():
+            recalibrate_batchnorm(pl_module, self.loader)
+
+
+def recalibrate_batchnorm(module: torch.nn.Module, loader: Any) -> int:
+    """Reset every BatchNorm's running statistics to their plain average over the batches
+    of ``loader`` (first element of each batch is the input); returns the layers reset."""
+    norms = [m for m in module.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    if not norms:
+        return 0
+    momenta = {m: m.momentum for m in norms}
+    for m in norms:
+        m.reset_running_stats()
+        m.momentum = None
+    was_training = module.training
+    module.train()
+    device = next(module.parameters()).device
+    for batch in loader:
+        x = batch[0] if isinstance(batch, (list, tuple)) else batch
+        module(x.to(device))
+    for m, momentum in momenta.items():
+        m.momentum = momentum
+    module.train(was_training)
+    return len(norms)
 
 
 class HeuristicModule(L.LightningModule):
@@ -122,9 +193,10 @@ class HeuristicModule(L.LightningModule):
         super().__init__()
         self.save_hyperparameters()
         self.model = build_model(model_name, **(model_kwargs or {}))
-        self.train_acc = BinaryAccuracy()
-        self.val_acc_pixel = BinaryAccuracy()
-        self.val_metrics = _metrics()
+        self.train_counts = BinaryCounts(self.decision_logit)  # calibrated p > 0.5
+        self.val_calibrated = BinaryCounts(self.decision_logit)
+        self.val_balanced = BinaryCounts(0.0)  # calibrated p > the fail prior
+        self.val_auroc = BinnedAUROC()
 
     @property
     def decision_logit(self) -> float:
@@ -143,29 +215,32 @@ class HeuristicModule(L.LightningModule):
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         loss, logits = self._loss(batch)
         _, y, mask = batch
-        self.train_acc.update((logits[mask].detach() > self.decision_logit).int(), y[mask].int())
+        self.train_counts.update(logits[mask], y[mask])
         self.log("train_loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(y))
         return loss
 
     def on_train_epoch_end(self) -> None:
-        self.log("train_acc", self.train_acc.compute(), prog_bar=True)
-        self.train_acc.reset()
+        self.log("train_acc", self.train_counts.compute()["acc"], prog_bar=True)
+        self.train_counts.reset()
 
     def validation_step(self, batch, batch_idx: int) -> None:
         loss, logits = self._loss(batch)
         _, y, mask = batch
-        self.val_metrics.update(torch.sigmoid(logits[mask]), y[mask].int())
-        self.val_acc_pixel.update((logits[mask] > self.decision_logit).int(), y[mask].int())
+        z, t = logits[mask], y[mask]
+        self.val_calibrated.update(z, t)
+        self.val_balanced.update(z, t)
+        self.val_auroc.update(torch.sigmoid(z), t)
         self.log("val_loss", loss, on_epoch=True, prog_bar=True, batch_size=len(y))
 
     def on_validation_epoch_end(self) -> None:
-        m = self.val_metrics.compute()
-        self.val_metrics.reset()
-        self.log_dict({f"val_{k}": v for k, v in m.items()})
+        m = self.val_balanced.compute()
+        self.log_dict({f"val_{k}": m[k] for k in ("recall", "specificity", "f1_fail")})
         # Balanced accuracy: mean of the two classes' recalls, blind to class frequency.
         self.log("val_balanced_acc", (m["recall"] + m["specificity"]) / 2, prog_bar=True)
-        self.log("val_acc_pixel", self.val_acc_pixel.compute(), prog_bar=True)
-        self.val_acc_pixel.reset()
+        self.log("val_acc_pixel", self.val_calibrated.compute()["acc"], prog_bar=True)
+        self.log("val_auroc", self.val_auroc.compute())
+        for metric in (self.val_balanced, self.val_calibrated, self.val_auroc):
+            metric.reset()
 
     def configure_optimizers(self):
         opt = torch.optim.AdamW(

@@ -29,7 +29,7 @@ def train(cfg: Any) -> dict[str, Any]:
     from mlnav.data.datamodule import AceMapDataModule
     from mlnav.data.schema import write_json_atomic
     from mlnav.grid import code_version
-    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.lightning_module import HeuristicModule, WholeCropBatchNorm
     from mlnav.models.normalization import InputNormalization
 
     cfg = as_dict(cfg, "train")
@@ -99,7 +99,8 @@ def train(cfg: Any) -> dict[str, Any]:
             CSVLogger(out / "logs", name="csv"),
             TensorBoardLogger(out / "logs", name="tensorboard"),
         ],
-        callbacks=[ckpt, EarlyStopping("val_loss", patience=int(tcfg["patience"]))],
+        callbacks=[ckpt, EarlyStopping("val_loss", patience=int(tcfg["patience"]))]
+        + ([WholeCropBatchNorm(dm.whole_crop_loader())] if dm.window_mask is not None else []),
         enable_progress_bar=True,
         default_root_dir=out,
     )
@@ -109,7 +110,19 @@ def train(cfg: Any) -> dict[str, Any]:
     wall = time.perf_counter() - t0
 
     best = HeuristicModule.load_from_checkpoint(ckpt.best_model_path or str(resume))
-    val = trainer.validate(best, datamodule=dm, verbose=False)[0]
+    # The final figures see the whole validation split, whatever limit_val_batches let the
+    # per-epoch validations see (5 min per epoch at paper scale on this 2-core CPU).
+    final = L.Trainer(
+        accelerator=tcfg["accelerator"],
+        devices=tcfg["devices"],
+        precision=tcfg["precision"],
+        deterministic=bool(tcfg["deterministic"]),
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=True,
+        default_root_dir=out,
+    )
+    val = final.validate(best, datamodule=dm, verbose=False)[0]
     train_acc = _train_accuracy(best, dm)
     metrics = {
         "model": mcfg["name"],

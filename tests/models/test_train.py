@@ -115,11 +115,61 @@ def test_pixel_accuracy_reads_the_calibrated_decision():
     mask = torch.ones_like(y, dtype=torch.bool)
     # Raw logits 1.0 on the passing cells: fail at the balanced decision, pass when calibrated.
     logits = torch.tensor([1.0, -1.0, 2.0, 3.0]).view(1, 1, 2, 2).repeat(1, 8, 1, 1)
-    m.val_metrics.update(torch.sigmoid(logits[mask]), y[mask].int())
-    m.val_acc_pixel.update((logits[mask] > m.decision_logit).int(), y[mask].int())
-    assert float(m.val_acc_pixel.compute()) == 1.0  # raw logit > 0 would get 0.75
-    out = m.val_metrics.compute()
+    m.val_calibrated.update(logits[mask], y[mask])
+    m.val_balanced.update(logits[mask], y[mask])
+    assert float(m.val_calibrated.compute()["acc"]) == 1.0
+    out = m.val_balanced.compute()
+    assert float(out["acc"]) == pytest.approx(0.75)  # raw logit > 0: the first cell is wrong
     assert float(out["specificity"]) == pytest.approx(0.5) and float(out["recall"]) == 1.0
+    assert float(out["f1_fail"]) == pytest.approx(2 * 2 / (2 * 2 + 1))
+
+
+def test_binary_counts_match_torchmetrics():
+    from torchmetrics.classification import BinaryF1Score, BinaryRecall, BinarySpecificity
+
+    from mlnav.models.lightning_module import BinaryCounts
+
+    g = torch.Generator().manual_seed(1)
+    z, t = torch.randn(4000, generator=g), torch.rand(4000, generator=g) < 0.3
+    counts = BinaryCounts(0.4)
+    counts.update(z[:1500], t[:1500])
+    counts.update(z[1500:], t[1500:])
+    out = counts.compute()
+    pred = (z > 0.4).int()
+    for key, ref in (
+        ("recall", BinaryRecall()),
+        ("specificity", BinarySpecificity()),
+        ("f1_fail", BinaryF1Score()),
+    ):
+        assert float(out[key]) == pytest.approx(float(ref(pred, t.int())), abs=1e-6), key
+    assert float(out["acc"]) == pytest.approx(float((pred.bool() == t).float().mean()))
+
+
+def test_batchnorm_recalibration_is_the_plain_average_of_its_batches():
+    from mlnav.models.lightning_module import recalibrate_batchnorm
+
+    g = torch.Generator().manual_seed(0)
+    batches = [(torch.randn(4, 3, 8, 8, generator=g) * 2 + 5,) for _ in range(3)]
+    bn = torch.nn.Sequential(torch.nn.BatchNorm2d(3)).eval()
+    assert recalibrate_batchnorm(bn, batches) == 1
+    every = torch.cat([b[0] for b in batches])
+    np.testing.assert_allclose(bn[0].running_mean, every.mean(dim=(0, 2, 3)), rtol=1e-5)
+    assert bn[0].momentum == 0.1 and not bn.training  # restored
+
+
+def test_fail_fraction_spreads_over_the_split(dataset_dir):
+    dm = AceMapDataModule(dataset_dir)
+    dm.setup("fit")
+    ds = dm.train_set
+    exact = np.mean([ds.read(i)[2][dm.label_mask].mean() for i in range(len(ds))])
+    assert dm.fail_fraction() == pytest.approx(exact)  # 6 samples: all of them
+
+
+def test_training_on_windows_validates_whole_crops(dataset_dir, tmp_path):
+    from mlnav.models.train import train
+
+    m = train(train_cfg(dataset_dir, tmp_path / "w", "unet", "data.train_crop=96"))
+    assert np.isfinite(m["val_loss"]) and 0 <= m["val_acc_pixel"] <= 1
 
 
 def test_train_writes_checkpoints_logs_metrics_and_resumes(dataset_dir, tmp_path):

@@ -1,0 +1,101 @@
+"""Training throughput on this machine: seconds per optimizer step of the deployed U-Net for
+whole crops and for random training windows (``data.train_crop``).
+
+    python benchmarks/bench_training.py [--dataset data/dataset] [--windows none,160,224]
+        [--batch 16] [--threads 2] [--json PATH]
+
+Per window size: a batch of that dataset through forward, masked class-weighted BCE,
+backward and an AdamW step (the median of ``--steps`` after 2 warm-up steps), the samples
+per second, and the *labelled* cells per second (cells of the loss mask: a window loses the
+footprint margin on every side, so it carries fewer labels per pixel than the whole crop),
+plus the data loader's time per sample.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from benchmarks.common import parser, print_table, write_json  # noqa: E402
+
+
+def main() -> None:
+    ap = parser(__doc__.splitlines()[0])
+    ap.add_argument("--dataset", type=Path, default=Path("data/dataset"))
+    ap.add_argument("--windows", default="none,160,224")
+    ap.add_argument("--batch", type=int, default=16)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=6)
+    ap.add_argument("--model-config", type=Path, default=Path("conf/model/unet.yaml"))
+    args = ap.parse_args()
+
+    import numpy as np
+    import torch
+    from omegaconf import OmegaConf
+
+    from mlnav.data.datamodule import AceMapDataModule
+    from mlnav.models.lightning_module import HeuristicModule, masked_loss
+
+    if not (args.dataset / "index.json").is_file():
+        sys.exit(
+            f"error: no dataset at {args.dataset}; make one first "
+            "(python -m pipelines.make_dataset) or pass --dataset DIR"
+        )
+    torch.set_num_threads(args.threads)
+    mcfg = OmegaConf.to_container(OmegaConf.load(args.model_config), resolve=True)
+    rows, figures = [], {}
+    for w in args.windows.split(","):
+        window = None if w.strip().lower() in ("none", "null", "") else int(w)
+        dm = AceMapDataModule(args.dataset, batch_size=args.batch, train_crop=window)
+        dm.setup("fit")
+        ds = dm.train_set
+        n = min(len(ds), 4 * args.batch)
+        t0 = time.perf_counter()
+        samples = [ds[i % len(ds)] for i in range(n)]
+        load_ms = (time.perf_counter() - t0) / n * 1e3
+        batch = samples[: args.batch]
+        x, y, mask = (torch.stack([sample[j] for sample in batch]) for j in range(3))
+        torch.manual_seed(0)
+        module = HeuristicModule(mcfg["name"], mcfg.get("kwargs") or {}, pos_weight=4.0)
+        opt = torch.optim.AdamW(module.parameters(), lr=1e-3)
+        times = []
+        for step in range(args.steps + 2):
+            t0 = time.perf_counter()
+            loss = masked_loss(module(x), y, mask, "bce", 4.0)
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            if step >= 2:
+                times.append(time.perf_counter() - t0)
+        s_step = float(np.median(times))
+        labelled = float(mask.sum()) / 8 / args.batch  # labelled cells per sample and heading
+        name = "whole crop" if window is None else f"{window}² window"
+        rows.append(
+            [
+                name,
+                x.shape[-1],
+                f"{s_step:.3f}",
+                args.batch / s_step,
+                labelled,
+                args.batch * labelled / s_step / 1e3,
+                f"{load_ms:.1f}",
+            ]
+        )
+        key = "whole" if window is None else f"w{window}"
+        figures[f"{key}_s_per_step"] = s_step
+        figures[f"{key}_samples_per_s"] = args.batch / s_step
+        figures[f"{key}_labelled_kcells_per_s"] = args.batch * labelled / s_step / 1e3
+        figures[f"{key}_load_ms_per_sample"] = load_ms
+    print_table(
+        f"{mcfg['name']} training step, batch {args.batch}, {args.threads} threads, {args.dataset}",
+        ["input", "cells", "s/step", "samples/s", "labelled cells", "labelled k/s", "load ms"],
+        rows,
+    )
+    write_json(args.json, figures)
+
+
+if __name__ == "__main__":
+    main()
