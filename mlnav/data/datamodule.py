@@ -203,7 +203,7 @@ class AceMapDataModule(L.LightningDataModule):
     def fail_fraction(self, max_samples: int = 256) -> float:
         """Share of failing labels inside the footprint mask, over up to ``max_samples``
         training samples spread evenly over the split (its shards run terrain by terrain, and
-        terrains differ: the first few alone misjudge it, 15 % instead of 41 % at paper
+        terrains differ: the first 64 alone gave 15 % where 256 spread give 37 % at paper
         scale)."""
         ds = self.train_set or AceMapDataset(
             self.root, "train", self.normalization, self.label_mask
