@@ -13,6 +13,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from mlnav.cli import run_stage
+from mlnav.models.normalization import N_INPUT_CHANNELS
 
 
 def _export(cfg: DictConfig):
@@ -42,7 +43,7 @@ def _summary(r, tol: float) -> str:
         parity += f", {r.parity_dataset:.2e} on {r.n_dataset} validation crops"
     return (
         f"{m.model} → {r.path} ({r.size_mb:.2f} MB, {r.exporter} exporter)\n"
-        f"  input (1, 2, {m.crop_size}, {m.crop_size}) at {m.resolution} m/cell; "
+        f"  input (1, {N_INPUT_CHANNELS}, {m.crop_size}, {m.crop_size}) at {m.resolution} m/cell; "
         f"dataset {m.dataset_hash or '?'}; code {m.code_version}\n"
         f"  parity max |Δ logit| {parity} (tolerance {tol:g})"
     )

@@ -1,13 +1,13 @@
 """ONNX export of a trained heuristic network, with the metadata the planner checks.
 
     checkpoint (Lightning) ──load_model_from_checkpoint──▶ nn.Module + HeuristicMetadata
-        ──export_onnx──▶ heuristic.onnx (fixed (1, 2, S, S) input, metadata_props)
+        ──export_onnx──▶ heuristic.onnx (fixed (1, 3, S, S) input, metadata_props)
         ──check_parity──▶ max |torch − onnxruntime| of the logits
 
 The file is read by :class:`mlnav.planner.heuristic_onnx.OnnxHeuristic` (numpy +
-onnxruntime only). Input (1, 2, S, S) float32 = ``InputNormalization.apply`` of an (S, S)
-relative-height crop; output (1, 8, S, S) float32 logits of P(ACE fails), channel k at
-heading k·45° CCW from east.
+onnxruntime only). Input (1, 3, S, S) float32 = ``InputNormalization.apply`` of an (S, S)
+relative-height crop and its ceilings; output (1, 8, S, S) float32 logits of P(ACE fails),
+channel k at heading k·45° CCW from east.
 
 Checkpoint contract (what :class:`mlnav.models.lightning_module.HeuristicModule` saves): a
 ``torch.save``'d dict with ``state_dict`` (the network's weights under the prefix ``model.``;
@@ -85,7 +85,7 @@ def export_onnx(
 ) -> Path:
     """Export ``model`` ((B, 2, S, S) → (B, 8, S, S) logits) to ONNX at ``path``.
 
-    The graph takes the deployment input (1, 2, S, S) with S = ``input_size`` (cells), fixed so
+    The graph takes the deployment input (1, 3, S, S) with S = ``input_size`` (cells), fixed so
     that ONNX Runtime can plan every buffer once; ``dynamic_batch`` makes the batch axis
     symbolic (B, 2, S, S) for offline batch scoring. ``metadata`` goes into the file's
     ``metadata_props`` (``mlnav.*`` keys, plus ``mlnav.exporter``); its ``crop_size`` must be

@@ -1,4 +1,4 @@
-"""Architecture name → class. Every model maps (B, 2, H, W) inputs to (B, 8, H, W) logits."""
+"""Architecture name → class. Every model maps (B, 3, H, W) inputs to (B, 8, H, W) logits."""
 
 from __future__ import annotations
 
