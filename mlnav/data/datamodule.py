@@ -50,6 +50,14 @@ def footprint_mask(
     return mask
 
 
+def spread_indices(n_total: int, n: int) -> list[int]:
+    """Up to ``n`` distinct indices of ``range(n_total)``, evenly spread over it (shards run
+    terrain by terrain, so the first samples are a few terrains only)."""
+    if n_total <= 0:
+        return []
+    return np.unique(np.linspace(0, n_total - 1, min(n, n_total)).round().astype(int)).tolist()
+
+
 # Training windows are multiples of the encoders' output stride (2**depth at input_stride 2).
 WINDOW_MULTIPLE = 32
 
@@ -208,9 +216,8 @@ class AceMapDataModule(L.LightningDataModule):
         ds = self.train_set or AceMapDataset(
             self.root, "train", self.normalization, self.label_mask
         )
-        n = min(len(ds), max_samples)
-        picks = np.unique(np.linspace(0, len(ds) - 1, n).round().astype(int))
-        fails = sum(float(ds.read(int(i))[2][self.label_mask].mean()) for i in picks)
+        picks = spread_indices(len(ds), max_samples)
+        fails = sum(float(ds.read(i)[2][self.label_mask].mean()) for i in picks)
         return fails / max(len(picks), 1)
 
     def whole_crop_loader(self, n_samples: int = 256) -> DataLoader:
@@ -218,8 +225,7 @@ class AceMapDataModule(L.LightningDataModule):
         what :class:`~mlnav.models.lightning_module.WholeCropBatchNorm` re-estimates the
         BatchNorm statistics on."""
         ds = AceMapDataset(self.root, "train", self.normalization, self.label_mask)
-        n = min(len(ds), n_samples)
-        picks = np.unique(np.linspace(0, len(ds) - 1, n).round().astype(int)).tolist()
+        picks = spread_indices(len(ds), n_samples)
         return DataLoader(torch.utils.data.Subset(ds, picks), batch_size=self.batch_size)
 
     def _loader(self, ds: Dataset, shuffle: bool) -> DataLoader:

@@ -131,7 +131,7 @@ class WholeCropBatchNorm(L.Callback):
     see less of the crop's unknown periphery than the whole crop the planner feeds; the
     shifted normalization moved the logits of every cell (on 100 paper-scale validation
     crops after 2 epochs, balanced accuracy 79.6 % before, 87.2 % after). The statistics are
-    a plain average over ``loader`` (momentum None, as ``torch.optim.swa_utils.update_bn``);
+    a plain average over ``loader`` (``torch.optim.swa_utils.update_bn``);
     validation, checkpoints and the ONNX export all carry them, and training goes on with
     batch statistics as before.
     """
@@ -150,23 +150,13 @@ class WholeCropBatchNorm(L.Callback):
 
 def recalibrate_batchnorm(module: torch.nn.Module, loader: Any) -> int:
     """Reset every BatchNorm's running statistics to their plain average over the batches
-    of ``loader`` (first element of each batch is the input); returns the layers reset."""
+    of ``loader`` (first element of each batch is the input; ``update_bn`` of torch's SWA
+    utilities); returns the layers reset."""
+    from torch.optim.swa_utils import update_bn
+
     norms = [m for m in module.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
-    if not norms:
-        return 0
-    momenta = {m: m.momentum for m in norms}
-    for m in norms:
-        m.reset_running_stats()
-        m.momentum = None
-    was_training = module.training
-    module.train()
-    device = next(module.parameters()).device
-    for batch in loader:
-        x = batch[0] if isinstance(batch, (list, tuple)) else batch
-        module(x.to(device))
-    for m, momentum in momenta.items():
-        m.momentum = momentum
-    module.train(was_training)
+    if norms:
+        update_bn(loader, module, device=next(module.parameters()).device)
     return len(norms)
 
 
