@@ -211,11 +211,13 @@ stages:
       - reports/eval/baseline_dagger/aggregate.json
       - reports/eval/oracle_dagger/aggregate.json
       - reports/eval/sobel_dagger/aggregate.json
+      - reports/eval/oracle_dagger_ff/aggregate.json
       - reports/eval/mlnav/aggregate.json
       - reports/eval/mlnav_dagger/aggregate.json
       - reports/eval/mlnav_dagger_bt/aggregate.json
       - reports/eval/mlnav_dagger_dt/aggregate.json
       - reports/eval/mlnav_dagger_vlt/aggregate.json
+      - reports/eval/mlnav_dagger_ff/aggregate.json
     params:
       - scale
     outs:

@@ -5,5 +5,6 @@ workers: 2               # processes for the dataset and the Monte Carlo runs
 models: [unet, segnet, deeplabv3plus, pspnet]   # trained and compared (paper Table II)
 deploy_model: unet       # exported to models/heuristic.onnx for the planner
 # Planner variants of Table I (conf/experiment/); the learned ones use the ONNX model.
-variants_classic: [baseline, baseline_dagger, oracle_dagger, sobel_dagger]
-variants_learned: [mlnav, mlnav_dagger, mlnav_dagger_bt, mlnav_dagger_dt, mlnav_dagger_vlt]
+variants_classic: [baseline, baseline_dagger, oracle_dagger, sobel_dagger, oracle_dagger_ff]
+variants_learned: [mlnav, mlnav_dagger, mlnav_dagger_bt, mlnav_dagger_dt, mlnav_dagger_vlt,
+                   mlnav_dagger_ff]   # _ff: fail-first ACE order, beyond the paper

@@ -16,6 +16,7 @@ terrain:
 search:
   min_ace_checks: 275     # SPEC §6 (experiments override)
   budget_checks: 20000    # per cycle; then "no path" this cycle unless one passed
+  pose_order: driving     # inside a path: driving (ENav), or risk (fail-first by the heuristic)
 sim:
   goal_radius_m: 1.0
   execute_m: 1.0

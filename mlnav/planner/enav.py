@@ -10,8 +10,20 @@ path is left undecided and cannot be chosen): once a path passed, a cycle makes 
 evaluated, or when the per-cycle budget is spent. Among the passing paths it picks the lowest
 C_goal + ACE cost.
 
-Safety does not depend on the ranking: a path is chosen only if every one of its poses passed
-ACE on the rover's map. A ranking, however wrong, can only cost more checks.
+``pose_order="risk"`` (fail-first, an addition to the paper) also uses the heuristic inside a
+path: its unchecked poses are checked in descending p·m, the predicted failure p of the pose
+times the number m of tree paths through it — the expected number of paths one check rejects
+(:func:`fail_first_key`; ties in driving order) — and a path with any known failing pose is
+decided without a check. Ordering by p alone rejects a failing path in fewer checks but, in a
+cycle where every path fails, checks leaves (m = 1) before the shared arcs whose failure
+rejects whole subtrees; ``benchmarks/bench_pose_order.py`` replays drives and counts the
+checks of each order. With ``min_ace_checks`` 0 the chosen path does not depend on the order
+(a path passes iff all its poses pass), so a † drive is the same in either order and only its
+checks differ.
+
+Safety does not depend on the ranking or the pose order: a path is chosen only if every one of
+its poses passed ACE on the rover's map. A ranking or risk, however wrong, can only cost more
+checks.
 """
 
 from __future__ import annotations
@@ -24,15 +36,27 @@ import numpy as np
 # check_fn(pose_ids (K,) int) -> (passed (K,) bool, cost (K,) float): ACE of unique tree poses.
 CheckFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
 
+POSE_ORDERS = ("driving", "risk")
+
 
 @dataclass(frozen=True)
 class SearchParams:
     """``min_ace_checks``: keep evaluating until this many pose checks even after a pass (ENav:
     275; † variants: 0). ``budget_checks``: stop after this many checks in a cycle (None: no
-    limit) — the rover then has no path this cycle unless one passed."""
+    limit) — the rover then has no path this cycle unless one passed. ``pose_order``: the
+    order of the checks inside a path, ``driving`` (ENav's, the paper's) or ``risk``
+    (fail-first by the heuristic's scores; driving order when a cycle has no usable scores)."""
 
     min_ace_checks: int = 275
     budget_checks: int | None = None
+    pose_order: str = "driving"
+
+    def __post_init__(self) -> None:
+        if self.pose_order not in POSE_ORDERS:
+            raise ValueError(
+                f"search.pose_order must be one of {', '.join(POSE_ORDERS)}, "
+                f"got {self.pose_order!r}"
+            )
 
 
 @dataclass
@@ -90,6 +114,28 @@ def _decided_by_cache(state: np.ndarray, path_pose_index: np.ndarray) -> np.ndar
     return first_fail < first_unknown
 
 
+def _decided_by_any_failure(state: np.ndarray, path_pose_index: np.ndarray) -> np.ndarray:
+    """(P,) True where a path has a pose known to fail (fail-first: the path is decided)."""
+    s = np.where(path_pose_index >= 0, state[np.maximum(path_pose_index, 0)], 1)
+    return (s == 2).any(axis=1)
+
+
+def fail_first_key(pose_risk: np.ndarray, path_pose_index: np.ndarray) -> np.ndarray:
+    """(U,) p·m: each unique pose's predicted failure times the number of paths through it.
+
+    Raises ValueError unless ``pose_risk`` holds one finite number per unique pose.
+    """
+    n_unique = int(path_pose_index.max()) + 1 if path_pose_index.size else 0
+    risk = np.asarray(pose_risk, dtype=np.float64)
+    if risk.ndim != 1 or len(risk) < n_unique or not np.isfinite(risk).all():
+        raise ValueError(
+            f"pose_risk must be finite numbers, one per unique pose (at least {n_unique}), "
+            f"got shape {risk.shape}; pass None to check in driving order"
+        )
+    ids = path_pose_index[path_pose_index >= 0]
+    return risk * np.bincount(ids, minlength=len(risk))
+
+
 def enav_search(
     order: np.ndarray,
     path_pose_index: np.ndarray,
@@ -98,6 +144,7 @@ def enav_search(
     check: CheckFn,
     n_unique_poses: int,
     params: SearchParams = SearchParams(),
+    pose_risk: np.ndarray | None = None,
 ) -> PlanResult:
     """Greedy ACE search over ``order`` (path indices, best first); see the module docstring.
 
@@ -108,8 +155,16 @@ def enav_search(
         c_goal: (P,) goal cost; the choice among passing paths is by C_goal + ACE cost.
         check: ACE of a batch of unique poses (the caller binds the map and the rover pose).
         n_unique_poses: size of the per-cycle cache (the tree's number of unique poses).
+        pose_risk: (U,) predicted failure of each unique pose, used when
+            ``params.pose_order == "risk"`` (None: driving order).
     """
     order = np.asarray(order, dtype=np.int64)
+    risk = None
+    if params.pose_order == "risk" and pose_risk is not None:
+        risk = fail_first_key(pose_risk, path_pose_index)
+        if len(risk) != n_unique_poses:
+            raise ValueError(f"pose_risk has {len(risk)} values, the tree {n_unique_poses} poses")
+    decide = _decided_by_cache if risk is None else _decided_by_any_failure
     # Per-cycle cache: 0 unknown, 1 passed, 2 failed; cost of passed poses.
     state = np.zeros(n_unique_poses, np.int8)
     cost = np.zeros(n_unique_poses, np.float64)
@@ -138,11 +193,17 @@ def enav_search(
         p = int(order[rank])
         ids = path_pose_index[p, : n_poses[p]]
         known = state[ids]
-        # Only poses before the first cached failure could be checked (sequential ACE stops
-        # there). In a tree the poses before a shared failing pose are shared too, but the
-        # search does not rely on it.
-        first_fail = int(np.argmax(known == 2)) if (known == 2).any() else len(ids)
-        todo_pos = np.flatnonzero(known[:first_fail] == 0)
+        if risk is None:
+            # Only poses before the first cached failure could be checked (sequential ACE
+            # stops there). In a tree the poses before a shared failing pose are shared too,
+            # but the search does not rely on it.
+            first_fail = int(np.argmax(known == 2)) if (known == 2).any() else len(ids)
+            todo_pos = np.flatnonzero(known[:first_fail] == 0)
+        else:
+            # Fail-first: highest p·m first (a known failure decided the path in bulk above,
+            # so none is cached here).
+            todo_pos = np.flatnonzero(known == 0)
+            todo_pos = todo_pos[np.argsort(-risk[ids[todo_pos]], kind="stable")]
         if best is not None:
             # A path already passed: checking stops the moment the count reaches the minimum,
             # mid-path if need be (that path stays undecided, so it cannot be chosen).
@@ -160,7 +221,7 @@ def enav_search(
             cost[ids[used]] = np.where(passed[:n_used], pose_cost[:n_used], np.inf)
             new = n_used
             if fail_at < len(passed):  # a new failure: it may decide other paths
-                decided = _decided_by_cache(state, path_pose_index)
+                decided = decide(state, path_pose_index)
         checks += new
         path_passed = bool((state[ids] == 1).all())
         ace_cost = float(cost[ids].sum()) if path_passed else np.inf
@@ -191,8 +252,11 @@ def enav_search_reference(
     c_goal: np.ndarray,
     check_one: Callable[[int], tuple[bool, float]],
     params: SearchParams = SearchParams(),
+    pose_risk: np.ndarray | None = None,
 ) -> PlanResult:
     """The same search written plainly: one pose at a time, a dict as the cache (tests only)."""
+    fail_first = params.pose_order == "risk" and pose_risk is not None
+    key = fail_first_key(pose_risk, path_pose_index) if fail_first else None
     seen: dict[int, tuple[bool, float]] = {}
     checks = 0
     evaluated: list[PathOutcome] = []
@@ -202,8 +266,14 @@ def enav_search_reference(
         if params.budget_checks is not None and checks >= params.budget_checks:
             break
         new, ok, total = 0, True, 0.0
-        for i in range(int(n_poses[p])):
-            u = int(path_pose_index[p, i])
+        ids = [int(u) for u in path_pose_index[p, : int(n_poses[p])]]
+        if fail_first:
+            if any(u in seen and not seen[u][0] for u in ids):
+                ids = []  # a known failing pose decides the path: no check
+                ok = False
+            else:  # highest p·m first; sorted() is stable, so ties keep driving order
+                ids = sorted(ids, key=lambda u: -float(key[u]))
+        for u in ids:
             if u not in seen:
                 if best is not None and checks + new >= params.min_ace_checks:
                     ok = False  # the minimum is reached mid-path: this path stays undecided

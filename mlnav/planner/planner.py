@@ -3,7 +3,8 @@
     tree → world poses (one vectorized transform)
          → C_goal (traverse time + roughness + cost-to-go)      ┐
          → heuristic failure scores (one inference) → C_proxy   ┴→ C_total → order
-         → ENav search: greedy ACE on the rover's map, per-cycle pose cache
+         → ENav search: greedy ACE on the rover's map, per-cycle pose cache (inside a path
+           in driving order, or fail-first by the heuristic with ``search.pose_order=risk``)
          → chosen path (every pose passed ACE) or none
 
 A heuristic that returns garbage (NaN, inf, a constant) is detected by ``total_cost``: the
@@ -96,8 +97,21 @@ class Planner:
             res = self.ace.poses(grid, poses_w[ids], filtered=filtered)
             return res.passed, res.cost.astype(np.float64)
 
+        # Fail-first needs scores the ranking trusted: after a fallback, driving order.
+        risk = None
+        if self.search.pose_order == "risk" and scores is not None and not total.fallback:
+            risk = np.asarray(scores, dtype=np.float64)
+            if risk.shape != (len(tree.poses),) or not np.isfinite(risk).all():
+                risk = None
         result = enav_search(
-            order, tree.path_pose_index, tree.n_poses, c_goal, check, len(tree.poses), self.search
+            order,
+            tree.path_pose_index,
+            tree.n_poses,
+            c_goal,
+            check,
+            len(tree.poses),
+            self.search,
+            pose_risk=risk,
         )
         t4 = time.perf_counter()
         t["ace_search"] = (t4 - t3) * 1e3

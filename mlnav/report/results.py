@@ -42,6 +42,8 @@ PAPER_VARIANTS = (
     "mlnav_dagger_vlt",
     "oracle_dagger",
     "sobel_dagger",
+    "mlnav_dagger_ff",
+    "oracle_dagger_ff",
 )
 VARIANT_LABELS = {
     "baseline": "Baseline",
@@ -53,6 +55,8 @@ VARIANT_LABELS = {
     "mlnav_dagger_vlt": "VLT",
     "oracle_dagger": "Oracle†",
     "sobel_dagger": "Sobel†",
+    "mlnav_dagger_ff": "MLNav†-FF",
+    "oracle_dagger_ff": "Oracle†-FF",
 }
 
 # MLNav paper Table I (1,500 terrains): metric -> terrain class -> variant -> value.
@@ -234,7 +238,9 @@ def targets(runs: Sequence[VariantRun], classes: Sequence[str]) -> list[Target]:
     - ACE checks of MLNav† / Oracle† ≤ 1.5;
     - safety violations summed over every variant and class = 0.
 
-    A target whose variants were not evaluated (or whose numbers are NaN) is "n/a".
+    The same rows for MLNav†-FF (fail-first ACE order) against Baseline and Oracle†-FF follow
+    when MLNav†-FF was evaluated. A target whose variants were not evaluated (or whose
+    numbers are NaN) is "n/a".
     """
     by = {r.name: r for r in runs}
     checks = "ace_checks_per_cycle"
@@ -268,31 +274,36 @@ def targets(runs: Sequence[VariantRun], classes: Sequence[str]) -> list[Target]:
         q = _ratio(a, b)
         return f"{q:.2f} = {fmt(a)} / {fmt(b)}", verdict(q, q <= 1.5)
 
+    pairs = [("mlnav_dagger", "oracle_dagger")]
+    if "mlnav_dagger_ff" in by:
+        pairs.append(("mlnav_dagger_ff", "oracle_dagger_ff"))
     out = []
-    for cls in classes:
-        out += [
-            target(
-                "ACE checks MLNav† / Baseline",
-                cls,
-                "≤ 0.1" if cls == "complex" else "≤ 0.1 on complex only",
-                ("mlnav_dagger", "baseline"),
-                lambda a, b, c=cls: vs_baseline_checks(a, b, c),
-            ),
-            target(
-                "Success rate MLNav† vs Baseline (%)",
-                cls,
-                "≥ Baseline",
-                ("mlnav_dagger", "baseline"),
-                lambda a, b, c=cls: vs_baseline_success(a, b, c),
-            ),
-            target(
-                "ACE checks MLNav† / Oracle†",
-                cls,
-                "≤ 1.5",
-                ("mlnav_dagger", "oracle_dagger"),
-                lambda a, b, c=cls: vs_oracle_checks(a, b, c),
-            ),
-        ]
+    for ml, oracle in pairs:
+        ml_l, or_l = VARIANT_LABELS[ml], VARIANT_LABELS[oracle]
+        for cls in classes:
+            out += [
+                target(
+                    f"ACE checks {ml_l} / Baseline",
+                    cls,
+                    "≤ 0.1" if cls == "complex" else "≤ 0.1 on complex only",
+                    (ml, "baseline"),
+                    lambda a, b, c=cls: vs_baseline_checks(a, b, c),
+                ),
+                target(
+                    f"Success rate {ml_l} vs Baseline (%)",
+                    cls,
+                    "≥ Baseline",
+                    (ml, "baseline"),
+                    lambda a, b, c=cls: vs_baseline_success(a, b, c),
+                ),
+                target(
+                    f"ACE checks {ml_l} / {or_l}",
+                    cls,
+                    "≤ 1.5",
+                    (ml, oracle),
+                    lambda a, b, c=cls: vs_oracle_checks(a, b, c),
+                ),
+            ]
     total = sum(int(np.nansum([r.metric(c, "safety_violations") for c in classes])) for r in runs)
     out.append(
         Target(

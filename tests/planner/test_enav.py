@@ -2,10 +2,11 @@
 ever chooses a path all of whose poses passed ACE — whatever the ranking."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mlnav.planner.enav import SearchParams, enav_search, enav_search_reference
+from mlnav.planner.enav import SearchParams, enav_search, enav_search_reference, fail_first_key
 
 
 def random_tree(rng, n_turns=3, n_arcs=3, poses_per_arc=4):
@@ -37,22 +38,54 @@ def random_tree(rng, n_turns=3, n_arcs=3, poses_per_arc=4):
     budget=st.sampled_from([None, 10, 60]),
 )
 def test_cached_search_equals_plain_search(seed, pass_rate, min_checks, budget):
+    assert_fast_equals_reference(seed, pass_rate, min_checks, budget, "driving")
+
+
+@settings(max_examples=150, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    pass_rate=st.floats(0.5, 1.0),
+    min_checks=st.sampled_from([0, 5, 40, 275]),
+    budget=st.sampled_from([None, 10, 60]),
+    risk=st.sampled_from(["random", "informed", "adversarial", "ties"]),
+)
+def test_fail_first_search_equals_plain_search(seed, pass_rate, min_checks, budget, risk):
+    assert_fast_equals_reference(seed, pass_rate, min_checks, budget, "risk", risk)
+
+
+def assert_fast_equals_reference(seed, pass_rate, min_checks, budget, pose_order, risk=None):
+    """The batched search equals the plain one, and never chooses a path with a failing pose;
+    for fail-first, under risks that are random, right, exactly wrong or all tied."""
     rng = np.random.default_rng(seed)
     idx, n, u = random_tree(rng)
     pose_pass = rng.uniform(size=u) < pass_rate
     pose_cost = rng.uniform(0, 1, u)
     c_goal = rng.uniform(0, 10, len(idx))
     order = rng.permutation(len(idx))
-    params = SearchParams(min_ace_checks=min_checks, budget_checks=budget)
+    params = SearchParams(min_ace_checks=min_checks, budget_checks=budget, pose_order=pose_order)
+    pose_risk = None
+    if risk is not None:
+        pose_risk = {
+            "random": rng.uniform(size=u),
+            "informed": np.where(pose_pass, 0.2, 0.8) + rng.uniform(-0.1, 0.1, u),
+            "adversarial": pose_pass + rng.uniform(0, 0.5, u),
+            "ties": np.full(u, 0.5),
+        }[risk]
     calls = []
 
     def check(ids):
         calls.append(len(ids))
         return pose_pass[ids], pose_cost[ids]
 
-    fast = enav_search(order, idx, n, c_goal, check, u, params)
+    fast = enav_search(order, idx, n, c_goal, check, u, params, pose_risk=pose_risk)
     ref = enav_search_reference(
-        order, idx, n, c_goal, lambda i: (bool(pose_pass[i]), float(pose_cost[i])), params
+        order,
+        idx,
+        n,
+        c_goal,
+        lambda i: (bool(pose_pass[i]), float(pose_cost[i])),
+        params,
+        pose_risk=pose_risk,
     )
     assert fast.chosen == ref.chosen
     assert fast.ace_checks == ref.ace_checks
@@ -147,3 +180,38 @@ def test_threshold_is_counted_pose_by_pose():
         assert list(r.eval_checks) == [9, 4, 4, 3]
         assert list(r.eval_passed) == [True, True, True, False]
         assert r.chosen == 0
+
+
+def test_fail_first_key_weighs_risk_by_the_paths_through_a_pose():
+    idx = np.array([[0, 1, 2], [0, 1, 3], [0, 4, -1]], dtype=np.int64)
+    key = fail_first_key(np.array([0.1, 0.5, 0.9, 0.9, 0.2]), idx)
+    np.testing.assert_allclose(key, [0.3, 1.0, 0.9, 0.9, 0.2])
+
+
+def test_fail_first_checks_the_riskiest_pose_and_skips_known_failures():
+    """Path 0 = poses 0, 1, 2 with pose 2 failing; path 1 = 3, 2 (shares the failing pose).
+    Driving order: path 0 costs 3 checks, path 1 then 1 (pose 3, then the cached failure).
+    Fail-first with pose 2 the riskiest: path 0 costs 1 check and path 1 none."""
+    idx = np.array([[0, 1, 2], [3, 2, -1]], dtype=np.int64)
+    n = np.array([3, 2])
+    ok = np.array([1, 1, 0, 1], bool)
+    check = lambda ids: (ok[ids], np.zeros(len(ids)))  # noqa: E731
+    order, c_goal = np.arange(2), np.zeros(2)
+    drive = enav_search(order, idx, n, c_goal, check, 4, SearchParams(min_ace_checks=0))
+    assert list(drive.eval_checks) == [3, 1]
+    ff = SearchParams(min_ace_checks=0, pose_order="risk")
+    risk = np.array([0.1, 0.2, 0.9, 0.1])
+    res = enav_search(order, idx, n, c_goal, check, 4, ff, pose_risk=risk)
+    assert list(res.eval_checks) == [1, 0] and res.chosen is None
+    # No scores: fail-first falls back to driving order.
+    assert list(enav_search(order, idx, n, c_goal, check, 4, ff).eval_checks) == [3, 1]
+
+
+def test_fail_first_rejects_bad_settings():
+    with pytest.raises(ValueError, match="pose_order must be one of driving, risk"):
+        SearchParams(pose_order="random")
+    idx, n = np.array([[0, 1]]), np.array([2])
+    check = lambda ids: (np.ones(len(ids), bool), np.zeros(len(ids)))  # noqa: E731
+    ff = SearchParams(pose_order="risk")
+    with pytest.raises(ValueError, match="pose_risk must be finite numbers, one per unique pose"):
+        enav_search(np.arange(1), idx, n, np.zeros(1), check, 2, ff, np.array([0.1, np.nan]))

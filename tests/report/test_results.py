@@ -310,3 +310,25 @@ def test_cli_writes_the_report(tmp_path):
     assert p.returncode == 0, p.stderr
     assert p.stdout.strip().endswith(f"report: {out / 'index.html'}")
     assert (out / "results.md").is_file()
+
+
+def test_fail_first_targets_follow_when_it_was_evaluated(tmp_path):
+    """MLNav†-FF rows are measured against Baseline and Oracle†-FF (the same pose order)."""
+    ev = fake_eval_dir(tmp_path)
+    write_run(
+        ev,
+        "mlnav_dagger_ff",
+        [trial("mlnav_dagger_ff", "complex", 0, 30), trial("mlnav_dagger_ff", "benign", 0, 25)],
+    )
+    write_run(
+        ev,
+        "oracle_dagger_ff",
+        [trial("oracle_dagger_ff", "complex", 0, 15), trial("oracle_dagger_ff", "benign", 0, 15)],
+    )
+    (tmp_path / "models.md").write_text(MODELS_MD)
+    r = build_report(ev, tmp_path / "models.md", tmp_path / "reports", drive_examples=False)
+    md = (tmp_path / "reports" / "results.md").read_text()
+    assert "mlnav_dagger_ff (MLNav†-FF) | oracle_dagger_ff (Oracle†-FF) |" in md
+    assert "| ACE checks MLNav†-FF / Baseline | complex | 0.075 = 30.0 / 400 | ≤ 0.1 | PASS |" in md
+    assert "| ACE checks MLNav†-FF / Oracle†-FF | complex | 2.00 = 30.0 / 15.0 | ≤ 1.5 | MISS |" in md
+    assert len(r.targets) == 2 * 6 + 1  # two pairs × (3 targets × 2 classes) + safety

@@ -46,14 +46,14 @@ class Garbage:
 PERCEPTION = PerceptionConfig()  # defaults: 10 m range, occlusion, range-dependent noise
 
 
-def make_planner(ace, heuristic, min_checks):
+def make_planner(ace, heuristic, min_checks, pose_order="driving"):
     costs = PlannerCosts.from_config({"beta": 60.0})
     return Planner(
         load_tree("default"),
         ace,
         costs,
         heuristic,
-        SearchParams(min_ace_checks=min_checks, budget_checks=4000),
+        SearchParams(min_ace_checks=min_checks, budget_checks=4000, pose_order=pose_order),
     )
 
 
@@ -64,15 +64,18 @@ def make_planner(ace, heuristic, min_checks):
     slope=st.floats(0.0, 12.0),
     rocks=st.integers(5, 40),
     min_checks=st.sampled_from([0, 275]),
+    pose_order=st.sampled_from(["driving", "risk"]),
 )
 # Regression: the executed motion's start pose (the rover's own, never searched) once tripped
 # the simulator's ACE assertion; it now checks exactly the searched poses it executes.
-@example(seed=45, kind="random", slope=0.0, rocks=33, min_checks=0)
-def test_no_heuristic_can_cause_an_unsafe_motion(ace: Ace, seed, kind, slope, rocks, min_checks):
+@example(seed=45, kind="random", slope=0.0, rocks=33, min_checks=0, pose_order="driving")
+def test_no_heuristic_can_cause_an_unsafe_motion(
+    ace: Ace, seed, kind, slope, rocks, min_checks, pose_order
+):
     rng = np.random.default_rng(seed)
     truth = Grid(rough_terrain(rng, (260, 260), relief=0.06, n_rocks=rocks, slope_deg=slope), 0.05)
     oracle = OracleHeuristic(ace, crop_size=320)
-    planner = make_planner(ace, Garbage(kind, rng, oracle), min_checks)
+    planner = make_planner(ace, Garbage(kind, rng, oracle), min_checks, pose_order)
     start, goal = Pose(4.0, 4.0, 0.78), (9.5, 9.5)
     trial = run_trial(truth, start, goal, planner, PERCEPTION, rng, SimParams(max_cycles=8))
     # run_trial itself raises if an executed pose failed ACE on the rover's map.
@@ -105,6 +108,32 @@ def test_garbage_costs_checks_not_safety(ace):
         assert trial.violations == []
         out[name] = trial.metrics()["ace_checks_per_cycle"]
     assert out["adversarial"] > 2 * out["oracle"], out
+
+
+def test_fail_first_drives_the_same_path_with_fewer_checks(ace):
+    """With min_ace_checks 0 a path passes iff all its poses pass, whatever their order, so
+    fail-first must drive exactly the same poses; with the oracle's risk it needs fewer checks."""
+    rng = np.random.default_rng(5)  # 6 cycles drive, then 4 find no path among the rocks
+    truth = Grid(rough_terrain(rng, (300, 300), relief=0.02, n_rocks=10), 0.05)
+    start, goal = Pose(4.0, 4.0, 0.78), (11.0, 11.0)
+    out = {}
+    for order in ("driving", "risk"):
+        trial = run_trial(
+            truth,
+            start,
+            goal,
+            make_planner(ace, OracleHeuristic(ace, crop_size=320), 0, order),
+            PERCEPTION,
+            np.random.default_rng(0),
+            SimParams(max_cycles=10),
+        )
+        assert trial.violations == []
+        out[order] = trial
+    a, b = out["driving"], out["risk"]
+    assert [c.chosen for c in a.cycles] == [c.chosen for c in b.cycles]
+    assert [c.pose for c in a.cycles] == [c.pose for c in b.cycles]
+    checks = {k: sum(c.ace_checks for c in t.cycles) for k, t in out.items()}
+    assert checks["risk"] < checks["driving"], checks
 
 
 def test_verify_executed_rechecks_the_executed_poses(ace):
