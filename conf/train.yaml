@@ -34,6 +34,9 @@ train:
   precision: 32-true
   threads: 2              # torch intra-op threads on CPU
   deterministic: true
+  # Warm start: a checkpoint (best.ckpt / last.ckpt of an earlier run of the same model and
+  # dataset geometry) whose weights start this run; optimiser and cosine schedule start afresh.
+  init_from: null
   # Wall-clock cap "DD:HH:MM:SS" (null = none), checked after every step; not part of the run's
   # identity, so a run stopped by it resumes with a larger cap.
   max_time: null

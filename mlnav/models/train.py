@@ -55,12 +55,18 @@ def train(cfg: Any) -> dict[str, Any]:
     decisive = {
         "model": mcfg,
         "train": {
-            k: v for k, v in tcfg.items() if k not in ("threads", "on_config_change", "max_time")
+            k: v
+            for k, v in tcfg.items()
+            if k not in ("threads", "on_config_change", "max_time", "init_from")
         },
         "data": {k: v for k, v in dcfg.items() if k not in ("num_workers", "dir")},
         "dataset_hash": dm.dataset_hash,
         "code": source_hash("models", "data", "grid.py"),
     }
+    init_from = tcfg.get("init_from")
+    if init_from:
+        # The starting weights decide the result too: the file's hash, not its path.
+        decisive["init_from"] = _file_sha256(init_from)
     claim_run_dir(out, fingerprint(decisive), tcfg.get("on_config_change", "error"))
     pos_weight = tcfg["pos_weight"]
     if pos_weight == "auto":
@@ -80,6 +86,9 @@ def train(cfg: Any) -> dict[str, Any]:
         dataset_hash=dm.dataset_hash,
         code_version=code_version(),
     )
+    resume = out / "last.ckpt"
+    if init_from and not resume.is_file():  # a resumed run continues from its own weights
+        warm_start(module, init_from)
     n_params = sum(p.numel() for p in module.model.parameters())
     ckpt = ModelCheckpoint(
         dirpath=out, filename="best", monitor="val_loss", mode="min", save_last=True
@@ -104,7 +113,6 @@ def train(cfg: Any) -> dict[str, Any]:
         enable_progress_bar=True,
         default_root_dir=out,
     )
-    resume = out / "last.ckpt"
     t0 = time.perf_counter()
     trainer.fit(module, datamodule=dm, ckpt_path=str(resume) if resume.is_file() else None)
     wall = time.perf_counter() - t0
@@ -146,6 +154,43 @@ def train(cfg: Any) -> dict[str, Any]:
     write_curves(out)
     write_json_atomic(out / "metrics.json", metrics)
     return metrics
+
+
+def _file_sha256(path: str | Path) -> str:
+    import hashlib
+
+    p = Path(path)
+    if not p.is_file():
+        raise FileNotFoundError(
+            f"train.init_from={path}: no such checkpoint; give the best.ckpt or last.ckpt of "
+            "an earlier pipelines.train run, or null to start from random weights"
+        )
+    return hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+
+
+def warm_start(module: Any, path: str | Path) -> None:
+    """Copy the network weights of checkpoint ``path`` into ``module`` (optimiser, schedule and
+    epoch count start afresh: a warm restart). The checkpoint must hold the same architecture
+    with the same input normalization, crop size and resolution, else ValueError says which
+    differs."""
+    from mlnav.models.lightning_module import HeuristicModule
+
+    try:
+        src = HeuristicModule.load_from_checkpoint(str(path), map_location="cpu")
+    except Exception as e:  # a corrupt or foreign file: say which and how to fix it
+        raise ValueError(
+            f"train.init_from={path} is not a pipelines.train checkpoint ({e}); give the "
+            "best.ckpt or last.ckpt of an earlier run"
+        ) from e
+    mine, theirs = module.hparams, src.hparams
+    for key in ("model_name", "model_kwargs", "normalization", "crop_size", "resolution"):
+        if mine.get(key) != theirs.get(key):
+            raise ValueError(
+                f"train.init_from={path} has {key}={theirs.get(key)!r}, this run "
+                f"{mine.get(key)!r}: warm-start only from the same model config and dataset "
+                "geometry (or train from scratch with train.init_from=null)"
+            )
+    module.model.load_state_dict(src.model.state_dict())
 
 
 CURVE_FIELDS = (

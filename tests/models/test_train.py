@@ -199,6 +199,39 @@ def test_train_writes_checkpoints_logs_metrics_and_resumes(dataset_dir, tmp_path
     assert (out / "logs" / "csv" / "version_0" / "metrics.csv").is_file()  # earlier log kept
 
 
+def test_warm_start_copies_the_weights_and_refuses_another_model(dataset_dir, tmp_path):
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import train
+
+    first = tmp_path / "first"
+    train(train_cfg(dataset_dir, first))
+    src = first / "best.ckpt"
+    # lr 0: the warm-started run's weights stay exactly the source's (BatchNorm statistics,
+    # buffers, do move); from random weights they would differ.
+    warm = tmp_path / "warm"
+    overrides = [f"train.init_from={src}", "train.max_epochs=1", "train.lr=0.0"]
+    m = train(train_cfg(dataset_dir, warm, "unet", *overrides))
+    a = dict(HeuristicModule.load_from_checkpoint(str(src)).model.named_parameters())
+    b = dict(HeuristicModule.load_from_checkpoint(m["best_checkpoint"]).model.named_parameters())
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    with pytest.raises(ValueError, match="has model_kwargs=.*warm-start only from the same"):
+        train(
+            train_cfg(
+                dataset_dir,
+                tmp_path / "other",
+                "unet",
+                f"train.init_from={src}",
+                "model.kwargs.base_channels=6",
+            )
+        )
+    with pytest.raises(FileNotFoundError, match="no such checkpoint"):
+        train(train_cfg(dataset_dir, tmp_path / "none", "unet", "train.init_from=/no/such.ckpt"))
+    (tmp_path / "junk.ckpt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="is not a pipelines.train checkpoint"):
+        junk = f"train.init_from={tmp_path}/junk.ckpt"
+        train(train_cfg(dataset_dir, tmp_path / "j", "unet", junk))
+
+
 def test_training_is_deterministic_on_cpu(dataset_dir, tmp_path):
     from mlnav.models.train import train
 

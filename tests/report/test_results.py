@@ -330,5 +330,7 @@ def test_fail_first_targets_follow_when_it_was_evaluated(tmp_path):
     md = (tmp_path / "reports" / "results.md").read_text()
     assert "mlnav_dagger_ff (MLNav†-FF) | oracle_dagger_ff (Oracle†-FF) |" in md
     assert "| ACE checks MLNav†-FF / Baseline | complex | 0.075 = 30.0 / 400 | ≤ 0.1 | PASS |" in md
-    assert "| ACE checks MLNav†-FF / Oracle†-FF | complex | 2.00 = 30.0 / 15.0 | ≤ 1.5 | MISS |" in md
+    assert (
+        "| ACE checks MLNav†-FF / Oracle†-FF | complex | 2.00 = 30.0 / 15.0 | ≤ 1.5 | MISS |" in md
+    )
     assert len(r.targets) == 2 * 6 + 1  # two pairs × (3 targets × 2 classes) + safety
