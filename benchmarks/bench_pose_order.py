@@ -42,6 +42,7 @@ def every_order(counts: dict[str, list[int]], dead: list[bool]):
                 "the planner passed no risk: use a † experiment with search.pose_order=risk "
                 "and a heuristic (e.g. --experiment mlnav_dagger_ff)"
             )
+        # The search keys fail-first by risk·m; passing p / m makes that key p alone.
         m = np.bincount(ppi[ppi >= 0], minlength=n_unique).astype(np.float64)
         risks = {"driving": None, "p": np.asarray(pose_risk) / np.maximum(m, 1), "p*m": pose_risk}
         out = {}

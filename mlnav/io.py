@@ -1,4 +1,5 @@
-"""Writing outputs so that a killed run never leaves a half-written file under a final name."""
+"""Files: outputs written so that a killed run never leaves a half-written file under a final
+name, and the content hash of an input file (what a run's fingerprint records)."""
 
 from __future__ import annotations
 
@@ -20,3 +21,10 @@ def write_atomic(path: str | Path, data: str | bytes) -> Path:
         tmp.write_text(data, encoding="utf-8")
     tmp.replace(path)
     return path
+
+
+def file_sha256(path: str | Path) -> str:
+    """Hex SHA-256 of the file's bytes."""
+    import hashlib
+
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

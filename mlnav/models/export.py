@@ -83,11 +83,11 @@ def export_onnx(
     exporter: str = "auto",
     dynamic_batch: bool = False,
 ) -> Path:
-    """Export ``model`` ((B, 2, S, S) → (B, 8, S, S) logits) to ONNX at ``path``.
+    """Export ``model`` ((B, 3, S, S) → (B, 8, S, S) logits) to ONNX at ``path``.
 
     The graph takes the deployment input (1, 3, S, S) with S = ``input_size`` (cells), fixed so
     that ONNX Runtime can plan every buffer once; ``dynamic_batch`` makes the batch axis
-    symbolic (B, 2, S, S) for offline batch scoring. ``metadata`` goes into the file's
+    symbolic (B, 3, S, S) for offline batch scoring. ``metadata`` goes into the file's
     ``metadata_props`` (``mlnav.*`` keys, plus ``mlnav.exporter``); its ``crop_size`` must be
     ``input_size``. ``exporter``: "dynamo" (torch.export), "legacy" (TorchScript) or "auto"
     (see ``AUTO_ORDER``). ``opset`` ≥ 17; 18 by default because it is the dynamo exporter's

@@ -66,7 +66,7 @@ def train(cfg: Any) -> dict[str, Any]:
     init_from = tcfg.get("init_from")
     if init_from:
         # The starting weights decide the result too: the file's hash, not its path.
-        decisive["init_from"] = _file_sha256(init_from)
+        decisive["init_from"] = _checkpoint_hash(init_from)
     claim_run_dir(out, fingerprint(decisive), tcfg.get("on_config_change", "error"))
     pos_weight = tcfg["pos_weight"]
     if pos_weight == "auto":
@@ -156,16 +156,15 @@ def train(cfg: Any) -> dict[str, Any]:
     return metrics
 
 
-def _file_sha256(path: str | Path) -> str:
-    import hashlib
+def _checkpoint_hash(path: str | Path) -> str:
+    from mlnav.io import file_sha256
 
-    p = Path(path)
-    if not p.is_file():
+    if not Path(path).is_file():
         raise FileNotFoundError(
             f"train.init_from={path}: no such checkpoint; give the best.ckpt or last.ckpt of "
             "an earlier pipelines.train run, or null to start from random weights"
         )
-    return hashlib.sha256(p.read_bytes()).hexdigest()[:16]
+    return file_sha256(path)
 
 
 def warm_start(module: Any, path: str | Path) -> None:

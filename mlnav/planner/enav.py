@@ -120,20 +120,21 @@ def _decided_by_any_failure(state: np.ndarray, path_pose_index: np.ndarray) -> n
     return (s == 2).any(axis=1)
 
 
-def fail_first_key(pose_risk: np.ndarray, path_pose_index: np.ndarray) -> np.ndarray:
+def fail_first_key(
+    pose_risk: np.ndarray, path_pose_index: np.ndarray, n_unique_poses: int
+) -> np.ndarray:
     """(U,) p·m: each unique pose's predicted failure times the number of paths through it.
 
     Raises ValueError unless ``pose_risk`` holds one finite number per unique pose.
     """
-    n_unique = int(path_pose_index.max()) + 1 if path_pose_index.size else 0
     risk = np.asarray(pose_risk, dtype=np.float64)
-    if risk.ndim != 1 or len(risk) < n_unique or not np.isfinite(risk).all():
+    if risk.shape != (n_unique_poses,) or not np.isfinite(risk).all():
         raise ValueError(
-            f"pose_risk must be finite numbers, one per unique pose (at least {n_unique}), "
-            f"got shape {risk.shape}; pass None to check in driving order"
+            f"pose_risk must be {n_unique_poses} finite numbers, one per unique pose, got "
+            f"shape {risk.shape}; pass None to check in driving order"
         )
     ids = path_pose_index[path_pose_index >= 0]
-    return risk * np.bincount(ids, minlength=len(risk))
+    return risk * np.bincount(ids, minlength=n_unique_poses)
 
 
 def enav_search(
@@ -161,9 +162,7 @@ def enav_search(
     order = np.asarray(order, dtype=np.int64)
     risk = None
     if params.pose_order == "risk" and pose_risk is not None:
-        risk = fail_first_key(pose_risk, path_pose_index)
-        if len(risk) != n_unique_poses:
-            raise ValueError(f"pose_risk has {len(risk)} values, the tree {n_unique_poses} poses")
+        risk = fail_first_key(pose_risk, path_pose_index, n_unique_poses)
     decide = _decided_by_cache if risk is None else _decided_by_any_failure
     # Per-cycle cache: 0 unknown, 1 passed, 2 failed; cost of passed poses.
     state = np.zeros(n_unique_poses, np.int8)
@@ -256,7 +255,8 @@ def enav_search_reference(
 ) -> PlanResult:
     """The same search written plainly: one pose at a time, a dict as the cache (tests only)."""
     fail_first = params.pose_order == "risk" and pose_risk is not None
-    key = fail_first_key(pose_risk, path_pose_index) if fail_first else None
+    n_unique = int(path_pose_index.max()) + 1 if path_pose_index.size else 0
+    key = fail_first_key(pose_risk, path_pose_index, n_unique) if fail_first else None
     seen: dict[int, tuple[bool, float]] = {}
     checks = 0
     evaluated: list[PathOutcome] = []

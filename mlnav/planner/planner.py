@@ -97,12 +97,11 @@ class Planner:
             res = self.ace.poses(grid, poses_w[ids], filtered=filtered)
             return res.passed, res.cost.astype(np.float64)
 
-        # Fail-first needs scores the ranking trusted: after a fallback, driving order.
+        # Fail-first needs scores the ranking trusted (no fallback: then they are finite, one
+        # per pose, as total_cost checked); after a fallback, driving order.
         risk = None
         if self.search.pose_order == "risk" and scores is not None and not total.fallback:
-            risk = np.asarray(scores, dtype=np.float64)
-            if risk.shape != (len(tree.poses),) or not np.isfinite(risk).all():
-                risk = None
+            risk = scores
         result = enav_search(
             order,
             tree.path_pose_index,

@@ -19,7 +19,6 @@ executes: a trial's result depends on its spec and the config alone.
 from __future__ import annotations
 
 import csv
-import hashlib
 import io
 import json
 import math
@@ -34,7 +33,7 @@ import numpy as np
 
 from mlnav.config import as_dict, claim_run_dir, fingerprint, source_hash
 from mlnav.grid import Grid, Pose, code_version
-from mlnav.io import write_atomic
+from mlnav.io import file_sha256, write_atomic
 
 # The code a trial's result depends on (its hash is part of the run's fingerprint).
 TRIAL_CODE = ("ace", "planner", "sim", "terrain", "grid.py", "config.py")
@@ -299,7 +298,7 @@ def config_fingerprint(cfg: Mapping[str, Any]) -> str:
     # A learned heuristic is its file: retrained weights under the same path are a new config.
     model = (cfg.get("heuristic") or {}).get("model_path")
     if (cfg.get("heuristic") or {}).get("kind") == "learned" and model and Path(model).is_file():
-        keep["model_sha256"] = hashlib.sha256(Path(model).read_bytes()).hexdigest()
+        keep["model_sha256"] = file_sha256(model)
     return fingerprint(keep)
 
 

@@ -30,27 +30,18 @@ def random_tree(rng, n_turns=3, n_arcs=3, poses_per_arc=4):
     return idx, np.full(len(idx), idx.shape[1]), u
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=300, deadline=None)
 @given(
     seed=st.integers(0, 2**32 - 1),
     pass_rate=st.floats(0.5, 1.0),
     min_checks=st.sampled_from([0, 5, 40, 275]),
     budget=st.sampled_from([None, 10, 60]),
+    risk=st.sampled_from([None, "random", "informed", "adversarial", "ties"]),
 )
-def test_cached_search_equals_plain_search(seed, pass_rate, min_checks, budget):
-    assert_fast_equals_reference(seed, pass_rate, min_checks, budget, "driving")
-
-
-@settings(max_examples=150, deadline=None)
-@given(
-    seed=st.integers(0, 2**32 - 1),
-    pass_rate=st.floats(0.5, 1.0),
-    min_checks=st.sampled_from([0, 5, 40, 275]),
-    budget=st.sampled_from([None, 10, 60]),
-    risk=st.sampled_from(["random", "informed", "adversarial", "ties"]),
-)
-def test_fail_first_search_equals_plain_search(seed, pass_rate, min_checks, budget, risk):
-    assert_fast_equals_reference(seed, pass_rate, min_checks, budget, "risk", risk)
+def test_cached_search_equals_plain_search(seed, pass_rate, min_checks, budget, risk):
+    """Driving order (risk None), and fail-first under each kind of risk."""
+    pose_order = "driving" if risk is None else "risk"
+    assert_fast_equals_reference(seed, pass_rate, min_checks, budget, pose_order, risk)
 
 
 def assert_fast_equals_reference(seed, pass_rate, min_checks, budget, pose_order, risk=None):
@@ -184,7 +175,7 @@ def test_threshold_is_counted_pose_by_pose():
 
 def test_fail_first_key_weighs_risk_by_the_paths_through_a_pose():
     idx = np.array([[0, 1, 2], [0, 1, 3], [0, 4, -1]], dtype=np.int64)
-    key = fail_first_key(np.array([0.1, 0.5, 0.9, 0.9, 0.2]), idx)
+    key = fail_first_key(np.array([0.1, 0.5, 0.9, 0.9, 0.2]), idx, 5)
     np.testing.assert_allclose(key, [0.3, 1.0, 0.9, 0.9, 0.2])
 
 
@@ -213,5 +204,5 @@ def test_fail_first_rejects_bad_settings():
     idx, n = np.array([[0, 1]]), np.array([2])
     check = lambda ids: (np.ones(len(ids), bool), np.zeros(len(ids)))  # noqa: E731
     ff = SearchParams(pose_order="risk")
-    with pytest.raises(ValueError, match="pose_risk must be finite numbers, one per unique pose"):
+    with pytest.raises(ValueError, match="pose_risk must be 2 finite numbers, one per unique pose"):
         enav_search(np.arange(1), idx, n, np.zeros(1), check, 2, ff, np.array([0.1, np.nan]))
