@@ -11,6 +11,12 @@ with an additional penalty based on terrain roughness", MLNav paper §III):
 - :class:`CostToGo`: ``weight`` (s per m-equivalent) × the global planner's cost-to-go
   (:class:`~mlnav.planner.global_planner.CostToGoMap`) from the path's end to the goal.
 
+A path that enters the goal circle is cut at its first pose inside it (the planner's
+``goal_radius_m``; :meth:`~mlnav.planner.tree.PathTree.cut_at`): the drive ends there, so
+its traverse time, roughness and C_proxy count only the poses up to it and its cost-to-go is
+0. Costed whole, the default tree's 6 m paths all end ≥ 5 m from their start, so ≥ 3 m from a
+goal 2 m away, and the rover circled such a goal (beside a rock) until its 150 cycles ran out.
+
 :class:`ProxyCost` is MLNav's C_proxy from per-pose failure scores p (sum of p or of
 −log(1 − p) over a path's poses) and :func:`total_cost` is C_total = α·C_goal + β·C_proxy,
 which falls back to the C_goal ordering (and says so) when the heuristic's scores are garbage:
@@ -52,8 +58,10 @@ class CostContext:
     ``turn_angle`` (P,) rad turned in place (sign ignored); ``end_pose_world`` (P, 3);
     ``grid`` the rover's accumulated map (NaN unknown); ``goal_xy`` (x, y) m;
     ``cost_to_go`` the cycle's global planner map; ``failure_scores`` (U,) per-pose heuristic
-    scores in [0, 1] (MLNav only). ``cache`` holds maps derived from ``grid`` during the cycle
-    (e.g. the roughness map), so two terms or two calls compute them once.
+    scores in [0, 1] (MLNav only); ``reached_goal`` (P,) bool, paths that end inside the goal
+    circle (cut there by the planner: the drive ends at their end pose, so no cost-to-go).
+    ``cache`` holds maps derived from ``grid`` during the cycle (e.g. the roughness map), so
+    two terms or two calls compute them once.
     """
 
     poses_world: np.ndarray
@@ -66,6 +74,7 @@ class CostContext:
     goal_xy: tuple[float, float]
     cost_to_go: CostToGoMap | None = None
     failure_scores: np.ndarray | None = None
+    reached_goal: np.ndarray | None = None
     cache: dict[Any, Any] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
@@ -93,6 +102,13 @@ class CostContext:
                 f"only {u} unique poses"
             )
         self.goal_xy = (float(self.goal_xy[0]), float(self.goal_xy[1]))
+        if self.reached_goal is not None:
+            self.reached_goal = np.asarray(self.reached_goal, dtype=bool)
+            if self.reached_goal.shape != (p,):
+                raise ValueError(
+                    f"reached_goal must have shape ({p},) (one per path), "
+                    f"got {self.reached_goal.shape}"
+                )
 
     @property
     def n_paths(self) -> int:
@@ -226,7 +242,8 @@ class Roughness:
 
 @dataclass(frozen=True)
 class CostToGo:
-    """``weight`` (s per m-equivalent) × global cost-to-go from the path's end to the goal.
+    """``weight`` (s per m-equivalent) × global cost-to-go from the path's end to the goal;
+    0 for a path that reaches the goal circle (``ctx.reached_goal``: the drive ends there).
 
     The default weight is 1 / speed (0.042 m/s): a metre of flat known ground ahead costs the
     time to drive it, like :class:`TraverseTime` inside the horizon.
@@ -241,7 +258,8 @@ class CostToGo:
                 "CostToGoMap.build(grid, goal_xy) and pass it as CostContext(cost_to_go=...)"
             )
         end = ctx.end_pose_world
-        return self.weight * np.asarray(ctx.cost_to_go.lookup(end[:, 0], end[:, 1]), np.float64)
+        ctg = self.weight * np.asarray(ctx.cost_to_go.lookup(end[:, 0], end[:, 1]), np.float64)
+        return ctg if ctx.reached_goal is None else np.where(ctx.reached_goal, 0.0, ctg)
 
 
 COST_TERMS: dict[str, type] = {

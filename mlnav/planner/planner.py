@@ -1,6 +1,6 @@
 """One ENav / MLNav planning cycle: rank the tree's paths, search them with ACE, choose one.
 
-    tree → world poses (one vectorized transform)
+    tree → world poses (one vectorized transform) → paths cut at the goal circle
          → C_goal (traverse time + roughness + cost-to-go)      ┐
          → heuristic failure scores (one inference) → C_proxy   ┴→ C_total → order
          → ENav search: greedy ACE on the rover's map, per-cycle pose cache (inside a path
@@ -24,7 +24,7 @@ from mlnav.grid import Grid, Pose
 from mlnav.planner.costs import CostContext, PlannerCosts
 from mlnav.planner.enav import PlanResult, SearchParams, enav_search
 from mlnav.planner.global_planner import CostToGoMap
-from mlnav.planner.tree import PathTree
+from mlnav.planner.tree import PathCut, PathTree
 
 
 @dataclass
@@ -37,6 +37,8 @@ class CycleLog:
     order: np.ndarray  # (P,) ranking used
     heuristic_fallback: str | None  # why the heuristic's ranking was dropped, if it was
     timings_ms: dict[str, float] = field(default_factory=dict)
+    # (P,) poses per path as this cycle cut them at the goal circle; None: no path reached it
+    n_poses: np.ndarray | None = None
 
     @property
     def chosen(self) -> int | None:
@@ -45,6 +47,12 @@ class CycleLog:
     @property
     def ace_checks(self) -> int:
         return self.search.ace_checks
+
+    def path_pose_ids(self, tree: PathTree, path: int) -> np.ndarray:
+        """Tree pose indices of ``path`` in driving order, as this cycle used it (cut at the
+        goal circle)."""
+        n = tree.n_poses[path] if self.n_poses is None else self.n_poses[path]
+        return tree.path_pose_index[path, :n]
 
 
 class Planner:
@@ -70,12 +78,23 @@ class Planner:
         pose: Pose,
         goal_xy: tuple[float, float],
         cost_to_go: CostToGoMap | None = None,
+        goal_radius_m: float = 0.0,
     ) -> CycleLog:
-        """Plan on the rover's map ``grid`` from ``pose`` towards ``goal_xy``."""
+        """Plan on the rover's map ``grid`` from ``pose`` towards ``goal_xy``.
+
+        With ``goal_radius_m`` > 0 (the simulator's: the drive ends inside that circle) every
+        path is cut after its first pose inside the circle: costed, ACE-checked and executed
+        only up to there (:meth:`~mlnav.planner.tree.PathTree.cut_at`)."""
         t = {}
         t0 = time.perf_counter()
         tree = self.tree
         poses_w = tree.to_world(pose)
+        if goal_radius_m > 0:
+            gx, gy = goal_xy
+            cut = tree.cut_at(np.hypot(poses_w[:, 0] - gx, poses_w[:, 1] - gy) <= goal_radius_m)
+        else:
+            cut = tree.cut_at(np.zeros(len(poses_w), bool))
+        reached = cut.reached.any()
         if cost_to_go is None:
             cost_to_go = CostToGoMap.build(grid, goal_xy, self.costs.global_planner)
         t1 = time.perf_counter()
@@ -85,7 +104,7 @@ class Planner:
             scores = self.heuristic.failure_scores(grid, pose, poses_w)
         t2 = time.perf_counter()
         t["heuristic"] = (t2 - t1) * 1e3
-        ctx = self.cost_context(grid, pose, goal_xy, cost_to_go, scores, poses_w)
+        ctx = self.cost_context(grid, pose, goal_xy, cost_to_go, scores, poses_w, cut)
         c_goal, total = self.costs.rank(ctx)
         # Stable sort: equal costs keep the tree's order, so runs repeat exactly.
         order = np.argsort(total.cost, kind="stable")
@@ -104,8 +123,8 @@ class Planner:
             risk = scores
         result = enav_search(
             order,
-            tree.path_pose_index,
-            tree.n_poses,
+            cut.path_pose_index,
+            cut.n_poses,
             c_goal,
             check,
             len(tree.poses),
@@ -116,7 +135,15 @@ class Planner:
         t["ace_search"] = (t4 - t3) * 1e3
         t["total"] = (t4 - t0) * 1e3
         # Kept until the next cycle for verify_executed (not in the log: it is map-sized).
-        log = CycleLog(pose, result, poses_w, order, total.reason if total.fallback else None, t)
+        log = CycleLog(
+            pose,
+            result,
+            poses_w,
+            order,
+            total.reason if total.fallback else None,
+            t,
+            cut.n_poses if reached else None,
+        )
         self._last_check = (log, filtered)
         return log
 
@@ -128,27 +155,35 @@ class Planner:
         cost_to_go: CostToGoMap,
         scores: np.ndarray | None,
         poses_world: np.ndarray | None = None,
+        cut: PathCut | None = None,
     ) -> CostContext:
-        """What the cost terms see this cycle: the tree in the world at ``pose``."""
+        """What the cost terms see this cycle: the tree in the world at ``pose``, its paths
+        as ``cut`` at the goal (whole if None)."""
         tree = self.tree
+        cut = cut or tree.cut_at(np.zeros(tree.n_unique_poses, bool))
         return CostContext(
             poses_world=tree.to_world(pose) if poses_world is None else poses_world,
-            path_pose_index=tree.path_pose_index,
-            n_poses=tree.n_poses,
-            length=tree.length,
+            path_pose_index=cut.path_pose_index,
+            n_poses=cut.n_poses,
+            length=cut.length,
             turn_angle=tree.turn_angle,
-            end_pose_world=tree.to_world(pose, tree.end_pose),
+            end_pose_world=tree.to_world(pose, cut.end_pose),
             grid=grid,
             goal_xy=goal_xy,
             cost_to_go=cost_to_go,
             failure_scores=scores,
+            reached_goal=cut.reached if cut.reached.any() else None,
         )
 
-    def executed_pose_ids(self, path: int, distance_m: float) -> np.ndarray:
+    def executed_pose_ids(
+        self, path: int, distance_m: float, n_poses: np.ndarray | None = None
+    ) -> np.ndarray:
         """Tree pose indices of what executing ``path`` for ``distance_m`` covers: its turn
-        poses and its arc poses up to that distance — the poses the search checked."""
+        poses and its arc poses up to that distance (and within the path's first ``n_poses``
+        (P,) poses, a cycle's cut at the goal; None: whole) — the poses the search checked."""
         tree = self.tree
-        ids = tree.path_pose_index[path, : tree.n_poses[path]]
+        n = tree.n_poses[path] if n_poses is None else n_poses[path]
+        ids = tree.path_pose_index[path, :n]
         n_turn = tree.n_turn_poses[path]
         driven = ids[n_turn:]
         return np.concatenate(
@@ -164,7 +199,8 @@ class Planner:
         # The cycle's own filters if this is the cycle just planned (the map has not changed).
         same = last is not None and last[0] is cycle and last[1].grid is grid
         filtered = last[1] if same else self.ace.filtered(grid)
-        poses = cycle.poses_world[self.executed_pose_ids(cycle.chosen, distance_m)]
+        ids = self.executed_pose_ids(cycle.chosen, distance_m, cycle.n_poses)
+        poses = cycle.poses_world[ids]
         return bool(self.ace.poses(grid, poses, filtered=filtered).passed.all())
 
     def motion(self, pose: Pose, path: int, distance_m: float) -> np.ndarray:

@@ -254,6 +254,20 @@ def rover_to_world(rover_poses: np.ndarray, pose: Pose) -> np.ndarray:
     return out
 
 
+@dataclass(frozen=True)
+class PathCut:
+    """The tree's paths as one cycle uses them, cut where they reach the goal
+    (:meth:`PathTree.cut_at`): ``path_pose_index`` (P, L) -1 padded, ``n_poses`` (P,),
+    ``length`` (P,) driven metres up to the cut, ``end_pose`` (P, 3) rover frame, ``reached``
+    (P,) bool — the path was cut (its end pose is the first one inside the goal circle)."""
+
+    path_pose_index: np.ndarray
+    n_poses: np.ndarray
+    length: np.ndarray
+    end_pose: np.ndarray
+    reached: np.ndarray
+
+
 class PathTree:
     """The precomputed ENav tree (rover frame). See the module docstring for the layout.
 
@@ -446,6 +460,37 @@ class PathTree:
         out = arc_poses(self.node_start_pose[nodes], self.node_curvature[nodes], s - cum[arc])
         out[..., 2] = wrap_angle(out[..., 2])
         return out
+
+    def cut_at(self, inside: np.ndarray) -> PathCut:
+        """The paths cut after their first driving pose with ``inside`` (U,) bool set, e.g. the
+        poses within the goal circle: the drive ends there, so nothing beyond it is costed,
+        checked or executed. A path with no such pose is kept whole (``reached`` False).
+        Turn poses never cut (they stand on the rover's own position). When no path reaches,
+        the tree's own read-only arrays are returned (no copy)."""
+        inside = np.asarray(inside, dtype=bool)
+        if inside.shape != (self.n_unique_poses,):
+            raise ValueError(
+                f"inside must be (U,) = ({self.n_unique_poses},) bool, got {inside.shape}"
+            )
+        inside = inside & (self.pose_distance > 0)
+        P = self.n_paths
+        if not inside.any():
+            return PathCut(
+                self.path_pose_index, self.n_poses, self.length, self.end_pose, np.zeros(P, bool)
+            )
+        ppi = self.path_pose_index
+        hit = (ppi >= 0) & inside[np.maximum(ppi, 0)]
+        reached = hit.any(axis=1)
+        n_keep = np.where(reached, hit.argmax(axis=1) + 1, self.n_poses).astype(np.int32)
+        index = np.where(np.arange(ppi.shape[1])[None] < n_keep[:, None], ppi, -1)
+        last = index[np.arange(P), n_keep - 1]
+        return PathCut(
+            index.astype(np.int32),
+            n_keep,
+            np.where(reached, self.pose_distance[last], self.length),
+            np.where(reached[:, None], self.poses[last], self.end_pose),
+            reached,
+        )
 
     def prefix(self, path: int, distance_m: float) -> np.ndarray:
         """Rover-frame poses (K, 3) of the first ``distance_m`` of driving of ``path``.

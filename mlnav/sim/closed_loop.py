@@ -144,7 +144,7 @@ def run_trial(
             rover_map, perceive(truth, pose, perception, rng), inplace=True, method=params.fusion
         )
         cost_to_go = CostToGoMap.build(rover_map, goal, planner.costs.global_planner)
-        cycle = planner.plan(rover_map, pose, goal, cost_to_go)
+        cycle = planner.plan(rover_map, pose, goal, cost_to_go, params.goal_radius_m)
         result.cycles.append(cycle)
         if cycle.chosen is None:
             stuck += 1

@@ -135,12 +135,12 @@ def plot_drive(
         tree = planner.tree
         world = c.poses_world
         for o in c.search.evaluated:
-            ids = tree.path_pose_index[o.path, : tree.n_poses[o.path]]
+            ids = c.path_pose_ids(tree, o.path)
             xy = world[ids, :2]
             color = "tab:green" if o.passed else "tab:red"
             zoom.plot(xy[:, 0], xy[:, 1], color=color, lw=0.8, alpha=0.6)
         if c.chosen is not None:
-            ids = tree.path_pose_index[c.chosen, : tree.n_poses[c.chosen]]
+            ids = c.path_pose_ids(tree, c.chosen)
             zoom.plot(world[ids, 0], world[ids, 1], color="cyan", lw=3, label="chosen")
         zoom.plot([], [], color="tab:red", label="evaluated, ACE failed")
         zoom.plot([], [], color="tab:green", label="evaluated, ACE passed")
@@ -185,11 +185,11 @@ def write_video(
         frame = base.copy()
         world = c.poses_world
         for o in c.search.evaluated:
-            ids = tree.path_pose_index[o.path, : tree.n_poses[o.path]]
+            ids = c.path_pose_ids(tree, o.path)
             color = (0, 160, 0) if o.passed else (0, 0, 200)
             cv2.polylines(frame, [px(world[ids, :2])], False, color, 1)
         if c.chosen is not None:
-            ids = tree.path_pose_index[c.chosen, : tree.n_poses[c.chosen]]
+            ids = c.path_pose_ids(tree, c.chosen)
             cv2.polylines(frame, [px(world[ids, :2])], False, (255, 255, 0), 2)
         trail = np.array([cc.pose.as_array() for cc in trial.cycles[: i + 1]])
         cv2.polylines(frame, [px(trail[:, :2])], False, (255, 120, 0), 2)

@@ -134,6 +134,16 @@ def test_cost_to_go_term_is_weight_times_lookup():
         CostToGo().score(make_ctx(grid))
 
 
+def test_cost_to_go_is_zero_for_paths_that_reach_the_goal():
+    grid = Grid(np.zeros((40, 40), np.float32), RES)
+    ctg = CostToGoMap.build(grid, (1.75, 0.25), coarse_resolution=0.5)
+    ctx = make_ctx(grid, cost_to_go=ctg, goal_xy=(1.75, 0.25), reached_goal=[False, True])
+    got = CostToGo(weight=2.0).score(ctx)
+    assert got[0] == pytest.approx(2.0 * ctg.lookup([1.0], [0.5])[0]) and got[1] == 0.0
+    with pytest.raises(ValueError, match="reached_goal must have shape"):
+        make_ctx(grid, reached_goal=[True])
+
+
 def test_goal_cost_sums_weighted_terms():
     ctx = make_ctx(length=np.array([3.0, 6.0]), turn=np.array([0.0, 0.0]))
     goal = GoalCost({"a": TraverseTime(0.1, 1.0), "b": TraverseTime(1.0, 1.0)}, weights={"a": 2.0})

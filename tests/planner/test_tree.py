@@ -341,6 +341,39 @@ def test_prefix_exact_end_between_samples_and_across_arcs():
     np.testing.assert_allclose(tree.prefix(p, 99.0)[-1], tree.end_pose[p], atol=1e-12)
 
 
+def test_cut_at_ends_paths_at_their_first_pose_inside(tree):
+    """A goal circle 2 m ahead: the straight path is cut at its first pose inside (1.0 m
+    along), every cut path ends inside, keeps its poses before, and the others stay whole."""
+    goal, radius = np.array([2.0, 0.0]), 1.0
+    inside = np.hypot(*(tree.poses[:, :2] - goal).T) <= radius
+    cut = tree.cut_at(inside)
+    s = tree.straight_path
+    assert cut.reached[s] and cut.length[s] == pytest.approx(1.0)
+    np.testing.assert_allclose(cut.end_pose[s, :2], [1.0, 0.0], atol=1e-9)
+    for p in np.flatnonzero(cut.reached)[::37]:
+        ids = cut.path_pose_index[p, : cut.n_poses[p]]
+        whole = tree.path_pose_index[p, : tree.n_poses[p]]
+        np.testing.assert_array_equal(ids, whole[: len(ids)])  # a prefix, in driving order
+        assert inside[ids[-1]] and not inside[ids[:-1]].any()
+        assert (cut.path_pose_index[p, cut.n_poses[p] :] == -1).all()
+        np.testing.assert_array_equal(cut.end_pose[p], tree.poses[ids[-1]])
+        assert cut.length[p] == pytest.approx(tree.pose_distance[ids[-1]])
+    whole = ~cut.reached
+    assert whole.any()
+    np.testing.assert_array_equal(cut.path_pose_index[whole], tree.path_pose_index[whole])
+    np.testing.assert_array_equal(cut.length[whole], tree.length[whole])
+
+
+def test_cut_at_ignores_turn_poses_and_checks_its_input():
+    tree = load_tree("default")
+    # A circle around the rover holds every turn pose: no path is cut by its turn.
+    on_rover = np.hypot(tree.poses[:, 0], tree.poses[:, 1]) < 0.1
+    cut = tree.cut_at(on_rover)
+    assert not cut.reached.any() and cut.path_pose_index is tree.path_pose_index
+    with pytest.raises(ValueError, match=r"\(U,\)"):
+        tree.cut_at(np.zeros(3, bool))
+
+
 def test_arrays_are_read_only():
     tree = load_tree("default")
     assert load_tree("default") is tree  # cached

@@ -146,3 +146,33 @@ def test_verify_executed_rechecks_the_executed_poses(ace):
     assert cycle.chosen is not None and planner.verify_executed(cycle, flat, 1.0)
     blocked = Grid(np.full((240, 240), np.nan, np.float32), 0.05)  # nothing known: all fail
     assert not planner.verify_executed(cycle, blocked, 1.0)
+
+
+def test_a_goal_beside_the_rover_is_reached_not_circled(ace):
+    """Regression (paper trial benign-0020): every 6 m path of the default tree ends ≥ 5 m from
+    its start, so costed whole (cost-to-go at the path's end) none ends near a goal 2.5 m to
+    the rover's side and it circled it until the distance timeout. Cut at the goal circle, a
+    path that enters it costs only the drive there."""
+    from omegaconf import OmegaConf
+
+    from mlnav.planner.heuristics import NoHeuristic
+    from tests.planner.test_costs import CONF
+
+    cfg = OmegaConf.to_container(OmegaConf.load(CONF / "planner" / "default.yaml"))
+    planner = Planner(
+        load_tree("default"),
+        ace,
+        PlannerCosts.from_config(cfg),
+        NoHeuristic(),
+        SearchParams(min_ace_checks=275),
+    )
+    flat = Grid(np.zeros((300, 300), np.float32), 0.05)
+    start, goal = Pose(7.0, 7.0, np.pi / 2), (9.5, 7.0)
+    trial = run_trial(
+        flat, start, goal, planner, PERCEPTION, np.random.default_rng(0), SimParams(max_cycles=10)
+    )
+    assert trial.outcome == "success" and len(trial.cycles) <= 3, trial.metrics()
+    assert trial.driven_m < 3.0 and trial.violations == []
+    # The cycles cut the paths (the first one reaching the goal) and checked only the cut part.
+    c = trial.cycles[0]
+    assert c.n_poses is not None and c.n_poses[c.chosen] < planner.tree.n_poses[c.chosen]
