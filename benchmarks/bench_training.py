@@ -2,13 +2,16 @@
 whole crops and for random training windows (``data.train_crop``).
 
     python benchmarks/bench_training.py [--dataset data/dataset] [--windows none,160,224]
-        [--batch 16] [--threads 2] [--json PATH]
+        [--batch 16] [--threads 2] [--precisions 32,bf16] [--json PATH]
 
 Per window size: a batch of that dataset through forward, masked class-weighted BCE,
 backward and an AdamW step (the median of ``--steps`` after 2 warm-up steps), the samples
 per second, and the *labelled* cells per second (cells of the loss mask: a window loses the
 footprint margin on every side, so it carries fewer labels per pixel than the whole crop),
-plus the data loader's time per sample.
+plus the data loader's time per sample. ``--precisions`` times each window in fp32 (``32``,
+``train.precision=32-true``) and/or under bfloat16 autocast (``bf16``,
+``train.precision=bf16-mixed``: Lightning's CPU autocast; fast where the CPU has AMX or
+AVX-512 BF16 (``lscpu`` flags amx_bf16, avx512_bf16).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ def main() -> None:
     ap.add_argument("--batch", type=int, default=16)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=6)
+    ap.add_argument("--precisions", default="32", help="comma list of 32, bf16")
     ap.add_argument("--model-config", type=Path, default=Path("conf/model/unet.yaml"))
     args = ap.parse_args()
 
@@ -45,6 +49,10 @@ def main() -> None:
             "(python -m pipelines.make_dataset) or pass --dataset DIR"
         )
     torch.set_num_threads(args.threads)
+    precisions = [p.strip() for p in args.precisions.split(",")]
+    bad = sorted(set(precisions) - {"32", "bf16"})
+    if bad:
+        sys.exit(f"error: unknown precision(s) {', '.join(bad)}; valid: 32, bf16")
     mcfg = OmegaConf.to_container(OmegaConf.load(args.model_config), resolve=True)
     rows, figures = [], {}
     for w in args.windows.split(","):
@@ -58,40 +66,55 @@ def main() -> None:
         load_ms = (time.perf_counter() - t0) / n * 1e3
         batch = samples[: args.batch]
         x, y, mask = (torch.stack([sample[j] for sample in batch]) for j in range(3))
-        torch.manual_seed(0)
-        module = HeuristicModule(mcfg["name"], mcfg.get("kwargs") or {}, pos_weight=4.0)
-        opt = torch.optim.AdamW(module.parameters(), lr=1e-3)
-        times = []
-        for step in range(args.steps + 2):
-            t0 = time.perf_counter()
-            loss = masked_loss(module(x), y, mask, "bce", 4.0)
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            if step >= 2:
-                times.append(time.perf_counter() - t0)
-        s_step = float(np.median(times))
         labelled = float(mask.sum()) / 8 / args.batch  # labelled cells per sample and heading
-        name = "whole crop" if window is None else f"{window}² window"
-        rows.append(
-            [
-                name,
-                x.shape[-1],
-                f"{s_step:.3f}",
-                args.batch / s_step,
-                labelled,
-                args.batch * labelled / s_step / 1e3,
-                f"{load_ms:.1f}",
-            ]
-        )
-        key = "whole" if window is None else f"w{window}"
-        figures[f"{key}_s_per_step"] = s_step
-        figures[f"{key}_samples_per_s"] = args.batch / s_step
-        figures[f"{key}_labelled_kcells_per_s"] = args.batch * labelled / s_step / 1e3
-        figures[f"{key}_load_ms_per_sample"] = load_ms
+        for precision in precisions:
+            torch.manual_seed(0)
+            module = HeuristicModule(mcfg["name"], mcfg.get("kwargs") or {}, pos_weight=4.0)
+            opt = torch.optim.AdamW(module.parameters(), lr=1e-3)
+            times = []
+            for step in range(args.steps + 2):
+                t0 = time.perf_counter()
+                with torch.autocast("cpu", torch.bfloat16, enabled=precision == "bf16"):
+                    logits = module(x)
+                loss = masked_loss(logits.float(), y, mask, "bce", 4.0)
+                opt.zero_grad()
+                loss.backward()
+                opt.step()
+                if step >= 2:
+                    times.append(time.perf_counter() - t0)
+            s_step = float(np.median(times))
+            name = "whole crop" if window is None else f"{window}² window"
+            rows.append(
+                [
+                    name,
+                    precision,
+                    x.shape[-1],
+                    f"{s_step:.3f}",
+                    args.batch / s_step,
+                    labelled,
+                    args.batch * labelled / s_step / 1e3,
+                    f"{load_ms:.1f}",
+                ]
+            )
+            key = ("whole" if window is None else f"w{window}") + (
+                "" if precision == "32" else f"_{precision}"
+            )
+            figures[f"{key}_s_per_step"] = s_step
+            figures[f"{key}_samples_per_s"] = args.batch / s_step
+            figures[f"{key}_labelled_kcells_per_s"] = args.batch * labelled / s_step / 1e3
+            figures[f"{key}_load_ms_per_sample"] = load_ms
     print_table(
         f"{mcfg['name']} training step, batch {args.batch}, {args.threads} threads, {args.dataset}",
-        ["input", "cells", "s/step", "samples/s", "labelled cells", "labelled k/s", "load ms"],
+        [
+            "input",
+            "precision",
+            "cells",
+            "s/step",
+            "samples/s",
+            "labelled cells",
+            "labelled k/s",
+            "load ms",
+        ],
         rows,
     )
     write_json(args.json, figures)

@@ -31,7 +31,7 @@ train:
   patience: 6             # early stopping on val_loss
   accelerator: cpu        # gpu for paper scale: train.accelerator=gpu
   devices: 1
-  precision: 32-true
+  precision: 32-true      # or bf16-mixed: bfloat16 autocast, fast on AMX CPUs (bench_training)
   threads: 2              # torch intra-op threads on CPU
   deterministic: true
   # Warm start: a checkpoint (best.ckpt / last.ckpt of an earlier run of the same model and

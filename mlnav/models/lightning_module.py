@@ -198,7 +198,9 @@ class HeuristicModule(L.LightningModule):
 
     def _loss(self, batch: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, torch.Tensor]:
         x, y, mask = batch
-        logits = self(x)
+        # float32 logits for the loss and the metrics, also under bf16 autocast
+        # (train.precision=bf16-mixed), where the network's output is bfloat16
+        logits = self(x).float()
         loss = masked_loss(logits, y, mask, self.hparams.loss, self.hparams.pos_weight)
         return loss, logits
 

@@ -119,11 +119,12 @@ def train(cfg: Any) -> dict[str, Any]:
 
     best = HeuristicModule.load_from_checkpoint(ckpt.best_model_path or str(resume))
     # The final figures see the whole validation split, whatever limit_val_batches let the
-    # per-epoch validations see (5 min per epoch at paper scale on this 2-core CPU).
+    # per-epoch validations see (5 min per epoch at paper scale on this 2-core CPU), in
+    # float32 whatever the training precision: the exported ONNX model runs in float32.
     final = L.Trainer(
         accelerator=tcfg["accelerator"],
         devices=tcfg["devices"],
-        precision=tcfg["precision"],
+        precision="32-true",
         deterministic=bool(tcfg["deterministic"]),
         logger=False,
         enable_checkpointing=False,

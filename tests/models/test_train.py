@@ -172,6 +172,18 @@ def test_training_on_windows_validates_whole_crops(dataset_dir, tmp_path):
     assert np.isfinite(m["val_loss"]) and 0 <= m["val_acc_pixel"] <= 1
 
 
+def test_bf16_mixed_precision_trains_on_cpu(dataset_dir, tmp_path):
+    """train.precision=bf16-mixed (CPU autocast): float32 weights in the checkpoint, finite
+    float32 loss and metrics (the logits are cast up before the loss)."""
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import train
+
+    m = train(train_cfg(dataset_dir, tmp_path / "bf16", "unet", "train.precision=bf16-mixed"))
+    assert np.isfinite(m["val_loss"]) and 0 <= m["val_acc_pixel"] <= 1
+    best = HeuristicModule.load_from_checkpoint(m["best_checkpoint"])
+    assert all(p.dtype == torch.float32 for p in best.parameters())
+
+
 def test_train_writes_checkpoints_logs_metrics_and_resumes(dataset_dir, tmp_path):
     from mlnav.models.train import train
 
