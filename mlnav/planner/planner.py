@@ -89,12 +89,11 @@ class Planner:
         t0 = time.perf_counter()
         tree = self.tree
         poses_w = tree.to_world(pose)
-        if goal_radius_m > 0:
-            gx, gy = goal_xy
-            cut = tree.cut_at(np.hypot(poses_w[:, 0] - gx, poses_w[:, 1] - gy) <= goal_radius_m)
-        else:
-            cut = tree.cut_at(np.zeros(len(poses_w), bool))
-        reached = cut.reached.any()
+        cut = tree.cut_at(
+            np.hypot(poses_w[:, 0] - goal_xy[0], poses_w[:, 1] - goal_xy[1]) <= goal_radius_m
+            if goal_radius_m > 0
+            else None
+        )
         if cost_to_go is None:
             cost_to_go = CostToGoMap.build(grid, goal_xy, self.costs.global_planner)
         t1 = time.perf_counter()
@@ -142,7 +141,7 @@ class Planner:
             order,
             total.reason if total.fallback else None,
             t,
-            cut.n_poses if reached else None,
+            cut.n_poses if cut.any_reached else None,
         )
         self._last_check = (log, filtered)
         return log
@@ -160,7 +159,7 @@ class Planner:
         """What the cost terms see this cycle: the tree in the world at ``pose``, its paths
         as ``cut`` at the goal (whole if None)."""
         tree = self.tree
-        cut = cut or tree.cut_at(np.zeros(tree.n_unique_poses, bool))
+        cut = cut or tree.cut_at()
         return CostContext(
             poses_world=tree.to_world(pose) if poses_world is None else poses_world,
             path_pose_index=cut.path_pose_index,
@@ -172,18 +171,15 @@ class Planner:
             goal_xy=goal_xy,
             cost_to_go=cost_to_go,
             failure_scores=scores,
-            reached_goal=cut.reached if cut.reached.any() else None,
+            reached_goal=cut.reached if cut.any_reached else None,
         )
 
-    def executed_pose_ids(
-        self, path: int, distance_m: float, n_poses: np.ndarray | None = None
-    ) -> np.ndarray:
-        """Tree pose indices of what executing ``path`` for ``distance_m`` covers: its turn
-        poses and its arc poses up to that distance (and within the path's first ``n_poses``
-        (P,) poses, a cycle's cut at the goal; None: whole) — the poses the search checked."""
-        tree = self.tree
-        n = tree.n_poses[path] if n_poses is None else n_poses[path]
-        ids = tree.path_pose_index[path, :n]
+    def executed_pose_ids(self, cycle: CycleLog, distance_m: float) -> np.ndarray:
+        """Tree pose indices of what executing the cycle's chosen path for ``distance_m``
+        covers: its turn poses and its arc poses up to that distance, within the path as the
+        cycle cut it at the goal — the poses the search checked."""
+        tree, path = self.tree, cycle.chosen
+        ids = cycle.path_pose_ids(tree, path)
         n_turn = tree.n_turn_poses[path]
         driven = ids[n_turn:]
         return np.concatenate(
@@ -199,8 +195,7 @@ class Planner:
         # The cycle's own filters if this is the cycle just planned (the map has not changed).
         same = last is not None and last[0] is cycle and last[1].grid is grid
         filtered = last[1] if same else self.ace.filtered(grid)
-        ids = self.executed_pose_ids(cycle.chosen, distance_m, cycle.n_poses)
-        poses = cycle.poses_world[ids]
+        poses = cycle.poses_world[self.executed_pose_ids(cycle, distance_m)]
         return bool(self.ace.poses(grid, poses, filtered=filtered).passed.all())
 
     def motion(self, pose: Pose, path: int, distance_m: float) -> np.ndarray:

@@ -267,6 +267,10 @@ class PathCut:
     end_pose: np.ndarray
     reached: np.ndarray
 
+    @property
+    def any_reached(self) -> bool:
+        return bool(self.reached.any())
+
 
 class PathTree:
     """The precomputed ENav tree (rover frame). See the module docstring for the layout.
@@ -461,20 +465,21 @@ class PathTree:
         out[..., 2] = wrap_angle(out[..., 2])
         return out
 
-    def cut_at(self, inside: np.ndarray) -> PathCut:
+    def cut_at(self, inside: np.ndarray | None = None) -> PathCut:
         """The paths cut after their first driving pose with ``inside`` (U,) bool set, e.g. the
         poses within the goal circle: the drive ends there, so nothing beyond it is costed,
         checked or executed. A path with no such pose is kept whole (``reached`` False).
-        Turn poses never cut (they stand on the rover's own position). When no path reaches,
-        the tree's own read-only arrays are returned (no copy)."""
-        inside = np.asarray(inside, dtype=bool)
-        if inside.shape != (self.n_unique_poses,):
-            raise ValueError(
-                f"inside must be (U,) = ({self.n_unique_poses},) bool, got {inside.shape}"
-            )
-        inside = inside & (self.pose_distance > 0)
+        Turn poses never cut (they stand on the rover's own position). When no path reaches
+        (or ``inside`` is None), the tree's own read-only arrays are returned (no copy)."""
         P = self.n_paths
-        if not inside.any():
+        if inside is not None:
+            inside = np.asarray(inside, dtype=bool)
+            if inside.shape != (self.n_unique_poses,):
+                raise ValueError(
+                    f"inside must be (U,) = ({self.n_unique_poses},) bool, got {inside.shape}"
+                )
+            inside = inside & (self.pose_distance > 0)
+        if inside is None or not inside.any():
             return PathCut(
                 self.path_pose_index, self.n_poses, self.length, self.end_pose, np.zeros(P, bool)
             )

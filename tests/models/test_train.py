@@ -182,6 +182,13 @@ def test_bf16_mixed_precision_trains_on_cpu(dataset_dir, tmp_path):
     assert np.isfinite(m["val_loss"]) and 0 <= m["val_acc_pixel"] <= 1
     best = HeuristicModule.load_from_checkpoint(m["best_checkpoint"])
     assert all(p.dtype == torch.float32 for p in best.parameters())
+    # Under autocast the network's output is bfloat16; the loss and metrics see float32.
+    x = torch.randn(2, 3, 64, 64)
+    batch = (x, torch.zeros(2, 8, 64, 64), torch.ones(2, 8, 64, 64, dtype=torch.bool))
+    with torch.autocast("cpu", torch.bfloat16):
+        assert best(x).dtype == torch.bfloat16
+        loss, logits = best._loss(batch)
+    assert logits.dtype == torch.float32 and loss.dtype == torch.float32
 
 
 def test_train_writes_checkpoints_logs_metrics_and_resumes(dataset_dir, tmp_path):
