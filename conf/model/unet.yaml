@@ -5,4 +5,5 @@ kwargs:
   base_channels: 12  # at stride 2: 18 ms single-thread ORT at 320², 1.1 M params (4.5 MB)
   depth: 4           # bottleneck stride 2**depth cells of the working grid (1.6 m at stride 2)
   up_mode: transpose # learned 2×2 upsampling as in the original; "bilinear" is ~1 ms faster
-  input_stride: 2    # work on a 0.1 m grid, logits upsampled back: ACE varies over ±5 cells
+  input_stride: 2    # work on a 0.1 m grid: ACE varies over ±5 cells
+  resample: shuffle  # lossless space-to-depth in, depth-to-space out ("average": pool + bilinear)

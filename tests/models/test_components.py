@@ -191,6 +191,38 @@ class TestUNet(ModelContract):
         with pytest.raises(ValueError, match="'transpose', 'bilinear'"):
             self.build(up_mode="nearest")
 
+    def test_unknown_resample_is_named(self):
+        with pytest.raises(ValueError, match="'shuffle', 'average'"):
+            self.build(resample="max")
+
+    @pytest.mark.parametrize(("resample", "lossless"), [("shuffle", True), ("average", False)])
+    def test_stride_2_input_keeps_every_cell_only_when_shuffled(self, resample, lossless):
+        # Two inputs with the same 2×2 block means: a one-cell peak moved within its block.
+        # Average pooling cannot tell them apart; space-to-depth can (ACE's maxima can).
+        torch.manual_seed(0)
+        model = self.build(input_stride=2, resample=resample).eval()
+        a = torch.zeros(1, N_INPUT_CHANNELS, 64, 64)
+        b = a.clone()
+        a[0, 0, 20, 20] = 1.0
+        b[0, 0, 21, 21] = 1.0
+        with torch.no_grad():
+            ya, yb = model(a), model(b)
+        assert ya.shape == (1, 8, 64, 64)
+        assert (not torch.allclose(ya, yb, atol=1e-6)) == lossless
+
+    def test_shuffled_head_gives_each_cell_its_own_logit(self):
+        # Depth-to-space: the 4 cells of one working-grid cell come from 4 head channels, so
+        # neighbouring cells' logits are not tied by interpolation. Bias one of the 4 groups:
+        # exactly one cell in each 2×2 block moves.
+        model = self.build(input_stride=2, resample="shuffle").eval()
+        x = torch.randn(1, N_INPUT_CHANNELS, 32, 32)
+        with torch.no_grad():
+            before = model(x)
+            model.head.bias[3::4] += 5.0  # sub-cell (1, 1) of every block, all 8 headings
+            moved = (model(x) - before).abs() > 1e-3
+        assert moved[..., 1::2, 1::2].all()
+        assert not moved[..., 0::2, :].any() and not moved[..., :, 0::2].any()
+
 
 class TestSegNet(ModelContract):
     name = "segnet"

@@ -19,6 +19,7 @@ import torch.nn as nn
 from mlnav.models.components.input_size import DivisibleInputMixin
 
 UpMode = Literal["transpose", "bilinear"]
+Resample = Literal["shuffle", "average"]
 
 
 class DoubleConv(nn.Sequential):
@@ -84,11 +85,18 @@ class UNet(DivisibleInputMixin, nn.Module):
             the rover's wheelbase, which ACE's bogie and belly checks span.
         up_mode: ``"transpose"`` (learned 2×2 transposed conv) or ``"bilinear"`` (1×1 conv +
             bilinear upsample: fewer parameters, no checkerboard artefacts).
-        input_stride: run the U-Net on the input average-pooled by this factor and upsample
-            its logits bilinearly back (1 = the classic U-Net). ACE's answer changes over a
-            wheel window (±0.25 m = ±5 cells at 0.05 m), so a 0.1 m working grid (stride 2)
-            keeps the label's structure at a quarter of the compute: that is what brings a
-            16-channel U-Net under the 25 ms single-thread budget at 320² (measured).
+        input_stride: run the U-Net on a grid coarser by this factor (1 = the classic
+            U-Net). ACE's answer changes over a wheel window (±0.25 m = ±5 cells at 0.05 m),
+            so a 0.1 m working grid (stride 2) keeps the label's structure at a quarter of the
+            compute: that is what brings a 12-16-channel U-Net under the 25 ms single-thread
+            budget at 320² (measured).
+        resample: how the input reaches the working grid and the logits come back from it.
+            ``"shuffle"`` (default) is lossless both ways: space-to-depth folds each
+            ``s × s`` block of cells into ``s²·in_channels`` channels (a rock's one-cell peak,
+            which ACE's wheel and belly maxima read, survives), and the head predicts
+            ``s²·out_channels`` logits that depth-to-space unfolds into one logit per cell.
+            ``"average"``: average-pool the input and upsample the logits bilinearly (the
+            earlier design: it blurs peaks and label edges).
     """
 
     def __init__(
@@ -99,21 +107,26 @@ class UNet(DivisibleInputMixin, nn.Module):
         depth: int = 4,
         up_mode: UpMode = "transpose",
         input_stride: int = 2,
+        resample: Resample = "shuffle",
     ) -> None:
         super().__init__()
         if depth < 1:
             raise ValueError(f"depth must be ≥ 1, got {depth}")
         if input_stride < 1:
             raise ValueError(f"input_stride must be ≥ 1, got {input_stride}")
+        if resample not in ("shuffle", "average"):
+            raise ValueError(f"unknown resample {resample!r}; valid: 'shuffle', 'average'")
         self.input_stride = input_stride
+        self.shuffle = resample == "shuffle" and input_stride > 1
+        fold = input_stride**2 if self.shuffle else 1  # cells per working-grid cell
         widths = [base_channels * 2**level for level in range(depth + 1)]
         self.depth = depth
-        self.stem = DoubleConv(in_channels, widths[0])
+        self.stem = DoubleConv(in_channels * fold, widths[0])
         self.downs = nn.ModuleList(Down(widths[i], widths[i + 1]) for i in range(depth))
         self.ups = nn.ModuleList(
             Up(widths[i + 1], widths[i], up_mode) for i in reversed(range(depth))
         )
-        self.head = nn.Conv2d(widths[0], out_channels, kernel_size=1)
+        self.head = nn.Conv2d(widths[0], out_channels * fold, kernel_size=1)
 
     @property
     def required_divisor(self) -> int:
@@ -123,7 +136,9 @@ class UNet(DivisibleInputMixin, nn.Module):
         """(B, in_channels, H, W) float32 → (B, out_channels, H, W) logits."""
         self.check_input(x)
         size = x.shape[-2:]
-        if self.input_stride > 1:
+        if self.shuffle:
+            x = nn.functional.pixel_unshuffle(x, self.input_stride)
+        elif self.input_stride > 1:
             x = nn.functional.avg_pool2d(x, self.input_stride)
         skips = [self.stem(x)]
         for down in self.downs:
@@ -132,6 +147,8 @@ class UNet(DivisibleInputMixin, nn.Module):
         for up in self.ups:
             y = up(y, skips.pop())
         logits = self.head(y)
+        if self.shuffle:
+            return nn.functional.pixel_shuffle(logits, self.input_stride)
         if self.input_stride > 1:
             logits = nn.functional.interpolate(
                 logits, size=size, mode="bilinear", align_corners=False
