@@ -2,7 +2,7 @@
 eager at 1 thread, each architecture at its conf/model defaults, deployment size 320².
 
     python benchmarks/bench_heuristic.py [--json reports/bench_heuristic.json] [--runs 30]
-                                         [--models unet,pspnet]
+                                         [--models unet,pspnet] [--set resample=average]
 
 One call = what the planner pays once per cycle: normalize a (320, 320) relative-height crop,
 run the network, get (8, 320, 320) logits. Weights are random (latency does not depend on
@@ -51,7 +51,20 @@ def latencies_ms(fn, runs: int, warmup: int = 5) -> np.ndarray:
     return out
 
 
-def bench_model(name: str, runs: int, workdir: Path) -> dict:
+def parse_sets(items: list[str]) -> dict:
+    """``["resample=average", "base_channels=16"]`` → model kwargs (values read as YAML)."""
+    import yaml
+
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--set {item!r}: expected KEY=VALUE, e.g. --set resample=average")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
+def bench_model(name: str, runs: int, workdir: Path, overrides: dict | None = None) -> dict:
     import torch
 
     from mlnav.models.export import check_parity, export_onnx
@@ -59,7 +72,7 @@ def bench_model(name: str, runs: int, workdir: Path) -> dict:
     from mlnav.planner.heuristic_onnx import HeuristicMetadata, OnnxHeuristic
 
     torch.manual_seed(0)
-    model = build_model(name, **model_config(name)).eval()
+    model = build_model(name, **{**model_config(name), **(overrides or {})}).eval()
     meta = HeuristicMetadata(resolution=RESOLUTION, crop_size=SIZE, model=name)
     path = export_onnx(model, workdir / f"{name}.onnx", input_size=SIZE, metadata=meta)
 
@@ -93,9 +106,20 @@ def main() -> None:
     ap = parser(__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=30, help="timed calls per setting (≥ 20)")
     ap.add_argument("--models", default="unet,segnet,deeplabv3plus,pspnet")
+    ap.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a model kwarg of conf/model/<name>.yaml (repeatable)",
+    )
     args = ap.parse_args()
     if args.runs < 20:
         ap.error("--runs must be ≥ 20 for a meaningful p95")
+    try:
+        overrides = parse_sets(args.set)
+    except ValueError as e:
+        ap.error(str(e))
     import torch
 
     torch.set_num_threads(1)  # the torch column is single-thread, and so is the export
@@ -103,7 +127,7 @@ def main() -> None:
     rows, figures = [], {}
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
-            r = bench_model(name, args.runs, Path(tmp))
+            r = bench_model(name, args.runs, Path(tmp), overrides)
             med = {k: float(np.median(r[k])) for k in ("ort1", "ort2", "torch1")}
             p95 = {k: float(np.percentile(r[k], 95)) for k in ("ort1", "ort2")}
             rows.append(
