@@ -51,19 +51,6 @@ def latencies_ms(fn, runs: int, warmup: int = 5) -> np.ndarray:
     return out
 
 
-def parse_sets(items: list[str]) -> dict:
-    """``["resample=average", "base_channels=16"]`` → model kwargs (values read as YAML)."""
-    import yaml
-
-    out = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--set {item!r}: expected KEY=VALUE, e.g. --set resample=average")
-        out[key] = yaml.safe_load(value)
-    return out
-
-
 def bench_model(name: str, runs: int, workdir: Path, overrides: dict | None = None) -> dict:
     import torch
 
@@ -116,10 +103,13 @@ def main() -> None:
     args = ap.parse_args()
     if args.runs < 20:
         ap.error("--runs must be ≥ 20 for a meaningful p95")
-    try:
-        overrides = parse_sets(args.set)
-    except ValueError as e:
-        ap.error(str(e))
+    bad = [item for item in args.set if "=" not in item or item.startswith("=")]
+    if bad:
+        ap.error(f"--set {bad[0]!r}: expected KEY=VALUE, e.g. --set resample=average")
+    from omegaconf import OmegaConf
+
+    # The dotlist parser of the configs: values typed as in a Hydra override (16 → int).
+    overrides = OmegaConf.to_container(OmegaConf.from_dotlist(args.set))
     import torch
 
     torch.set_num_threads(1)  # the torch column is single-thread, and so is the export
