@@ -16,6 +16,9 @@ data:
   # of the compute per sample: paper-scale data on a CPU (data.train_crop=160). Validation
   # and export always use the whole crop.
   train_crop: null
+  # With train_crop: the last N of train.max_epochs train on whole crops, closing the
+  # window-to-crop gap (FixRes) in the same run; 0 = windows throughout.
+  full_crop_epochs: 0
 
 train:
   seed: 0

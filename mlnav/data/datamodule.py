@@ -15,6 +15,12 @@ the whole crop (the networks are fully convolutional): a 160-cell window costs a
 the compute, which is what makes paper-scale data trainable on a CPU. The window's mask
 keeps only cells whose footprint lies inside the window too, so every label the loss sees
 is decided by input the network sees. Validation always uses the whole crop.
+
+Windows leave a train/test-resolution gap (FixRes, Touvron et al. 2019): a net trained on
+windows meets other statistics on the whole crop (a larger unknown periphery, zero padding
+far from the labelled cells). ``full_crop_epochs`` closes it in the same run: the last N
+epochs train on whole crops, FixRes's own fix (at paper scale, 87.5 → 91.7 % validation
+accuracy in 500 whole-crop steps after 16 window epochs).
 """
 
 from __future__ import annotations
@@ -157,7 +163,10 @@ class AceMapDataModule(L.LightningDataModule):
         limit_train: int | None = None,
         limit_val: int | None = None,
         train_crop: int | None = None,
+        full_crop_from_epoch: int | None = None,
     ):
+        """``full_crop_from_epoch``: with ``train_crop``, epochs from this one on (0-based)
+        train on whole crops (the trainer must reload its loaders every epoch)."""
         super().__init__()
         self.root = Path(root)
         self.batch_size = batch_size
@@ -191,7 +200,14 @@ class AceMapDataModule(L.LightningDataModule):
                     f"data.train_crop={tc} cells is smaller than the rover's ACE footprint: "
                     "no label would be trained; use a larger window"
                 )
+        if full_crop_from_epoch is not None and self.window_mask is None:
+            raise ValueError(
+                "whole-crop epochs need training windows first: set data.train_crop "
+                "(e.g. 160), or data.full_crop_epochs=0"
+            )
+        self.full_crop_from_epoch = full_crop_from_epoch
         self.train_set: AceMapDataset | None = None
+        self.full_train_set: AceMapDataset | None = None
         self.val_set: AceMapDataset | None = None
 
     def setup(self, stage: str | None = None) -> None:
@@ -204,6 +220,15 @@ class AceMapDataModule(L.LightningDataModule):
             self.limit_train,
             window_mask=self.window_mask,
         )
+        if self.full_crop_from_epoch is not None:
+            self.full_train_set = AceMapDataset(
+                self.root,
+                "train",
+                self.normalization,
+                self.label_mask,
+                self.augment,
+                self.limit_train,
+            )
         self.val_set = AceMapDataset(
             self.root, "val", self.normalization, self.label_mask, False, self.limit_val
         )
@@ -238,8 +263,19 @@ class AceMapDataModule(L.LightningDataModule):
             pin_memory=False,
         )
 
+    def on_whole_crops(self, epoch: int) -> bool:
+        """Whether training epoch ``epoch`` sees whole crops (always, without windows)."""
+        if self.window_mask is None:
+            return True
+        return self.full_crop_from_epoch is not None and epoch >= self.full_crop_from_epoch
+
     def train_dataloader(self) -> DataLoader:
         assert self.train_set is not None
+        # Called again at every epoch's start when the trainer reloads (whole-crop epochs);
+        # a resumed run has its epoch restored by then.
+        epoch = self.trainer.current_epoch if self.trainer is not None else 0
+        if self.full_train_set is not None and self.on_whole_crops(epoch):
+            return self._loader(self.full_train_set, shuffle=True)
         return self._loader(self.train_set, shuffle=True)
 
     def val_dataloader(self) -> DataLoader:

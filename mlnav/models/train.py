@@ -40,6 +40,13 @@ def train(cfg: Any) -> dict[str, Any]:
         torch.set_num_threads(int(tcfg["threads"]))
     L.seed_everything(int(tcfg["seed"]), workers=True)
 
+    max_epochs = int(tcfg["max_epochs"])
+    full_crop_epochs = int(dcfg.get("full_crop_epochs") or 0)
+    if not 0 <= full_crop_epochs <= max_epochs:
+        raise ValueError(
+            f"data.full_crop_epochs={full_crop_epochs} must lie in 0..train.max_epochs "
+            f"({max_epochs}): the last epochs of the run are the whole-crop ones"
+        )
     dm = AceMapDataModule(
         dcfg["dir"],
         batch_size=int(dcfg["batch_size"]),
@@ -49,6 +56,7 @@ def train(cfg: Any) -> dict[str, Any]:
         limit_train=dcfg.get("limit_train"),
         limit_val=dcfg.get("limit_val"),
         train_crop=dcfg.get("train_crop"),
+        full_crop_from_epoch=max_epochs - full_crop_epochs if full_crop_epochs else None,
     )
     dm.setup("fit")
     # What decides the weights: the model, the optimisation and the data (not thread counts).
@@ -79,7 +87,7 @@ def train(cfg: Any) -> dict[str, Any]:
         weight_decay=float(tcfg["weight_decay"]),
         loss=tcfg["loss"],
         pos_weight=float(pos_weight),
-        max_epochs=int(tcfg["max_epochs"]),
+        max_epochs=max_epochs,
         normalization=dm.normalization.to_json(),
         resolution=dm.resolution,
         crop_size=dm.crop_size,
@@ -94,7 +102,9 @@ def train(cfg: Any) -> dict[str, Any]:
         dirpath=out, filename="best", monitor="val_loss", mode="min", save_last=True
     )
     trainer = L.Trainer(
-        max_epochs=int(tcfg["max_epochs"]),
+        max_epochs=max_epochs,
+        # Whole-crop epochs: the datamodule picks the epoch's loader when asked for it.
+        reload_dataloaders_every_n_epochs=1 if full_crop_epochs else 0,
         accelerator=tcfg["accelerator"],
         devices=tcfg["devices"],
         precision=tcfg["precision"],
@@ -223,21 +233,16 @@ def write_curves(out_dir: str | Path) -> Path:
     return write_atomic(Path(out_dir) / "curves.csv", buf.getvalue())
 
 
-def _train_accuracy(module, dm, max_batches: int = 16) -> float:
-    """Pixel accuracy on (unaugmented, whole-crop) training samples, inside the footprint
-    mask, of the calibrated prediction (as ``val_acc_pixel``)."""
+def _train_accuracy(module, dm, n_samples: int = 256) -> float:
+    """Pixel accuracy on up to ``n_samples`` unaugmented whole training crops spread evenly
+    over the split (its first samples are a few terrains only), inside the footprint mask,
+    of the calibrated prediction (as ``val_acc_pixel``)."""
     import torch
 
-    from mlnav.data.datamodule import AceMapDataset
-
-    ds = AceMapDataset(dm.root, "train", dm.normalization, dm.label_mask, augment=False)
-    loader = torch.utils.data.DataLoader(ds, batch_size=dm.batch_size)
     module.eval()
     right = total = 0
     with torch.no_grad():
-        for i, (x, y, m) in enumerate(loader):
-            if i >= max_batches:
-                break
+        for x, y, m in dm.whole_crop_loader(n_samples):
             pred = module(x) > module.decision_logit
             right += int((pred == y.bool())[m].sum())
             total += int(m.sum())

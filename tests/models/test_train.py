@@ -172,6 +172,73 @@ def test_training_on_windows_validates_whole_crops(dataset_dir, tmp_path):
     assert np.isfinite(m["val_loss"]) and 0 <= m["val_acc_pixel"] <= 1
 
 
+class _StopAtEpoch(Exception):
+    pass
+
+
+def test_last_epochs_train_on_whole_crops_also_after_a_resume(dataset_dir, tmp_path, monkeypatch):
+    """data.full_crop_epochs=1 of 2: epoch 0 trains on 96² windows, epoch 1 on whole crops,
+    also when the run was killed after epoch 0 and resumed from last.ckpt."""
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import train
+
+    seen: dict[int, set[int]] = {}
+    original = HeuristicModule.training_step
+    kill_at: list[int | None] = [1]
+
+    def recording_step(self, batch, batch_idx):
+        epoch = self.trainer.current_epoch
+        if epoch == kill_at[0]:
+            raise _StopAtEpoch
+        seen.setdefault(epoch, set()).add(batch[0].shape[-1])
+        return original(self, batch, batch_idx)
+
+    monkeypatch.setattr(HeuristicModule, "training_step", recording_step)
+    cfg = train_cfg(
+        dataset_dir, tmp_path / "fc", "unet", "data.train_crop=96", "data.full_crop_epochs=1"
+    )
+    with pytest.raises(_StopAtEpoch):
+        train(cfg)
+    assert seen == {0: {96}} and (tmp_path / "fc" / "last.ckpt").is_file()
+    kill_at[0] = None
+    m = train(cfg)  # resumes at epoch 1: the whole-crop epoch
+    assert seen == {0: {96}, 1: {160}}
+    assert m["epochs"] == 2 and np.isfinite(m["val_loss"])
+
+
+@pytest.mark.parametrize(
+    "overrides, match",
+    [
+        (["data.train_crop=96", "data.full_crop_epochs=3"], "0..train.max_epochs"),
+        (["data.full_crop_epochs=1"], "data.train_crop"),
+    ],
+)
+def test_bad_whole_crop_epochs_are_refused_with_the_fix(dataset_dir, tmp_path, overrides, match):
+    from mlnav.models.train import train
+
+    with pytest.raises(ValueError, match=match):
+        train(train_cfg(dataset_dir, tmp_path / "bad", "unet", *overrides))
+
+
+def test_train_accuracy_spreads_over_the_split(dataset_dir):
+    """The train accuracy reads crops spread over the split, not its first terrains."""
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import _train_accuracy
+
+    dm = AceMapDataModule(dataset_dir, batch_size=2)
+    dm.setup("fit")
+    m = HeuristicModule("unet", {"base_channels": 4, "depth": 2}).eval()
+    right = total = 0
+    with torch.no_grad():
+        for i in range(len(dm.train_set)):
+            x, y, mask = (t.unsqueeze(0) for t in dm.whole_crop_loader().dataset[i])
+            pred = m(x) > m.decision_logit
+            right += int((pred == y.bool())[mask].sum())
+            total += int(mask.sum())
+    assert _train_accuracy(m, dm) == pytest.approx(right / total)  # 6 samples: all of them
+    assert _train_accuracy(m, dm, n_samples=2) != pytest.approx(right / total)
+
+
 def test_bf16_mixed_precision_trains_on_cpu(dataset_dir, tmp_path):
     """train.precision=bf16-mixed (CPU autocast): float32 weights in the checkpoint, finite
     float32 loss and metrics (the logits are cast up before the loss)."""
