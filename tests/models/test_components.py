@@ -12,10 +12,14 @@ import time
 from pathlib import Path
 from typing import Any, ClassVar
 
+import cv2
+import numpy as np
 import pytest
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from omegaconf import OmegaConf
 
 from mlnav.models.components.segnet import max_unpool2x2
@@ -222,6 +226,58 @@ class TestUNet(ModelContract):
             moved = (model(x) - before).abs() > 1e-3
         assert moved[..., 1::2, 1::2].all()
         assert not moved[..., 0::2, :].any() and not moved[..., :, 0::2].any()
+
+    def test_morph_features_add_a_stem_input_and_train(self):
+        model = self.build(morph_kernels=[11]).train()
+        assert model.stem[0].in_channels == (N_INPUT_CHANNELS + 3) * 4  # stride 2 shuffle
+        x, y = fixed_batch()
+        loss = nn.BCEWithLogitsLoss()(model(x), y)
+        loss.backward()
+        assert all(p.grad is not None for p in model.parameters())
+
+
+def _square(a: np.ndarray, k: int, op, border: float = 0) -> np.ndarray:
+    """cv2 ``op`` (dilate: max, erode: min) over k × k windows; off-map cells are ``border``."""
+    return op(
+        a, np.ones((k, k), np.uint8), borderType=cv2.BORDER_CONSTANT, borderValue=float(border)
+    )
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    k=st.sampled_from([3, 5, 11]),
+    p_known=st.floats(0.0, 1.0),
+)
+def test_morph_features_are_masked_window_statistics(seed, k, p_known):
+    """Per k × k window: max of height-or-ceiling over measured and occluded cells, min over
+    measured cells (0 where the window has none), and whether an unknown, unoccluded cell is
+    in it: cv2's dilate and erode with the same masks."""
+    from mlnav.models.components.morph import MorphFeatures
+
+    rng = np.random.default_rng(seed)
+    known = rng.random((24, 20)) < p_known
+    occluded = ~known & (rng.random((24, 20)) < 0.5)
+    value = np.where(known | occluded, rng.normal(0, 1, (24, 20)), 0).astype(np.float32)
+    x = torch.from_numpy(np.stack([value, known, occluded]).astype(np.float32))[None]
+    with torch.no_grad():
+        f = MorphFeatures([k])(x)[0].numpy()
+    assert f.shape == (6, 24, 20)
+    np.testing.assert_array_equal(f[:3], x[0].numpy())
+    big = np.float32(1e3)
+    top = _square(np.where(known | occluded, value, -big), k, cv2.dilate, -big)
+    bottom = _square(np.where(known, value, big), k, cv2.erode, big)
+    np.testing.assert_array_equal(f[3], np.where(top > -big / 2, top, 0))
+    np.testing.assert_array_equal(f[4], np.where(bottom < big / 2, bottom, 0))
+    np.testing.assert_array_equal(
+        f[5], _square((~known & ~occluded).astype(np.uint8), k, cv2.dilate)
+    )
+
+
+@pytest.mark.parametrize("bad", [[4], [1], [11, 8]])
+def test_bad_morph_kernel_names_the_rule(bad):
+    with pytest.raises(ValueError, match="odd and ≥ 3"):
+        build_model("unet", base_channels=4, depth=2, morph_kernels=bad)
 
 
 class TestSegNet(ModelContract):

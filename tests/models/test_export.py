@@ -209,6 +209,23 @@ def test_unet_at_deployment_size_320(tmp_path):
 
 
 # --- the file format ----------------------------------------------------------------------
+def test_unet_with_morph_features_exports_with_parity(tmp_path):
+    """The fixed max / min filters export as ONNX MaxPool with torch's numbers, and add no
+    H × W constant to the file (a full_like fill would be folded into one)."""
+    from onnx import numpy_helper
+
+    torch.manual_seed(0)
+    model = build_model("unet", **SMALL_KWARGS["unet"], morph_kernels=[5, 11]).eval()
+    path = export_onnx(model, tmp_path / "m.onnx", input_size=S, metadata=meta("unet"))
+    assert check_parity(model, path, meta("unet").normalization.apply(heights(2))) <= TOL
+    graph = onnx.load(str(path)).graph
+    assert "MaxPool" in {n.op_type for n in graph.node}
+    tensors = [numpy_helper.to_array(t) for t in graph.initializer] + [
+        numpy_helper.to_array(a.t) for n in graph.node for a in n.attribute if a.name == "value"
+    ]
+    assert not [t.shape for t in tensors if t.shape[-2:] == (S, S)]
+
+
 def test_metadata_props_keys_and_values(tiny):
     _, path = tiny
     p = props_of(path)

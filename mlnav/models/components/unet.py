@@ -17,6 +17,7 @@ import torch
 import torch.nn as nn
 
 from mlnav.models.components.input_size import DivisibleInputMixin
+from mlnav.models.components.morph import MorphFeatures
 
 UpMode = Literal["transpose", "bilinear"]
 Resample = Literal["shuffle", "average"]
@@ -97,6 +98,9 @@ class UNet(DivisibleInputMixin, nn.Module):
             ``s²·out_channels`` logits that depth-to-space unfolds into one logit per cell.
             ``"average"``: average-pool the input and upsample the logits bilinearly (the
             earlier design: it blurs peaks and label edges).
+        morph_kernels: window sizes (cells, odd) of fixed max / min / unknown filters of the
+            height added to the input before the stem (:class:`MorphFeatures`: ACE's own
+            first stage, its wheel and belly window statistics); ``()`` = none.
     """
 
     def __init__(
@@ -108,6 +112,7 @@ class UNet(DivisibleInputMixin, nn.Module):
         up_mode: UpMode = "transpose",
         input_stride: int = 2,
         resample: Resample = "shuffle",
+        morph_kernels: tuple[int, ...] | list[int] = (),
     ) -> None:
         super().__init__()
         if depth < 1:
@@ -121,7 +126,8 @@ class UNet(DivisibleInputMixin, nn.Module):
         fold = input_stride**2 if self.shuffle else 1  # cells per working-grid cell
         widths = [base_channels * 2**level for level in range(depth + 1)]
         self.depth = depth
-        self.stem = DoubleConv(in_channels * fold, widths[0])
+        self.morph = MorphFeatures(morph_kernels)
+        self.stem = DoubleConv((in_channels + self.morph.extra_channels) * fold, widths[0])
         self.downs = nn.ModuleList(Down(widths[i], widths[i + 1]) for i in range(depth))
         self.ups = nn.ModuleList(
             Up(widths[i + 1], widths[i], up_mode) for i in reversed(range(depth))
@@ -136,6 +142,7 @@ class UNet(DivisibleInputMixin, nn.Module):
         """(B, in_channels, H, W) float32 → (B, out_channels, H, W) logits."""
         self.check_input(x)
         size = x.shape[-2:]
+        x = self.morph(x)
         if self.shuffle:
             x = nn.functional.pixel_unshuffle(x, self.input_stride)
         elif self.input_stride > 1:
