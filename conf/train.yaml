@@ -17,7 +17,8 @@ data:
   # and export always use the whole crop.
   train_crop: null
   # With train_crop: the last N of train.max_epochs train on whole crops, closing the
-  # window-to-crop gap (FixRes) in the same run; 0 = windows throughout.
+  # window-to-crop gap (FixRes) in the same run, at the cosine schedule's tail learning rate;
+  # 0 = windows throughout. (train.init_from with whole crops is the two-run alternative.)
   full_crop_epochs: 0
 
 train:

@@ -263,18 +263,12 @@ class AceMapDataModule(L.LightningDataModule):
             pin_memory=False,
         )
 
-    def on_whole_crops(self, epoch: int) -> bool:
-        """Whether training epoch ``epoch`` sees whole crops (always, without windows)."""
-        if self.window_mask is None:
-            return True
-        return self.full_crop_from_epoch is not None and epoch >= self.full_crop_from_epoch
-
     def train_dataloader(self) -> DataLoader:
         assert self.train_set is not None
         # Called again at every epoch's start when the trainer reloads (whole-crop epochs);
         # a resumed run has its epoch restored by then.
         epoch = self.trainer.current_epoch if self.trainer is not None else 0
-        if self.full_train_set is not None and self.on_whole_crops(epoch):
+        if self.full_train_set is not None and epoch >= self.full_crop_from_epoch:
             return self._loader(self.full_train_set, shuffle=True)
         return self._loader(self.train_set, shuffle=True)
 
