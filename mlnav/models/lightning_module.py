@@ -182,7 +182,12 @@ class HeuristicModule(L.LightningModule):
     ):
         super().__init__()
         self.save_hyperparameters()
-        self.model = build_model(model_name, **(model_kwargs or {}))
+        kwargs = dict(model_kwargs or {})
+        if model_name == "unet":
+            # Checkpoints from before the U-Net's morph_kernels (session 7) lack the key and
+            # hold a plain U-Net; runs since always store it (conf/model/unet.yaml has it).
+            kwargs.setdefault("morph_kernels", ())
+        self.model = build_model(model_name, **kwargs)
         self.train_counts = BinaryCounts(self.decision_logit)  # calibrated p > 0.5
         self.val_calibrated = BinaryCounts(self.decision_logit)
         self.val_balanced = BinaryCounts(0.0)  # calibrated p > the fail prior

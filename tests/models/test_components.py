@@ -204,7 +204,8 @@ class TestUNet(ModelContract):
         # Two inputs with the same 2×2 block means: a one-cell peak moved within its block.
         # Average pooling cannot tell them apart; space-to-depth can (ACE's maxima can).
         torch.manual_seed(0)
-        model = self.build(input_stride=2, resample=resample).eval()
+        # Without the morph features, whose max filters see the peak move either way.
+        model = self.build(input_stride=2, resample=resample, morph_kernels=()).eval()
         a = torch.zeros(1, N_INPUT_CHANNELS, 64, 64)
         b = a.clone()
         a[0, 0, 20, 20] = 1.0

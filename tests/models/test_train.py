@@ -358,3 +358,15 @@ def test_compare_writes_table_and_pictures(dataset_dir, tmp_path):
     assert rows[0].startswith("model,params,onnx_mb") and len(rows) == 3
     for png in ("model_curves.png", "model_predictions.png"):
         assert (tmp_path / "reports" / png).stat().st_size > 10_000
+
+
+def test_checkpoint_kwargs_without_morph_kernels_mean_a_plain_unet():
+    """Checkpoints from before morph_kernels (session 7) hold a plain U-Net: their stored
+    model_kwargs lack the key, and loading them must not build the new default."""
+    from mlnav.models.factory import build_model
+    from mlnav.models.lightning_module import HeuristicModule
+
+    old = HeuristicModule("unet", {"base_channels": 4, "depth": 2})
+    new = HeuristicModule("unet", {"base_channels": 4, "depth": 2, "morph_kernels": [11]})
+    assert old.model.morph.kernels == () and new.model.morph.kernels == (11,)
+    assert build_model("unet", base_channels=4, depth=2).morph.kernels == (11,)  # the default

@@ -80,7 +80,7 @@ class UNet(DivisibleInputMixin, nn.Module):
             ``base_channels · 2**l`` channels, the bottleneck ``base_channels · 2**depth``.
             Parameters and compute grow as ``base_channels**2``. Measured single-thread ONNX
             Runtime latency at 320×320: 8 channels at stride 1 take 34 ms; 12 at stride 2
-            take 18 ms (the default: 1.1 M parameters, 4.5 MB), 16 at stride 2 take 24 ms.
+            take 18 ms without ``morph_kernels`` (1.1 M parameters, 4.5 MB), 16 take 24 ms.
         depth: number of poolings; H and W must be multiples of ``2**depth``. At 0.05 m/cell
             depth 4 gives a 16-cell (0.8 m) bottleneck stride and a receptive field wider than
             the rover's wheelbase, which ACE's bogie and belly checks span.
@@ -100,7 +100,8 @@ class UNet(DivisibleInputMixin, nn.Module):
             earlier design: it blurs peaks and label edges).
         morph_kernels: window sizes (cells, odd) of fixed max / min / unknown filters of the
             height added to the input before the stem (:class:`MorphFeatures`: ACE's own
-            first stage, its wheel and belly window statistics); ``()`` = none.
+            first stage, its wheel and belly window statistics); ``()`` = none. 11 cells:
+            ACE's wheel and belly windows at 0.05 m/cell.
     """
 
     def __init__(
@@ -112,7 +113,7 @@ class UNet(DivisibleInputMixin, nn.Module):
         up_mode: UpMode = "transpose",
         input_stride: int = 2,
         resample: Resample = "shuffle",
-        morph_kernels: tuple[int, ...] | list[int] = (),
+        morph_kernels: tuple[int, ...] | list[int] = (11,),
     ) -> None:
         super().__init__()
         if depth < 1:

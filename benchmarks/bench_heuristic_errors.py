@@ -1,0 +1,122 @@
+"""Where a trained heuristic is wrong: pixel accuracy by the ACE check that decides each label.
+
+    python benchmarks/bench_heuristic_errors.py --checkpoint models/unet_paper_morph_ft/best.ckpt \
+        [--dataset data/dataset_paper] [--samples 32] [--json reports/bench_errors.json]
+
+ACE is recomputed on each validation crop (evenly spread over the split) to get the failure
+bits of every label (``mlnav/ace/ace.py``: unknown, roll, pitch, bogie, clearance, ...); the
+network's calibrated decision (p > 0.5, as ``val_acc_pixel``) is scored inside the footprint
+mask. Two tables: cells by outcome (pass, fail by the unknown rule, fail by geometry), and the
+missed failures by their exact combination of failed checks: what the network has not learned.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+from benchmarks.common import parser, print_table, write_json  # noqa: E402
+
+
+def main() -> None:
+    ap = parser(__doc__.splitlines()[0])
+    ap.add_argument("--checkpoint", type=Path, required=True, help="a pipelines.train ckpt")
+    ap.add_argument("--dataset", type=Path, default=Path("data/dataset_paper"))
+    ap.add_argument("--samples", type=int, default=32, help="validation crops")
+    ap.add_argument("--top", type=int, default=6, help="failure combinations listed")
+    args = ap.parse_args()
+    if not args.checkpoint.is_file():
+        ap.error(f"--checkpoint {args.checkpoint}: no such file; train one with pipelines.train")
+
+    import h5py
+    import torch
+
+    from mlnav.ace.ace import FAIL_NAMES, FAIL_UNKNOWN, Ace, AceParams
+    from mlnav.ace.rover import rover_from_config
+    from mlnav.data.datamodule import AceMapDataModule, spread_indices
+    from mlnav.grid import CEILING_LAYER, Grid
+    from mlnav.models.lightning_module import HeuristicModule
+
+    torch.set_num_threads(1)
+    dm = AceMapDataModule(args.dataset)
+    dm.setup("fit")
+    ds = dm.val_set
+    with h5py.File(ds.shards[0], "r") as f:
+        config = json.loads(f.attrs["config"])
+    ace = Ace(
+        rover_from_config(config["rover"]), AceParams.from_config(config.get("ace")), dm.resolution
+    )
+    module = HeuristicModule.load_from_checkpoint(str(args.checkpoint), map_location="cpu").eval()
+
+    outcome = Counter()  # (class, wrong) -> cells
+    missed, failing = Counter(), Counter()  # failure-bit combination -> cells
+    with torch.no_grad():
+        for i in spread_indices(len(ds), args.samples):
+            x, _, mask = ds[i]
+            height, ceiling, fail = ds.read(i)
+            grid = Grid(height, dm.resolution, layers={CEILING_LAYER: ceiling})
+            bits = ace.map(grid, bounds=False).result.fail_bits
+            pred = (module(x[None])[0] > module.decision_logit).numpy()
+            m = mask.numpy()
+            wrong = pred != fail
+            cls = np.where(~fail, 0, np.where(bits & FAIL_UNKNOWN, 1, 2))
+            for c in range(3):
+                sel = m & (cls == c)
+                outcome[(c, False)] += int((sel & ~wrong).sum())
+                outcome[(c, True)] += int((sel & wrong).sum())
+            sel = m & fail
+            for v, n in zip(*np.unique(bits[sel], return_counts=True), strict=True):
+                failing[int(v)] += int(n)
+            for v, n in zip(*np.unique(bits[sel & wrong], return_counts=True), strict=True):
+                missed[int(v)] += int(n)
+
+    total = sum(outcome.values())
+    errors = sum(n for (_, w), n in outcome.items() if w)
+    names = ("pass", "fail: unknown cell", "fail: geometry only")
+    rows, figures = [], {"accuracy": 1 - errors / total, "cells": total}
+    for c, name in enumerate(names):
+        n = outcome[(c, False)] + outcome[(c, True)]
+        acc = outcome[(c, False)] / max(n, 1)
+        share = outcome[(c, True)] / max(errors, 1)
+        rows.append([name, f"{n / total:.3f}", f"{100 * acc:.1f}", f"{100 * share:.1f}"])
+        figures[name] = {"share": n / total, "accuracy": acc, "share_of_errors": share}
+    print_table(
+        f"{args.checkpoint}: {args.samples} validation crops, pixel accuracy "
+        f"{100 * figures['accuracy']:.2f} % over {total:,} cells",
+        ["label", "share of cells", "accuracy %", "share of errors %"],
+        rows,
+    )
+
+    n_missed = sum(missed.values())
+    combos = []
+    for v, n in missed.most_common(args.top):
+        checks = "+".join(FAIL_NAMES[b] for b in FAIL_NAMES if v & b)
+        combos.append(
+            [
+                checks,
+                f"{failing[v]:,}",
+                f"{100 * n / failing[v]:.1f}",
+                f"{100 * n / max(n_missed, 1):.1f}",
+            ]
+        )
+        figures.setdefault("missed_failures", {})[checks] = {
+            "cells": failing[v],
+            "miss_rate": n / failing[v],
+            "share_of_misses": n / n_missed,
+        }
+    print_table(
+        f"missed failures ({n_missed:,} cells) by the checks that fail",
+        ["failed checks", "failing cells", "missed %", "share of misses %"],
+        combos,
+    )
+    write_json(args.json, figures)
+
+
+if __name__ == "__main__":
+    main()
