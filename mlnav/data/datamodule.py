@@ -210,25 +210,21 @@ class AceMapDataModule(L.LightningDataModule):
         self.full_train_set: AceMapDataset | None = None
         self.val_set: AceMapDataset | None = None
 
-    def setup(self, stage: str | None = None) -> None:
-        self.train_set = AceMapDataset(
+    def _train_split(self, window_mask: np.ndarray | None) -> AceMapDataset:
+        return AceMapDataset(
             self.root,
             "train",
             self.normalization,
             self.label_mask,
             self.augment,
             self.limit_train,
-            window_mask=self.window_mask,
+            window_mask=window_mask,
         )
+
+    def setup(self, stage: str | None = None) -> None:
+        self.train_set = self._train_split(self.window_mask)
         if self.full_crop_from_epoch is not None:
-            self.full_train_set = AceMapDataset(
-                self.root,
-                "train",
-                self.normalization,
-                self.label_mask,
-                self.augment,
-                self.limit_train,
-            )
+            self.full_train_set = self._train_split(None)
         self.val_set = AceMapDataset(
             self.root, "val", self.normalization, self.label_mask, False, self.limit_val
         )

@@ -228,15 +228,24 @@ def test_train_accuracy_spreads_over_the_split(dataset_dir):
     dm = AceMapDataModule(dataset_dir, batch_size=2)
     dm.setup("fit")
     m = HeuristicModule("unet", {"base_channels": 4, "depth": 2}).eval()
-    right = total = 0
-    with torch.no_grad():
-        for i in range(len(dm.train_set)):
-            x, y, mask = (t.unsqueeze(0) for t in dm.whole_crop_loader().dataset[i])
-            pred = m(x) > m.decision_logit
-            right += int((pred == y.bool())[mask].sum())
-            total += int(mask.sum())
-    assert _train_accuracy(m, dm) == pytest.approx(right / total)  # 6 samples: all of them
-    assert _train_accuracy(m, dm, n_samples=2) != pytest.approx(right / total)
+    crops = dm.whole_crop_loader().dataset.dataset  # unaugmented whole training crops
+
+    def accuracy(indices):
+        right = total = 0
+        with torch.no_grad():
+            for i in indices:
+                x, y, mask = (t.unsqueeze(0) for t in crops[i])
+                pred = m(x) > m.decision_logit
+                right += int((pred == y.bool())[mask].sum())
+                total += int(mask.sum())
+        return right / total
+
+    assert len(crops) == 6
+    assert _train_accuracy(m, dm) == pytest.approx(accuracy(range(6)))  # all of them
+    # Two crops: the first and the last of the split, not the first two.
+    assert accuracy([0, 5]) != pytest.approx(accuracy([0, 1]))
+    assert _train_accuracy(m, dm, n_samples=2) == pytest.approx(accuracy([0, 5]))
+    assert _train_accuracy(m, dm, n_samples=2) != pytest.approx(accuracy(range(6)))
 
 
 def test_bf16_mixed_precision_trains_on_cpu(dataset_dir, tmp_path):
