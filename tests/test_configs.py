@@ -8,6 +8,7 @@ from omegaconf import OmegaConf
 
 from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
+from mlnav.data.datamodule import WINDOW_MULTIPLE, footprint_mask
 from mlnav.data.generate import DatasetSpec
 from mlnav.sim.montecarlo import plan_trials
 from mlnav.sim.perception import PerceptionConfig
@@ -44,6 +45,23 @@ def test_paper_scale_is_the_papers_dataset():
         2500,
     )
     assert cfg.terrain.resolution == 0.05
+
+
+@pytest.mark.parametrize("scale", names("scale"))
+def test_training_windows_fit_the_scales_crop(scale):
+    """A scale's training window (data.train_crop) fits its dataset's crop and holds labels:
+    the datamodule's checks, run here on the configs instead of hours into a pipeline."""
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        train = compose("train", overrides=[f"scale={scale}"])
+        data = compose("make_dataset", overrides=[f"scale={scale}"])
+    tc = train.data.train_crop
+    assert 0 <= (train.data.full_crop_epochs or 0) <= train.train.max_epochs
+    if tc is None:
+        return
+    assert 0 < tc < data.dataset.crop_size and tc % WINDOW_MULTIPLE == 0
+    rover = OmegaConf.to_container(data.rover, resolve=True)
+    ace = OmegaConf.to_container(data.ace, resolve=True)
+    assert footprint_mask(rover, ace, data.terrain.resolution, tc).any()
 
 
 def test_preview_terrain_config_composes():

@@ -12,6 +12,10 @@ dataset:
   pairs_per_shard: 32
   workers: 2
 train:
-  max_epochs: 4         # 1.7-3 min per network on 2 cores: the whole dvc repro fits 20 minutes
+  # 8 epochs of random 160² windows: twice the steps of 4 whole-crop epochs, each a quarter of
+  # the pixels (1.2× the time). Session 8: the U-Net reached 91 % validation accuracy on
+  # windows, 79 % on 4 whole-crop epochs (README, Table II at demo scale).
+  max_epochs: 8
 data:
   batch_size: 8
+  train_crop: 160

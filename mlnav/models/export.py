@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 import torch.nn as nn
@@ -267,6 +268,29 @@ def _first_line(e: BaseException) -> str:
 
 
 # --- parity ---------------------------------------------------------------------------------
+def random_heights(rng: np.random.Generator, n: int, size: int, resolution: float) -> np.ndarray:
+    """``n`` random terrain-like relative-height crops (m), (n, size, size): a tilted plane
+    (up to 14°), smooth bumps (0.1 m rms), rocks up to 0.5 m and ~10 % unknown cells.
+
+    Inputs the planner can produce, not the dataset's. White noise of ±0.5 m per cell (what
+    this used to be) drives a trained net's logits to ±300, where float32 rounding alone
+    differs by 2e-4 between torch and ONNX Runtime (session 8's demo U-Net), so an absolute
+    1e-4 parity test would judge rounding, not the export.
+    """
+    c = (np.arange(size, dtype=np.float32) - size / 2) * np.float32(resolution)
+    out = np.empty((n, size, size), np.float32)
+    for i in range(n):
+        gx, gy = rng.uniform(-0.25, 0.25, 2)
+        bumps = cv2.GaussianBlur(rng.normal(0.0, 1.0, (size, size)).astype(np.float32), (0, 0), 8)
+        bumps *= 0.1 / max(float(bumps.std()), 1e-6)
+        spikes = rng.random((size, size)) < 0.002
+        rocks = np.where(spikes, rng.uniform(0.05, 0.5, (size, size)), 0.0).astype(np.float32)
+        rocks = cv2.dilate(rocks, np.ones((7, 7), np.uint8))
+        out[i] = gx * c[None, :] + gy * c[:, None] + bumps + rocks
+    out[rng.random(out.shape) < 0.1] = np.nan
+    return out
+
+
 def check_parity(
     model: nn.Module, onnx_path: str | Path, inputs: np.ndarray, threads: int = 1
 ) -> float:
@@ -465,11 +489,9 @@ def export_checkpoint(
     out = Path(out)
     s = metadata.crop_size
     rng = np.random.default_rng(seed)
-    # Random relative heights of ±0.5 m with ~10 % unknown cells, through the stored
-    # normalization: the input distribution the planner produces, not raw N(0, 1).
-    height = rng.normal(0.0, 0.5, (n_random, s, s)).astype(np.float32)
-    height[rng.random(height.shape) < 0.1] = np.nan
-    random_inputs = metadata.normalization.apply(height)
+    random_inputs = metadata.normalization.apply(
+        random_heights(rng, n_random, s, metadata.resolution)
+    )
     dataset_inputs = None
     if dataset_dir is not None:
         dataset_inputs = metadata.normalization.apply(

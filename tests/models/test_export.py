@@ -22,6 +22,7 @@ from mlnav.models.export import (
     export_checkpoint,
     export_onnx,
     load_model_from_checkpoint,
+    random_heights,
 )
 from mlnav.models.factory import build_model
 from mlnav.models.normalization import N_INPUT_CHANNELS, InputNormalization
@@ -494,3 +495,18 @@ def test_cli(tmp_path):
     )  # fmt: skip
     assert bad.returncode == 2
     assert "error: no checkpoint at" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_random_parity_crops_are_terrain_like():
+    """The export's random crops: seeded, ~10 % unknown, heights a rover could meet (a plane of
+    at most 14° across the 16 m crop, bumps and rocks below half a metre), not white noise."""
+    a = random_heights(np.random.default_rng(3), 2, 320, 0.05)
+    b = random_heights(np.random.default_rng(3), 2, 320, 0.05)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (2, 320, 320) and a.dtype == np.float32
+    assert 0.08 < np.isnan(a).mean() < 0.12
+    known = a[0][np.isfinite(a[0])]
+    assert np.abs(known).max() < 0.25 * 8 * np.sqrt(2) + 1.0
+    # neighbouring cells differ by slope steps and rock edges, not by decimetres everywhere
+    step = np.abs(np.diff(a[0], axis=1))
+    assert np.nanmedian(step) < 0.02
