@@ -12,9 +12,9 @@ dataset:
   pairs_per_shard: 32
   workers: 2
 train:
-  # 8 epochs of random 160² windows: twice the steps of 4 whole-crop epochs, each a quarter of
-  # the pixels (1.2× the time). Session 8: the U-Net reached 91 % validation accuracy on
-  # windows, 79 % on 4 whole-crop epochs (README, Table II at demo scale).
+  # 8 epochs of random 160² windows (data.train_crop below): twice the steps of 4 whole-crop
+  # epochs in the same time. Session 8's make demo: U-Net 89.4 % validation accuracy in 125 s,
+  # against 78.7 % in 123 s from 4 whole-crop epochs (README, Table II at demo scale).
   max_epochs: 8
 data:
   batch_size: 8
