@@ -3,10 +3,13 @@ eager at 1 thread, each architecture at its conf/model defaults, deployment size
 
     python benchmarks/bench_heuristic.py [--json reports/bench_heuristic.json] [--runs 30]
                                          [--models unet,pspnet] [--set resample=average]
+                                         [--profile]
 
 One call = what the planner pays once per cycle: normalize a (320, 320) relative-height crop,
 run the network, get (8, 320, 320) logits. Weights are random (latency does not depend on
-them). Target for the deployed U-Net: ≤ 25 ms median single-thread, ≤ 13 MB.
+them). Target for the deployed U-Net: ≤ 25 ms median single-thread, ≤ 13 MB. ``--profile``
+adds, per model, ONNX Runtime's own per-operator kernel times at 1 thread (its profiler adds
+some overhead: the shares, not the sums, are the figure to read).
 """
 
 from __future__ import annotations
@@ -51,7 +54,40 @@ def latencies_ms(fn, runs: int, warmup: int = 5) -> np.ndarray:
     return out
 
 
-def bench_model(name: str, runs: int, workdir: Path, overrides: dict | None = None) -> dict:
+def op_profile(path: Path, x: np.ndarray, runs: int) -> list[tuple[str, float]]:
+    """(ONNX op type, kernel ms per call) at 1 thread, most expensive first, from ORT's
+    profiler over ``runs`` calls of the network on input ``x`` (1, 3, S, S)."""
+    import json
+    from collections import Counter
+
+    import onnxruntime as ort
+
+    so = ort.SessionOptions()
+    so.intra_op_num_threads = so.inter_op_num_threads = 1
+    so.enable_profiling = True
+    so.profile_file_prefix = str(path.with_suffix(""))
+    session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    feed = {session.get_inputs()[0].name: x}
+    for _ in range(5):
+        session.run(None, feed)
+    trace = Path(session.end_profiling())  # the warm-up calls' trace: discarded
+    trace.unlink()
+    session = ort.InferenceSession(str(path), so, providers=["CPUExecutionProvider"])
+    for _ in range(runs):
+        session.run(None, feed)
+    trace = Path(session.end_profiling())
+    events = json.loads(trace.read_text())
+    trace.unlink()
+    us: Counter[str] = Counter()
+    for e in events:
+        if e.get("cat") == "Node" and e.get("name", "").endswith("_kernel_time"):
+            us[e["args"]["op_name"]] += e["dur"]
+    return [(op, t / runs / 1e3) for op, t in us.most_common()]
+
+
+def bench_model(
+    name: str, runs: int, workdir: Path, overrides: dict | None = None, profile: bool = False
+) -> dict:
     import torch
 
     from mlnav.models.export import check_parity, export_onnx
@@ -79,7 +115,9 @@ def bench_model(name: str, runs: int, workdir: Path, overrides: dict | None = No
             return model(x).numpy()
 
     torch_ms = latencies_ms(torch_call, runs)
+    x = meta.normalization.apply(height)[None]
     return {
+        "ops": op_profile(path, x, runs) if profile else [],
         "ort1": ort_ms[1],
         "ort2": ort_ms[2],
         "torch1": torch_ms,
@@ -100,6 +138,9 @@ def main() -> None:
         metavar="KEY=VALUE",
         help="override a model kwarg of conf/model/<name>.yaml (repeatable)",
     )
+    ap.add_argument(
+        "--profile", action="store_true", help="also print ORT's kernel time per operator type"
+    )
     args = ap.parse_args()
     if args.runs < 20:
         ap.error("--runs must be ≥ 20 for a meaningful p95")
@@ -114,10 +155,11 @@ def main() -> None:
 
     torch.set_num_threads(1)  # the torch column is single-thread, and so is the export
     names = [n.strip() for n in args.models.split(",") if n.strip()]
-    rows, figures = [], {}
+    rows, figures, results = [], {}, []
     with tempfile.TemporaryDirectory() as tmp:
         for name in names:
-            r = bench_model(name, args.runs, Path(tmp), overrides)
+            r = bench_model(name, args.runs, Path(tmp), overrides, args.profile)
+            results.append(r)
             med = {k: float(np.median(r[k])) for k in ("ort1", "ort2", "torch1")}
             p95 = {k: float(np.percentile(r[k], 95)) for k in ("ort1", "ort2")}
             rows.append(
@@ -151,6 +193,15 @@ def main() -> None:
          "parity"],
         rows,
     )  # fmt: skip
+    for name, r in zip(names, results, strict=True):
+        if r["ops"]:
+            total = sum(ms for _, ms in r["ops"])
+            print_table(
+                f"{name}: ORT kernel time per operator type, 1 thread (ms per call, profiler on)",
+                ["op", "ms", "share %"],
+                [[op, ms, 100.0 * ms / total] for op, ms in r["ops"]] + [["total", total, 100.0]],
+            )
+            figures[f"{name}_ops_ms"] = dict(r["ops"])
     if "unet_ort1_ms" in figures:
         ok = figures["unet_ort1_ms"] <= TARGET_MS and figures["unet_onnx_mb"] <= TARGET_MB
         print(f"deployed U-Net target {'met' if ok else 'NOT met'}")
