@@ -102,7 +102,8 @@ def bench_model(
     rng = np.random.default_rng(0)
     height = rng.normal(0.0, 0.3, (SIZE, SIZE)).astype(np.float32)
     height[rng.random(height.shape) < 0.2] = np.nan  # occlusions, as in a perceived map
-    parity = check_parity(model, path, meta.normalization.apply(height))
+    x = meta.normalization.apply(height)[None]  # what predict_logits feeds the network
+    parity = check_parity(model, path, x)
 
     ort_ms = {}
     for threads in (1, 2):
@@ -110,12 +111,10 @@ def bench_model(
         ort_ms[threads] = latencies_ms(lambda h=heuristic: h.predict_logits(height), runs)
 
     def torch_call() -> np.ndarray:
-        x = torch.from_numpy(meta.normalization.apply(height)[None])
         with torch.inference_mode():
-            return model(x).numpy()
+            return model(torch.from_numpy(meta.normalization.apply(height)[None])).numpy()
 
     torch_ms = latencies_ms(torch_call, runs)
-    x = meta.normalization.apply(height)[None]
     return {
         "ops": op_profile(path, x, runs) if profile else [],
         "ort1": ort_ms[1],

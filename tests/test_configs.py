@@ -8,8 +8,9 @@ from omegaconf import OmegaConf
 
 from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
-from mlnav.data.datamodule import WINDOW_MULTIPLE, footprint_mask
+from mlnav.data.datamodule import training_window_mask
 from mlnav.data.generate import DatasetSpec
+from mlnav.models.train import full_crop_from_epoch
 from mlnav.sim.montecarlo import plan_trials
 from mlnav.sim.perception import PerceptionConfig
 from mlnav.terrain.synthetic import TERRAIN_SOURCES, available_presets, spec_from_config
@@ -54,14 +55,29 @@ def test_training_windows_fit_the_scales_crop(scale):
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         train = compose("train", overrides=[f"scale={scale}"])
         data = compose("make_dataset", overrides=[f"scale={scale}"])
+    full_crop_from_epoch(train.train.max_epochs, train.data.full_crop_epochs or 0)
     tc = train.data.train_crop
-    assert 0 <= (train.data.full_crop_epochs or 0) <= train.train.max_epochs
     if tc is None:
         return
-    assert 0 < tc < data.dataset.crop_size and tc % WINDOW_MULTIPLE == 0
     rover = OmegaConf.to_container(data.rover, resolve=True)
     ace = OmegaConf.to_container(data.ace, resolve=True)
-    assert footprint_mask(rover, ace, data.terrain.resolution, tc).any()
+    mask = training_window_mask(tc, data.dataset.crop_size, rover, ace, data.terrain.resolution)
+    assert mask.shape == (8, tc, tc) and mask.any()
+
+
+def test_training_window_checks_name_the_fix():
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        data = compose("make_dataset", overrides=["scale=demo"])
+    rover = OmegaConf.to_container(data.rover, resolve=True)
+    ace = OmegaConf.to_container(data.ace, resolve=True)
+    for bad in (150, 320, 0):
+        with pytest.raises(ValueError, match="multiple of 32"):
+            training_window_mask(bad, 320, rover, ace, 0.05)
+    with pytest.raises(ValueError, match="smaller than the rover's ACE footprint"):
+        training_window_mask(32, 320, rover, ace, 0.05)
+    with pytest.raises(ValueError, match="must lie in 0..train.max_epochs"):
+        full_crop_from_epoch(4, 5)
+    assert full_crop_from_epoch(8, 0) is None and full_crop_from_epoch(8, 1) == 7
 
 
 def test_preview_terrain_config_composes():

@@ -68,6 +68,32 @@ def spread_indices(n_total: int, n: int) -> list[int]:
 WINDOW_MULTIPLE = 32
 
 
+def training_window_mask(
+    train_crop: int,
+    crop_size: int,
+    rover_cfg: dict[str, Any],
+    ace_cfg: dict[str, Any] | None,
+    resolution: float,
+) -> np.ndarray:
+    """The label mask of a ``train_crop``² training window of a ``crop_size``² crop, or
+    ValueError naming the fix: the window must be a multiple of ``WINDOW_MULTIPLE`` inside the
+    crop and large enough to hold poses whose ACE windows lie on it."""
+    tc = int(train_crop)
+    if not (0 < tc < crop_size and tc % WINDOW_MULTIPLE == 0):
+        raise ValueError(
+            f"data.train_crop={train_crop} does not fit this dataset's "
+            f"{crop_size}-cell crop: use a multiple of {WINDOW_MULTIPLE} below "
+            f"{crop_size} (e.g. data.train_crop=160), or null for whole crops"
+        )
+    mask = footprint_mask(rover_cfg, ace_cfg, resolution, tc)
+    if not mask.any():
+        raise ValueError(
+            f"data.train_crop={tc} cells is smaller than the rover's ACE footprint: "
+            "no label would be trained; use a larger window"
+        )
+    return mask
+
+
 class AceMapDataset(Dataset):
     """Samples of one split of a dataset directory, read lazily from its HDF5 shards."""
 
@@ -185,21 +211,9 @@ class AceMapDataModule(L.LightningDataModule):
         )
         self.window_mask: np.ndarray | None = None
         if train_crop is not None and int(train_crop) != self.crop_size:
-            tc = int(train_crop)
-            if not (0 < tc < self.crop_size and tc % WINDOW_MULTIPLE == 0):
-                raise ValueError(
-                    f"data.train_crop={train_crop} does not fit this dataset's "
-                    f"{self.crop_size}-cell crop: use a multiple of {WINDOW_MULTIPLE} below "
-                    f"{self.crop_size} (e.g. data.train_crop=160), or null for whole crops"
-                )
-            self.window_mask = footprint_mask(
-                config["rover"], config.get("ace"), self.resolution, tc
+            self.window_mask = training_window_mask(
+                train_crop, self.crop_size, config["rover"], config.get("ace"), self.resolution
             )
-            if not self.window_mask.any():
-                raise ValueError(
-                    f"data.train_crop={tc} cells is smaller than the rover's ACE footprint: "
-                    "no label would be trained; use a larger window"
-                )
         if full_crop_from_epoch is not None and self.window_mask is None:
             raise ValueError(
                 "whole-crop epochs need training windows first: set data.train_crop "

@@ -280,7 +280,8 @@ def random_heights(rng: np.random.Generator, n: int, size: int, resolution: floa
     c = (np.arange(size, dtype=np.float32) - size / 2) * np.float32(resolution)
     out = np.empty((n, size, size), np.float32)
     for i in range(n):
-        gx, gy = rng.uniform(-0.25, 0.25, 2)
+        slope, direction = rng.uniform(0.0, 0.25), rng.uniform(0.0, 2 * np.pi)  # tan 14° = 0.25
+        gx, gy = slope * np.cos(direction), slope * np.sin(direction)
         bumps = cv2.GaussianBlur(rng.normal(0.0, 1.0, (size, size)).astype(np.float32), (0, 0), 8)
         bumps *= 0.1 / max(float(bumps.std()), 1e-6)
         spikes = rng.random((size, size)) < 0.002

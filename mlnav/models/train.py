@@ -42,11 +42,6 @@ def train(cfg: Any) -> dict[str, Any]:
 
     max_epochs = int(tcfg["max_epochs"])
     full_crop_epochs = int(dcfg.get("full_crop_epochs") or 0)
-    if not 0 <= full_crop_epochs <= max_epochs:
-        raise ValueError(
-            f"data.full_crop_epochs={full_crop_epochs} must lie in 0..train.max_epochs "
-            f"({max_epochs}): the last epochs of the run are the whole-crop ones"
-        )
     dm = AceMapDataModule(
         dcfg["dir"],
         batch_size=int(dcfg["batch_size"]),
@@ -56,7 +51,7 @@ def train(cfg: Any) -> dict[str, Any]:
         limit_train=dcfg.get("limit_train"),
         limit_val=dcfg.get("limit_val"),
         train_crop=dcfg.get("train_crop"),
-        full_crop_from_epoch=max_epochs - full_crop_epochs if full_crop_epochs else None,
+        full_crop_from_epoch=full_crop_from_epoch(max_epochs, full_crop_epochs),
     )
     dm.setup("fit")
     # What decides the weights: the model, the optimisation and the data (not thread counts).
@@ -165,6 +160,17 @@ def train(cfg: Any) -> dict[str, Any]:
     write_curves(out)
     write_json_atomic(out / "metrics.json", metrics)
     return metrics
+
+
+def full_crop_from_epoch(max_epochs: int, full_crop_epochs: int) -> int | None:
+    """The first (0-based) whole-crop epoch of a run whose last ``full_crop_epochs`` of
+    ``max_epochs`` train on whole crops; None for none. ValueError if they do not fit."""
+    if not 0 <= full_crop_epochs <= max_epochs:
+        raise ValueError(
+            f"data.full_crop_epochs={full_crop_epochs} must lie in 0..train.max_epochs "
+            f"({max_epochs}): the last epochs of the run are the whole-crop ones"
+        )
+    return max_epochs - full_crop_epochs if full_crop_epochs else None
 
 
 def _checkpoint_hash(path: str | Path) -> str:
