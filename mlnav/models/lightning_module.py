@@ -39,15 +39,25 @@ def masked_loss(
     gamma: float = 2.0,
 ) -> torch.Tensor:
     """Mean loss over the masked cells. ``kind``: "bce" (class-weighted: the fail class
-    weighs ``pos_weight``) or "focal" (Lin et al. 2017, focusing parameter ``gamma``)."""
-    logits, target = logits[mask], target[mask]
+    weighs ``pos_weight``) or "focal" (Lin et al. 2017, focusing parameter ``gamma``).
+
+    The mask enters as a 0/1 weight of every cell's loss, not as an index: selecting the
+    masked cells copies them and scatters the gradient back, 3.5x the time of the weighted
+    sum on a paper-scale batch (16 × 8 × 320², 0.75 s against 0.21 s per step on 2 cores).
+    A batch without a masked cell has loss 0.
+    """
+    w = mask.to(logits.dtype)
+    n = w.sum().clamp_min(1.0)
     if kind == "bce":
         weight = torch.tensor(pos_weight, dtype=logits.dtype, device=logits.device)
-        return F.binary_cross_entropy_with_logits(logits, target, pos_weight=weight)
+        total = F.binary_cross_entropy_with_logits(
+            logits, target, weight=w, pos_weight=weight, reduction="sum"
+        )
+        return total / n
     if kind == "focal":
         bce = F.binary_cross_entropy_with_logits(logits, target, reduction="none")
         p_true = torch.exp(-bce)
-        return ((1 - p_true) ** gamma * bce).mean()
+        return ((1 - p_true) ** gamma * bce * w).sum() / n
     raise ValueError(f"unknown loss {kind!r}; valid: 'bce', 'focal'")
 
 
@@ -101,14 +111,23 @@ class BinaryCounts(Metric):
         for name in ("tp", "fp", "tn", "fn"):
             self.add_state(name, default=torch.tensor(0, dtype=torch.long), dist_reduce_fx="sum")
 
-    def update(self, logits: torch.Tensor, target: torch.Tensor) -> None:
-        pred = logits.detach().flatten() > self.threshold
-        t = target.detach().flatten().bool()
+    def update(
+        self, logits: torch.Tensor, target: torch.Tensor, mask: torch.Tensor | None = None
+    ) -> None:
+        """Count the cells of ``logits`` / ``target`` (same shape), only where ``mask`` (same
+        shape, bool) is true if given: elementwise, without copying the masked cells out."""
+        pred = logits.detach() > self.threshold
+        t = target.detach().bool()
+        if mask is not None:
+            pred, t = pred & mask, t & mask
+            n = mask.sum()
+        else:
+            n = t.numel()
         tp, n_pred, n_true = (pred & t).sum(), pred.sum(), t.sum()
         self.tp += tp
         self.fp += n_pred - tp
         self.fn += n_true - tp
-        self.tn += t.numel() - n_pred - n_true + tp
+        self.tn += n - n_pred - n_true + tp
 
     def compute(self) -> dict[str, torch.Tensor]:
         tp, fp, tn, fn = (v.double() for v in (self.tp, self.fp, self.tn, self.fn))
@@ -212,7 +231,7 @@ class HeuristicModule(L.LightningModule):
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         loss, logits = self._loss(batch)
         _, y, mask = batch
-        self.train_counts.update(logits[mask], y[mask])
+        self.train_counts.update(logits, y, mask)
         self.log("train_loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(y))
         return loss
 
@@ -223,10 +242,9 @@ class HeuristicModule(L.LightningModule):
     def validation_step(self, batch, batch_idx: int) -> None:
         loss, logits = self._loss(batch)
         _, y, mask = batch
-        z, t = logits[mask], y[mask]
-        self.val_calibrated.update(z, t)
-        self.val_balanced.update(z, t)
-        self.val_auroc.update(torch.sigmoid(z), t)
+        self.val_calibrated.update(logits, y, mask)
+        self.val_balanced.update(logits, y, mask)
+        self.val_auroc.update(torch.sigmoid(logits[mask]), y[mask])
         self.log("val_loss", loss, on_epoch=True, prog_bar=True, batch_size=len(y))
 
     def on_validation_epoch_end(self) -> None:

@@ -237,6 +237,21 @@ class TestUNet(ModelContract):
         assert all(p.grad is not None for p in model.parameters())
 
 
+@pytest.mark.parametrize("s", [2, 3])
+def test_space_to_depth_conv_is_unshuffle_then_conv(s):
+    """The U-Net's stem: one strided conv of the cells computes what the 3 × 3 conv of the
+    space-to-depth input does (the export has no space-to-depth copy)."""
+    from mlnav.models.components.unet import space_to_depth_conv
+
+    torch.manual_seed(s)
+    conv = nn.Conv2d(5 * s * s, 7, 3, padding=1)
+    x = torch.randn(2, 5, 4 * s, 6 * s)
+    with torch.no_grad():
+        want = conv(F.pixel_unshuffle(x, s))
+        got = space_to_depth_conv(x, conv, s)
+    torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-5)
+
+
 def _square(a: np.ndarray, k: int, op, border: float = 0) -> np.ndarray:
     """cv2 ``op`` (dilate: max, erode: min) over k × k windows; off-map cells are ``border``."""
     return op(

@@ -227,6 +227,20 @@ def test_unet_with_morph_features_exports_with_parity(tmp_path):
     assert not [t.shape for t in tensors if t.shape[-2:] == (S, S)]
 
 
+def test_unet_stem_exports_as_one_strided_conv(tmp_path):
+    """Space-to-depth and the stem's first conv export as one strided Conv: no SpaceToDepth
+    copy in the graph, the first Conv reads the cells (and the morph features) directly."""
+    torch.manual_seed(0)
+    model = build_model("unet", **SMALL_KWARGS["unet"], morph_kernels=[11]).eval()
+    path = export_onnx(model, tmp_path / "s.onnx", input_size=S, metadata=meta("unet"))
+    assert check_parity(model, path, meta("unet").normalization.apply(heights(2))) <= TOL
+    graph = onnx.load(str(path)).graph
+    assert "SpaceToDepth" not in {n.op_type for n in graph.node}
+    first = next(n for n in graph.node if n.op_type == "Conv")
+    attrs = {a.name: list(a.ints) for a in first.attribute}
+    assert attrs["strides"] == [2, 2] and attrs["kernel_shape"] == [6, 6]
+
+
 def test_metadata_props_keys_and_values(tiny):
     _, path = tiny
     p = props_of(path)

@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import torch.nn.functional as F
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
@@ -143,6 +144,45 @@ def test_binary_counts_match_torchmetrics():
     ):
         assert float(out[key]) == pytest.approx(float(ref(pred, t.int())), abs=1e-6), key
     assert float(out["acc"]) == pytest.approx(float((pred.bool() == t).float().mean()))
+
+
+def test_masked_counts_are_the_counts_of_the_masked_cells():
+    from mlnav.models.lightning_module import BinaryCounts
+
+    g = torch.Generator().manual_seed(2)
+    z, t = torch.randn(2, 8, 9, 7, generator=g), torch.rand(2, 8, 9, 7, generator=g) < 0.4
+    mask = torch.rand(2, 8, 9, 7, generator=g) < 0.6
+    a, b = BinaryCounts(0.3), BinaryCounts(0.3)
+    a.update(z, t, mask)
+    b.update(z[mask], t[mask])
+    assert [int(getattr(a, k)) for k in "tp fp tn fn".split()] == [
+        int(getattr(b, k)) for k in "tp fp tn fn".split()
+    ]
+    assert int(a.tp + a.fp + a.tn + a.fn) == int(mask.sum())
+
+
+@pytest.mark.parametrize("kind", ["bce", "focal"])
+def test_masked_loss_is_the_mean_over_the_masked_cells(kind):
+    """The mask weighs each cell's loss 0 or 1: the mean over the selected cells, with the
+    gradient of that mean (and 0 on the cells outside the mask)."""
+    from mlnav.models.lightning_module import masked_loss
+
+    g = torch.Generator().manual_seed(3)
+    z = torch.randn(2, 8, 6, 5, generator=g, requires_grad=True)
+    y = (torch.rand(2, 8, 6, 5, generator=g) < 0.3).float()
+    mask = torch.rand(2, 8, 6, 5, generator=g) < 0.5
+    loss = masked_loss(z, y, mask, kind, pos_weight=2.5)
+    (grad,) = torch.autograd.grad(loss, z)
+    zm = z[mask]
+    bce = F.binary_cross_entropy_with_logits(
+        zm, y[mask], pos_weight=torch.tensor(2.5) if kind == "bce" else None, reduction="none"
+    )
+    want = bce.mean() if kind == "bce" else ((1 - torch.exp(-bce)) ** 2 * bce).mean()
+    (want_grad,) = torch.autograd.grad(want, z)
+    torch.testing.assert_close(loss, want)
+    torch.testing.assert_close(grad, want_grad)
+    assert (grad[~mask] == 0).all()
+    assert masked_loss(z, y, torch.zeros_like(mask), kind) == 0  # no cell: 0, not NaN
 
 
 def test_batchnorm_recalibration_is_the_plain_average_of_its_batches():

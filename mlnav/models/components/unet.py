@@ -70,6 +70,22 @@ class Up(nn.Module):
         return self.conv(torch.cat([self.up(x), skip], dim=1))
 
 
+def space_to_depth_conv(x: torch.Tensor, conv: nn.Conv2d, s: int) -> torch.Tensor:
+    """``conv(pixel_unshuffle(x, s))`` computed as one convolution of ``x`` with stride ``s``.
+
+    Unshuffled channel ``c·s² + i·s + j`` holds cell (s·r + i, s·q + j) of channel c, so tap
+    (u, v) of the working-grid kernel on that channel is tap (s·u + i, s·v + j) of an
+    ``s·k × s·k`` kernel on the cells, and padding p working cells is ``s·p`` cells. (B, C, H, W)
+    → (B, conv.out_channels, H/s, W/s); ``conv`` must have stride 1, no dilation or groups.
+    """
+    w = conv.weight
+    o, cs2, kh, kw = w.shape
+    w = w.view(o, cs2 // (s * s), s, s, kh, kw).permute(0, 1, 4, 2, 5, 3)
+    w = w.reshape(o, cs2 // (s * s), kh * s, kw * s)
+    pad = (conv.padding[0] * s, conv.padding[1] * s)
+    return nn.functional.conv2d(x, w, conv.bias, stride=s, padding=pad)
+
+
 class UNet(DivisibleInputMixin, nn.Module):
     """U-Net: (B, in_channels, H, W) → (B, out_channels, H, W) logits.
 
@@ -145,10 +161,16 @@ class UNet(DivisibleInputMixin, nn.Module):
         size = x.shape[-2:]
         x = self.morph(x)
         if self.shuffle:
-            x = nn.functional.pixel_unshuffle(x, self.input_stride)
-        elif self.input_stride > 1:
-            x = nn.functional.avg_pool2d(x, self.input_stride)
-        skips = [self.stem(x)]
+            # pixel_unshuffle then the stem's first conv, as one strided conv on the cells: the
+            # same arithmetic without the space-to-depth copy (2 ms of ORT's 23 at 320²).
+            y = space_to_depth_conv(x, self.stem[0], self.input_stride)
+            for layer in list(self.stem)[1:]:
+                y = layer(y)
+            skips = [y]
+        else:
+            if self.input_stride > 1:
+                x = nn.functional.avg_pool2d(x, self.input_stride)
+            skips = [self.stem(x)]
         for down in self.downs:
             skips.append(down(skips[-1]))
         y = skips.pop()
