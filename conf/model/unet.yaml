@@ -12,3 +12,8 @@ kwargs:
   # and belly windows at 0.05 m/cell. At paper scale +4.4 points of validation accuracy in a
   # matched pilot, +4 ms ORT single-thread at 320². [] = none.
   morph_kernels: [11]
+  # Residual dilated 3×3 blocks on the last decoder feature (working grid), one per entry:
+  # dilation in working cells, 11 ≈ the wheel spacing at 0.1 m (components/unet.py:
+  # ContextBlock). Each adds ~1.7 ms ORT single-thread at 320². A block grown over a trained
+  # U-Net starts as the identity (train.init_from). [] = none.
+  context_dilations: []

@@ -198,15 +198,39 @@ def warm_start(module: Any, path: str | Path) -> None:
             f"train.init_from={path} is not a pipelines.train checkpoint ({e}); give the "
             "best.ckpt or last.ckpt of an earlier run"
         ) from e
-    mine, theirs = module.hparams, src.hparams
+    # A U-Net may grow context blocks over a trained one (each starts as the identity); a
+    # checkpoint from before the key existed holds none.
+    mine_kw, mine_ctx = _split_context(module.hparams)
+    their_kw, their_ctx = _split_context(src.hparams)
+    grow = bool(mine_ctx) and not their_ctx
+    if not grow:
+        mine_kw[_GROWN], their_kw[_GROWN] = mine_ctx, their_ctx
+    mine = {**module.hparams, "model_kwargs": mine_kw}
+    theirs = {**src.hparams, "model_kwargs": their_kw}
     for key in ("model_name", "model_kwargs", "normalization", "crop_size", "resolution"):
         if mine.get(key) != theirs.get(key):
             raise ValueError(
                 f"train.init_from={path} has {key}={theirs.get(key)!r}, this run "
                 f"{mine.get(key)!r}: warm-start only from the same model config and dataset "
-                "geometry (or train from scratch with train.init_from=null)"
+                f"geometry, optionally adding {_GROWN} (or train from scratch with "
+                "train.init_from=null)"
             )
-    module.model.load_state_dict(src.model.state_dict())
+    missing, unexpected = module.model.load_state_dict(src.model.state_dict(), strict=False)
+    if unexpected or any(not (grow and k.startswith("context.")) for k in missing):
+        raise ValueError(
+            f"train.init_from={path}: its weights do not fit this model (missing {missing}, "
+            f"unexpected {unexpected}); warm-start from a run of the same architecture"
+        )
+
+
+# The model_kwargs key a warm start may add to a U-Net trained without it.
+_GROWN = "context_dilations"
+
+
+def _split_context(hparams: Any) -> tuple[dict[str, Any], list[int]]:
+    """(model_kwargs without ``_GROWN``, its dilations or [])."""
+    kwargs = dict(hparams.get("model_kwargs") or {})
+    return kwargs, list(kwargs.pop(_GROWN, None) or [])
 
 
 CURVE_FIELDS = (

@@ -236,6 +236,42 @@ class TestUNet(ModelContract):
         loss.backward()
         assert all(p.grad is not None for p in model.parameters())
 
+    def test_context_blocks_start_as_the_plain_unet_and_train(self):
+        # Zero 1×1 outputs: grown over a trained U-Net (train.init_from) they change nothing
+        # until trained, and every block weight gets a gradient once the outputs move.
+        torch.manual_seed(0)
+        plain = self.build().eval()
+        grown = self.build(context_dilations=[3, 5]).eval()
+        missing, unexpected = grown.load_state_dict(plain.state_dict(), strict=False)
+        assert not unexpected and missing and all(k.startswith("context.") for k in missing)
+        x, y = fixed_batch()
+        with torch.no_grad():
+            assert torch.equal(grown(x), plain(x))
+            for block in grown.context:
+                block.body[-1].weight.normal_(0, 0.1)
+        grown.train()
+        nn.BCEWithLogitsLoss()(grown(x), y).backward()
+        assert all(p.grad.abs().sum() > 0 for p in grown.context.parameters())
+
+    def test_context_block_reads_its_dilation_away(self):
+        # One block of dilation d on the working grid (stride 2): an impulse at working cell
+        # (r, c) reaches the block's output at (r ± d, c ± d) and nothing farther.
+        from mlnav.models.components.unet import ContextBlock
+
+        torch.manual_seed(0)
+        block = ContextBlock(4, 5).eval()
+        nn.init.normal_(block.body[-1].weight)
+        x = torch.zeros(1, 4, 31, 31)
+        x[0, :, 15, 15] = 1.0
+        with torch.no_grad():
+            moved = (block(x) - x).abs().sum(dim=(0, 1)) > 1e-6
+        rows, cols = torch.nonzero(moved, as_tuple=True)
+        assert set(rows.tolist()) == {10, 15, 20} and set(cols.tolist()) == {10, 15, 20}
+
+    def test_bad_context_dilation_is_named(self):
+        with pytest.raises(ValueError, match="dilations must be ≥ 1"):
+            self.build(context_dilations=[0])
+
 
 @pytest.mark.parametrize("s", [2, 3])
 def test_space_to_depth_conv_is_unshuffle_then_conv(s):

@@ -227,11 +227,16 @@ def test_unet_with_morph_features_exports_with_parity(tmp_path):
     assert not [t.shape for t in tensors if t.shape[-2:] == (S, S)]
 
 
-def test_unet_stem_exports_as_one_strided_conv(tmp_path):
+def test_unet_stem_and_context_blocks_export_with_parity(tmp_path):
     """Space-to-depth and the stem's first conv export as one strided Conv: no SpaceToDepth
-    copy in the graph, the first Conv reads the cells (and the morph features) directly."""
+    copy in the graph, the first Conv reads the cells (and the morph features) directly. The
+    dilated context blocks (trained: their outputs moved off zero) keep torch's numbers."""
     torch.manual_seed(0)
-    model = build_model("unet", **SMALL_KWARGS["unet"], morph_kernels=[11]).eval()
+    model = build_model("unet", **SMALL_KWARGS["unet"], context_dilations=[2, 5])
+    with torch.no_grad():
+        for block in model.context:
+            block.body[-1].weight.normal_(0, 0.5)
+    model.eval()
     path = export_onnx(model, tmp_path / "s.onnx", input_size=S, metadata=meta("unet"))
     assert check_parity(model, path, meta("unet").normalization.apply(heights(2))) <= TOL
     graph = onnx.load(str(path)).graph

@@ -349,6 +349,19 @@ def test_warm_start_copies_the_weights_and_refuses_another_model(dataset_dir, tm
     a = dict(HeuristicModule.load_from_checkpoint(str(src)).model.named_parameters())
     b = dict(HeuristicModule.load_from_checkpoint(m["best_checkpoint"]).model.named_parameters())
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    # Context blocks may grow over the trained U-Net: its weights copied, the blocks added.
+    ctx = "model.kwargs.context_dilations=[2]"
+    grown = train(train_cfg(dataset_dir, tmp_path / "grown", "unet", *overrides, ctx))
+    ckpt = HeuristicModule.load_from_checkpoint(grown["best_checkpoint"])
+    c = dict(ckpt.model.named_parameters())
+    assert {k for k in c if not k.startswith("context.")} == a.keys()
+    assert all(torch.equal(a[k], c[k]) for k in a) and "context.0.body.3.weight" in c
+    with pytest.raises(ValueError, match="has model_kwargs=.*context_dilations"):  # not a growth
+        other = (
+            f"train.init_from={grown['best_checkpoint']}",
+            "model.kwargs.context_dilations=[3]",
+        )
+        train(train_cfg(dataset_dir, tmp_path / "regrown", "unet", *other))
     with pytest.raises(ValueError, match="has model_kwargs=.*warm-start only from the same"):
         train(
             train_cfg(

@@ -86,6 +86,34 @@ def space_to_depth_conv(x: torch.Tensor, conv: nn.Conv2d, s: int) -> torch.Tenso
     return nn.functional.conv2d(x, w, conv.bias, stride=s, padding=pad)
 
 
+class ContextBlock(nn.Module):
+    """Residual dilated context on the working grid: y + conv1×1(ReLU(BN(conv3×3_d(y)))).
+
+    A 3 × 3 conv with dilation d reads the cell and its 8 neighbours d cells away: at
+    d ≈ 11 on the 0.1 m grid that is the rover's wheel spacing (1.1-1.2 m), whose heights
+    ACE's bogie, rocker and belly checks compare at one-cell precision, which the U-Net's
+    coarse levels only carry blurred. The 1 × 1 output starts at zero, so a block added to a
+    trained U-Net (``train.init_from``) starts from that U-Net's predictions exactly.
+    (B, C, H, W) → (B, C, H, W).
+    """
+
+    def __init__(self, channels: int, dilation: int) -> None:
+        super().__init__()
+        if dilation < 1:
+            raise ValueError(f"context dilations must be ≥ 1 cell, got {dilation}")
+        self.body = nn.Sequential(
+            nn.Conv2d(channels, channels, 3, padding=dilation, dilation=dilation, bias=False),
+            nn.BatchNorm2d(channels),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(channels, channels, 1),
+        )
+        nn.init.zeros_(self.body[-1].weight)
+        nn.init.zeros_(self.body[-1].bias)
+
+    def forward(self, y: torch.Tensor) -> torch.Tensor:
+        return y + self.body(y)
+
+
 class UNet(DivisibleInputMixin, nn.Module):
     """U-Net: (B, in_channels, H, W) → (B, out_channels, H, W) logits.
 
@@ -118,6 +146,8 @@ class UNet(DivisibleInputMixin, nn.Module):
             height added to the input before the stem (:class:`MorphFeatures`: ACE's own
             first stage, its wheel and belly window statistics); ``()`` = none. 11 cells:
             ACE's wheel and belly windows at 0.05 m/cell.
+        context_dilations: one residual :class:`ContextBlock` per entry, in order, on the
+            last decoder feature (working grid): dilations in working cells. ``()`` = none.
     """
 
     def __init__(
@@ -130,6 +160,7 @@ class UNet(DivisibleInputMixin, nn.Module):
         input_stride: int = 2,
         resample: Resample = "shuffle",
         morph_kernels: tuple[int, ...] | list[int] = (11,),
+        context_dilations: tuple[int, ...] | list[int] = (),
     ) -> None:
         super().__init__()
         if depth < 1:
@@ -149,6 +180,7 @@ class UNet(DivisibleInputMixin, nn.Module):
         self.ups = nn.ModuleList(
             Up(widths[i + 1], widths[i], up_mode) for i in reversed(range(depth))
         )
+        self.context = nn.Sequential(*(ContextBlock(widths[0], int(d)) for d in context_dilations))
         self.head = nn.Conv2d(widths[0], out_channels * fold, kernel_size=1)
 
     @property
@@ -176,7 +208,7 @@ class UNet(DivisibleInputMixin, nn.Module):
         y = skips.pop()
         for up in self.ups:
             y = up(y, skips.pop())
-        logits = self.head(y)
+        logits = self.head(self.context(y))
         if self.shuffle:
             return nn.functional.pixel_shuffle(logits, self.input_stride)
         if self.input_stride > 1:
