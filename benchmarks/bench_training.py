@@ -5,10 +5,11 @@ whole crops and for random training windows (``data.train_crop``).
         [--batch 16] [--threads 2] [--precisions 32,bf16] [--json PATH]
 
 Per window size: a batch of that dataset through forward, masked class-weighted BCE,
-backward and an AdamW step (the median of ``--steps`` after 2 warm-up steps), the samples
-per second, and the *labelled* cells per second (cells of the loss mask: a window loses the
-footprint margin on every side, so it carries fewer labels per pixel than the whole crop),
-plus the data loader's time per sample. ``--precisions`` times each window in fp32 (``32``,
+backward, an AdamW step and the training-accuracy counts (what a Lightning step does; the
+median of ``--steps`` after 2 warm-up steps), the samples per second, and the *labelled* cells
+per second (cells of the loss mask: a window loses the footprint margin on every side, so it
+carries fewer labels per pixel than the whole crop), plus the data loader's time per
+sample. ``--precisions`` times each window in fp32 (``32``,
 ``train.precision=32-true``) and/or under bfloat16 autocast (``bf16``,
 ``train.precision=bf16-mixed``: Lightning's CPU autocast; fast where the CPU has AMX or
 AVX-512 BF16 (``lscpu`` flags amx_bf16, avx512_bf16).
@@ -76,10 +77,12 @@ def main() -> None:
                 t0 = time.perf_counter()
                 with torch.autocast("cpu", torch.bfloat16, enabled=precision == "bf16"):
                     logits = module(x)
-                loss = masked_loss(logits.float(), y, mask, "bce", 4.0)
+                logits = logits.float()
+                loss = masked_loss(logits, y, mask, "bce", 4.0)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
+                module.train_counts.update(logits, y, mask)  # the step's training accuracy
                 if step >= 2:
                     times.append(time.perf_counter() - t0)
             s_step = float(np.median(times))
