@@ -270,24 +270,26 @@ def _first_line(e: BaseException) -> str:
 # --- parity ---------------------------------------------------------------------------------
 def random_heights(rng: np.random.Generator, n: int, size: int, resolution: float) -> np.ndarray:
     """``n`` random terrain-like relative-height crops (m), (n, size, size): a tilted plane
-    (up to 14°), smooth bumps (0.1 m rms), rocks up to 0.5 m and ~10 % unknown cells.
+    (up to 14°) and fractal relief of 0.1 m rms (the terrain generator's own
+    ``mlnav.terrain.fractal``), rocks up to 0.5 m and ~10 % unknown cells.
 
     Inputs the planner can produce, not the dataset's. White noise of ±0.5 m per cell (what
     this used to be) drives a trained net's logits to ±300, where float32 rounding alone
     differs by 2e-4 between torch and ONNX Runtime (session 8's demo U-Net), so an absolute
     1e-4 parity test would judge rounding, not the export.
     """
-    c = (np.arange(size, dtype=np.float32) - size / 2) * np.float32(resolution)
+    from mlnav.terrain.fractal import fractal_relief, planar_slope
+
     out = np.empty((n, size, size), np.float32)
     for i in range(n):
-        slope, direction = rng.uniform(0.0, 0.25), rng.uniform(0.0, 2 * np.pi)  # tan 14° = 0.25
-        gx, gy = slope * np.cos(direction), slope * np.sin(direction)
-        bumps = cv2.GaussianBlur(rng.normal(0.0, 1.0, (size, size)).astype(np.float32), (0, 0), 8)
-        bumps *= 0.1 / max(float(bumps.std()), 1e-6)
+        plane = planar_slope(
+            (size, size), resolution, rng.uniform(0.0, 14.0), rng.uniform(0.0, 360.0)
+        )
+        bumps = fractal_relief((size, size), resolution, 0.1, 0.8, rng)
         spikes = rng.random((size, size)) < 0.002
         rocks = np.where(spikes, rng.uniform(0.05, 0.5, (size, size)), 0.0).astype(np.float32)
         rocks = cv2.dilate(rocks, np.ones((7, 7), np.uint8))
-        out[i] = gx * c[None, :] + gy * c[:, None] + bumps + rocks
+        out[i] = plane + bumps + rocks
     out[rng.random(out.shape) < 0.1] = np.nan
     return out
 
