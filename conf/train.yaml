@@ -12,6 +12,10 @@ data:
   augment: true           # random square symmetry per sample, heading channels permuted
   limit_train: null       # cap on samples (null = all)
   limit_val: null
+  # Per-epoch validation (early stopping, best.ckpt) on this many pairs spread evenly over the
+  # validation split (null = all of it); metrics.json always sees the whole split. Shards run
+  # terrain by terrain, so train.limit_val_batches reads the first terrains only.
+  val_subset: null
   # Train on random train_crop² windows of each crop (null = whole crops). 160 costs a quarter
   # of the compute per sample: paper-scale data on a CPU (data.train_crop=160). Validation
   # and export always use the whole crop.
@@ -38,6 +42,11 @@ train:
   precision: 32-true      # or bf16-mixed: bfloat16 autocast, fast on AMX CPUs (bench_training)
   threads: 2              # torch intra-op threads on CPU
   deterministic: true
+  # Exponential moving average of the weights, decay per optimiser step (null = none): the
+  # average is what validation, best.ckpt / last.ckpt's state_dict and the export see; the raw
+  # weights train on (and resume from the checkpoint's current_model_state). 0.999 remembers
+  # ~1,000 steps: for long runs (paper scale: 594 steps per epoch), not the demo's 200 in all.
+  ema_decay: null
   # Warm start: a checkpoint (best.ckpt / last.ckpt of an earlier run of the same model and
   # dataset geometry) whose weights start this run; optimiser and cosine schedule start afresh.
   init_from: null

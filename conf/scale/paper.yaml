@@ -16,4 +16,5 @@ train:
   patience: 10
 data:
   batch_size: 16
+  val_subset: 160       # 10 batches spread over the 2,500 pairs: a 16th of the whole split
   num_workers: 4

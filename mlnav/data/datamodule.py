@@ -190,9 +190,12 @@ class AceMapDataModule(L.LightningDataModule):
         limit_val: int | None = None,
         train_crop: int | None = None,
         full_crop_from_epoch: int | None = None,
+        val_subset: int | None = None,
     ):
         """``full_crop_from_epoch``: with ``train_crop``, epochs from this one on (0-based)
-        train on whole crops (the trainer must reload its loaders every epoch)."""
+        train on whole crops (the trainer must reload its loaders every epoch).
+        ``val_subset``: the per-epoch validation (``val_dataloader``) reads only this many
+        pairs, spread evenly over the split; :meth:`whole_val_dataloader` reads all."""
         super().__init__()
         self.root = Path(root)
         self.batch_size = batch_size
@@ -220,6 +223,12 @@ class AceMapDataModule(L.LightningDataModule):
                 "(e.g. 160), or data.full_crop_epochs=0"
             )
         self.full_crop_from_epoch = full_crop_from_epoch
+        if val_subset is not None and int(val_subset) < 1:
+            raise ValueError(
+                f"data.val_subset must be a positive number of validation pairs, got "
+                f"{val_subset}; e.g. 160, or null to validate on the whole split every epoch"
+            )
+        self.val_subset = None if val_subset is None else int(val_subset)
         self.train_set: AceMapDataset | None = None
         self.full_train_set: AceMapDataset | None = None
         self.val_set: AceMapDataset | None = None
@@ -283,5 +292,16 @@ class AceMapDataModule(L.LightningDataModule):
         return self._loader(self.train_set, shuffle=True)
 
     def val_dataloader(self) -> DataLoader:
+        """The per-epoch validation: the whole split, or ``val_subset`` pairs spread over it
+        (its shards run terrain by terrain: the first 5 % of paper-scale validation pairs are
+        a few terrains, 88 % accuracy where the whole split gives 93 %)."""
+        assert self.val_set is not None
+        if self.val_subset is None:
+            return self.whole_val_dataloader()
+        picks = spread_indices(len(self.val_set), self.val_subset)
+        return self._loader(torch.utils.data.Subset(self.val_set, picks), shuffle=False)
+
+    def whole_val_dataloader(self) -> DataLoader:
+        """Every validation pair, in order: the final figures (``metrics.json``)."""
         assert self.val_set is not None
         return self._loader(self.val_set, shuffle=False)

@@ -159,7 +159,9 @@ class WholeCropBatchNorm(L.Callback):
         super().__init__()
         self.loader = loader
 
-    def on_validation_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+    def on_validation_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        # Epoch start, not validation start: a weight average (train.ema_decay) swaps its
+        # weights in at this hook, and this callback, listed after it, then sees them.
         if trainer.sanity_checking:
             return
         # Lightning validates in inference mode; BatchNorm buffers must stay normal tensors.

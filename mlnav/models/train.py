@@ -11,6 +11,7 @@ changed config never resumes another's checkpoint (``train.on_config_change``).
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 from pathlib import Path
@@ -23,7 +24,7 @@ def train(cfg: Any) -> dict[str, Any]:
     """Train the model of ``cfg`` (``conf/train.yaml``); returns the metrics written."""
     import lightning as L
     import torch
-    from lightning.pytorch.callbacks import EarlyStopping, ModelCheckpoint
+    from lightning.pytorch.callbacks import EarlyStopping, EMAWeightAveraging, ModelCheckpoint
     from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
     from mlnav.data.datamodule import AceMapDataModule
@@ -34,8 +35,9 @@ def train(cfg: Any) -> dict[str, Any]:
 
     cfg = as_dict(cfg, "train")
     tcfg, dcfg, mcfg = cfg["train"], cfg["data"], cfg["model"]
+    ema_decay = tcfg.get("ema_decay")
+    ema_decay = None if ema_decay is None else check_ema_decay(ema_decay)  # before any output
     out = Path(cfg["out_dir"])
-    out.mkdir(parents=True, exist_ok=True)
     if tcfg["accelerator"] == "cpu":
         torch.set_num_threads(int(tcfg["threads"]))
     L.seed_everything(int(tcfg["seed"]), workers=True)
@@ -52,6 +54,7 @@ def train(cfg: Any) -> dict[str, Any]:
         limit_val=dcfg.get("limit_val"),
         train_crop=dcfg.get("train_crop"),
         full_crop_from_epoch=full_crop_from_epoch(max_epochs, full_crop_epochs),
+        val_subset=dcfg.get("val_subset"),
     )
     dm.setup("fit")
     # What decides the weights: the model, the optimisation and the data (not thread counts).
@@ -70,6 +73,7 @@ def train(cfg: Any) -> dict[str, Any]:
     if init_from:
         # The starting weights decide the result too: the file's hash, not its path.
         decisive["init_from"] = _checkpoint_hash(init_from)
+    out.mkdir(parents=True, exist_ok=True)  # config and data checked: now outputs
     claim_run_dir(out, fingerprint(decisive), tcfg.get("on_config_change", "error"))
     pos_weight = tcfg["pos_weight"]
     if pos_weight == "auto":
@@ -93,9 +97,25 @@ def train(cfg: Any) -> dict[str, Any]:
     if init_from and not resume.is_file():  # a resumed run continues from its own weights
         warm_start(module, init_from)
     n_params = sum(p.numel() for p in module.model.parameters())
-    ckpt = ModelCheckpoint(
-        dirpath=out, filename="best", monitor="val_loss", mode="min", save_last=True
+    ckpt = ModelCheckpoint(dirpath=out, filename="best", monitor="val_loss", mode="min")
+    # last.ckpt after every epoch, improved or not: Lightning's save_last writes it only beside
+    # a new best.ckpt (2.6), so a run stopped after an epoch that did not improve val_loss
+    # resumed from an earlier epoch and trained it again, and the final epoch was lost.
+    last = ModelCheckpoint(
+        dirpath=out, filename="last", monitor=None, save_top_k=1, enable_version_counter=False
     )
+    callbacks: list[L.Callback] = [
+        ckpt,
+        last,
+        EarlyStopping("val_loss", patience=int(tcfg["patience"])),
+    ]
+    if ema_decay is not None:
+        # Validation, checkpoints (hence the export) and the final figures see the average.
+        callbacks.append(EMAWeightAveraging(decay=ema_decay))
+    if dm.window_mask is not None:
+        # After the average: hooks run in list order, so the statistics are re-estimated
+        # for the weights that are validated and saved, the average's when there is one.
+        callbacks.append(WholeCropBatchNorm(dm.whole_crop_loader()))
     trainer = L.Trainer(
         max_epochs=max_epochs,
         # Whole-crop epochs: the datamodule picks the epoch's loader when asked for it.
@@ -113,8 +133,7 @@ def train(cfg: Any) -> dict[str, Any]:
             CSVLogger(out / "logs", name="csv"),
             TensorBoardLogger(out / "logs", name="tensorboard"),
         ],
-        callbacks=[ckpt, EarlyStopping("val_loss", patience=int(tcfg["patience"]))]
-        + ([WholeCropBatchNorm(dm.whole_crop_loader())] if dm.window_mask is not None else []),
+        callbacks=callbacks,
         enable_progress_bar=True,
         default_root_dir=out,
     )
@@ -136,7 +155,7 @@ def train(cfg: Any) -> dict[str, Any]:
         enable_progress_bar=True,
         default_root_dir=out,
     )
-    val = final.validate(best, datamodule=dm, verbose=False)[0]
+    val = final.validate(best, dataloaders=dm.whole_val_dataloader(), verbose=False)[0]
     train_acc = _train_accuracy(best, dm)
     metrics = {
         "model": mcfg["name"],
@@ -160,6 +179,20 @@ def train(cfg: Any) -> dict[str, Any]:
     write_curves(out)
     write_json_atomic(out / "metrics.json", metrics)
     return metrics
+
+
+def check_ema_decay(decay: Any) -> float:
+    """``train.ema_decay`` as a float in (0, 1), or a ValueError with the fix."""
+    try:
+        d = float(decay)
+    except (TypeError, ValueError):
+        d = math.nan
+    if not 0.0 < d < 1.0:
+        raise ValueError(
+            f"train.ema_decay must lie strictly between 0 and 1 (the weight kept per optimiser "
+            f"step), got {decay!r}; e.g. 0.999 for ~1,000 steps of memory, or null for none"
+        )
+    return d
 
 
 def full_crop_from_epoch(max_epochs: int, full_crop_epochs: int) -> int | None:

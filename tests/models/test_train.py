@@ -432,3 +432,140 @@ def test_checkpoint_kwargs_without_morph_kernels_mean_a_plain_unet():
     new = HeuristicModule("unet", {"base_channels": 4, "depth": 2, "morph_kernels": [11]})
     assert old.model.morph.kernels == () and new.model.morph.kernels == (11,)
     assert build_model("unet", base_channels=4, depth=2).morph.kernels == (11,)  # the default
+
+
+def test_per_epoch_validation_reads_pairs_spread_over_the_split(dataset_dir):
+    from mlnav.data.datamodule import spread_indices
+
+    dm = AceMapDataModule(dataset_dir, val_subset=1)
+    dm.setup("fit")
+    assert len(dm.val_set) == 2
+    assert list(dm.val_dataloader().dataset.indices) == spread_indices(2, 1) == [0]
+    assert len(dm.whole_val_dataloader().dataset) == 2
+    # Spread, not the first ones: 2 of 6 are the first and the last (the helper it uses).
+    assert spread_indices(6, 2) == [0, 5]
+    full = AceMapDataModule(dataset_dir)
+    full.setup("fit")
+    assert len(full.val_dataloader().dataset) == 2
+    with pytest.raises(ValueError, match="data.val_subset must be a positive"):
+        AceMapDataModule(dataset_dir, val_subset=0)
+
+
+def _pixel_accuracy(module, loader) -> float:
+    right = total = 0
+    module.eval()
+    with torch.no_grad():
+        for x, y, mask in loader:
+            pred = module(x) > module.decision_logit
+            right += int((pred == y.bool())[mask].sum())
+            total += int(mask.sum())
+    return right / total
+
+
+def test_final_figures_see_the_whole_split_whatever_the_epochs_validate(dataset_dir, tmp_path):
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import train
+
+    m = train(train_cfg(dataset_dir, tmp_path / "vs", "unet", "data.val_subset=1"))
+    dm = AceMapDataModule(dataset_dir, batch_size=2)
+    dm.setup("fit")
+    best = HeuristicModule.load_from_checkpoint(m["best_checkpoint"])
+    assert m["val_acc_pixel"] == pytest.approx(_pixel_accuracy(best, dm.whole_val_dataloader()))
+    assert m["n_val"] == 2
+
+
+def test_ema_checkpoints_hold_the_average_of_the_steps_and_resume(
+    dataset_dir, tmp_path, monkeypatch
+):
+    """train.ema_decay=d: after optimiser step k the average is d·avg + (1 − d)·w_k (the first
+    step copies); last.ckpt's state_dict is that average over every step, its
+    current_model_state the raw weights, and a restart resumes from both."""
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import train
+
+    steps: list[dict[str, torch.Tensor]] = []
+    original = HeuristicModule.on_train_batch_end
+
+    def record(self, outputs, batch, batch_idx):
+        steps.append({k: p.detach().clone() for k, p in self.named_parameters()})
+        return original(self, outputs, batch, batch_idx)
+
+    monkeypatch.setattr(HeuristicModule, "on_train_batch_end", record)
+    cfg = train_cfg(dataset_dir, tmp_path / "ema", "unet", "train.ema_decay=0.5")
+    m = train(cfg)
+    assert len(steps) == 6  # 2 epochs × 3 batches of 2
+    avg = dict(steps[0])
+    for w in steps[1:]:
+        avg = {k: 0.5 * avg[k] + 0.5 * w[k] for k in avg}
+    ckpt = torch.load(tmp_path / "ema" / "last.ckpt", map_location="cpu", weights_only=False)
+    saved, raw = ckpt["state_dict"], ckpt["current_model_state"]
+    for k, v in avg.items():
+        torch.testing.assert_close(saved[k], v)
+        torch.testing.assert_close(raw[k], steps[-1][k])
+    assert any(not torch.equal(saved[k], raw[k]) for k in avg)
+    # The export and the final figures read the average.
+    best = HeuristicModule.load_from_checkpoint(m["best_checkpoint"])
+    loaded = dict(best.named_parameters())
+    best_ckpt = torch.load(m["best_checkpoint"], map_location="cpu", weights_only=False)
+    for k in avg:
+        torch.testing.assert_close(loaded[k].detach(), best_ckpt["state_dict"][k])
+    again = train(cfg)  # already at max_epochs: resumes, trains nothing
+    assert again["epochs"] == m["epochs"] and len(steps) == 6
+
+
+def test_ema_on_windows_saves_whole_crop_statistics_of_the_averaged_weights(dataset_dir, tmp_path):
+    """Windows + EMA: the BatchNorm statistics in best.ckpt are re-estimated on whole crops
+    for the averaged weights it holds (the recalibration runs after the average is swapped
+    in), not for the raw weights."""
+    import copy
+
+    from mlnav.models.lightning_module import HeuristicModule, recalibrate_batchnorm
+    from mlnav.models.train import train
+
+    m = train(
+        train_cfg(dataset_dir, tmp_path / "ew", "unet", "data.train_crop=96", "train.ema_decay=0.5")
+    )
+    best = HeuristicModule.load_from_checkpoint(m["best_checkpoint"])
+    dm = AceMapDataModule(dataset_dir, batch_size=2)
+    dm.setup("fit")
+    again = copy.deepcopy(best)
+    with torch.no_grad():
+        assert recalibrate_batchnorm(again, dm.whole_crop_loader()) > 0
+    for (name, a), b in zip(best.named_buffers(), again.buffers(), strict=True):
+        if name.endswith(("running_mean", "running_var")):
+            torch.testing.assert_close(a, b, msg=name)
+
+
+@pytest.mark.parametrize("bad", ["1.0", "0", "-0.5", "fast"])
+def test_bad_ema_decay_is_refused_with_the_fix(dataset_dir, tmp_path, bad):
+    from mlnav.models.train import train
+
+    with pytest.raises(ValueError, match="train.ema_decay must lie strictly between 0 and 1"):
+        train(train_cfg(dataset_dir, tmp_path / "bad_ema", "unet", f"train.ema_decay={bad}"))
+    assert not (tmp_path / "bad_ema").exists()
+
+
+def test_last_checkpoint_is_every_epoch_even_without_a_better_val_loss(
+    dataset_dir, tmp_path, monkeypatch
+):
+    """val_loss made worse every epoch: best.ckpt stays at epoch 0, but last.ckpt (what a
+    stopped run resumes from) holds the final epoch, so no epoch is trained twice."""
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import train
+
+    original = HeuristicModule._loss
+
+    def worse_every_epoch(self, batch):
+        loss, logits = original(self, batch)
+        return (loss if self.training else loss + self.current_epoch), logits
+
+    monkeypatch.setattr(HeuristicModule, "_loss", worse_every_epoch)
+    train(train_cfg(dataset_dir, tmp_path / "last", "unet"))
+
+    def step_of(name):
+        ckpt = torch.load(tmp_path / "last" / name, map_location="cpu", weights_only=False)
+        return ckpt["epoch"], ckpt["global_step"]
+
+    assert step_of("best.ckpt") == (0, 3)
+    assert step_of("last.ckpt") == (1, 6)  # 2 epochs × 3 batches
+    assert sorted(p.name for p in (tmp_path / "last").glob("*.ckpt")) == ["best.ckpt", "last.ckpt"]
