@@ -288,6 +288,29 @@ def test_space_to_depth_conv_is_unshuffle_then_conv(s):
     torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-5)
 
 
+@pytest.mark.parametrize("s", [2, 3])
+@pytest.mark.parametrize("bias", [True, False])
+def test_conv_depth_to_space_is_conv_then_shuffle(s, bias):
+    """The U-Net's head: one transposed conv (and the bias that repeats every s cells)
+    computes the 1 × 1 conv then depth-to-space, gradients included."""
+    from mlnav.models.components.unet import conv_depth_to_space
+
+    torch.manual_seed(s)
+    conv = nn.Conv2d(6, 4 * s * s, 1, bias=bias)
+    if bias:
+        nn.init.normal_(conv.bias)  # every sub-cell's bias differs
+    y = torch.randn(2, 6, 3, 5, requires_grad=True)
+    want = F.pixel_shuffle(conv(y), s)
+    got = conv_depth_to_space(y, conv, s)
+    assert got.shape == (2, 4, 3 * s, 5 * s)
+    torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-5)
+    g = torch.randn_like(want)
+    grads_want = torch.autograd.grad(want, [y, *conv.parameters()], g)
+    grads_got = torch.autograd.grad(got, [y, *conv.parameters()], g)
+    for a, b in zip(grads_got, grads_want, strict=True):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-5)
+
+
 def _square(a: np.ndarray, k: int, op, border: float = 0) -> np.ndarray:
     """cv2 ``op`` (dilate: max, erode: min) over k × k windows; off-map cells are ``border``."""
     return op(

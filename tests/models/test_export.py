@@ -228,8 +228,9 @@ def test_unet_with_morph_features_exports_with_parity(tmp_path):
 
 
 def test_unet_stem_and_context_blocks_export_with_parity(tmp_path):
-    """Space-to-depth and the stem's first conv export as one strided Conv: no SpaceToDepth
-    copy in the graph, the first Conv reads the cells (and the morph features) directly. The
+    """Space-to-depth and the stem's first conv export as one strided Conv, the head's 1 × 1
+    conv and depth-to-space as one ConvTranspose: no SpaceToDepth or DepthToSpace copy in the
+    graph, the first Conv reads the cells (and the morph features) directly. The
     dilated context blocks (trained: their outputs moved off zero) keep torch's numbers."""
     torch.manual_seed(0)
     model = build_model("unet", **SMALL_KWARGS["unet"], context_dilations=[2, 5])
@@ -240,10 +241,13 @@ def test_unet_stem_and_context_blocks_export_with_parity(tmp_path):
     path = export_onnx(model, tmp_path / "s.onnx", input_size=S, metadata=meta("unet"))
     assert check_parity(model, path, meta("unet").normalization.apply(heights(2))) <= TOL
     graph = onnx.load(str(path)).graph
-    assert "SpaceToDepth" not in {n.op_type for n in graph.node}
+    ops = [n.op_type for n in graph.node]
+    assert "SpaceToDepth" not in ops and "DepthToSpace" not in ops
     first = next(n for n in graph.node if n.op_type == "Conv")
     attrs = {a.name: list(a.ints) for a in first.attribute}
     assert attrs["strides"] == [2, 2] and attrs["kernel_shape"] == [6, 6]
+    # The head: one ConvTranspose (kernel and stride 2) beside the decoder's upsamplings.
+    assert ops.count("ConvTranspose") == SMALL_KWARGS["unet"]["depth"] + 1
 
 
 def test_metadata_props_keys_and_values(tiny):

@@ -114,6 +114,29 @@ class ContextBlock(nn.Module):
         return y + self.body(y)
 
 
+def conv_depth_to_space(y: torch.Tensor, conv: nn.Conv2d, s: int) -> torch.Tensor:
+    """``pixel_shuffle(conv(y), s)`` for a 1 × 1 ``conv``, as one transposed convolution of
+    kernel and stride ``s`` plus a bias that repeats every ``s`` cells.
+
+    Shuffled input channel ``o·s² + i·s + j`` lands on cell (s·r + i, s·q + j) of output
+    channel o, so that channel's 1 × 1 weights are tap (i, j) of the transposed kernel; its
+    bias differs per (i, j), which a transposed conv's per-channel bias cannot hold. The bias
+    is added as one row pattern of ``s`` rows × W cells per channel (small, contiguous
+    broadcast). (B, C, H, W) → (B, conv.out_channels / s², s·H, s·W).
+    """
+    w = conv.weight
+    os2, c = w.shape[:2]
+    o = os2 // (s * s)
+    kernel = w.view(o, s, s, c).permute(3, 0, 1, 2)  # (C, o, s, s): in, out, tap row, tap col
+    out = nn.functional.conv_transpose2d(y, kernel, stride=s)
+    if conv.bias is None:
+        return out
+    b, _, h, width = out.shape
+    # bias[o, i, j] on rows i (mod s), columns j (mod s): one (s, W) pattern per channel
+    pattern = conv.bias.view(o, s, 1, s).expand(o, s, width // s, s).reshape(1, o, 1, s * width)
+    return (out.reshape(b, o, h // s, s * width) + pattern).reshape(b, o, h, width)
+
+
 class UNet(DivisibleInputMixin, nn.Module):
     """U-Net: (B, in_channels, H, W) → (B, out_channels, H, W) logits.
 
@@ -208,9 +231,12 @@ class UNet(DivisibleInputMixin, nn.Module):
         y = skips.pop()
         for up in self.ups:
             y = up(y, skips.pop())
-        logits = self.head(self.context(y))
+        y = self.context(y)
         if self.shuffle:
-            return nn.functional.pixel_shuffle(logits, self.input_stride)
+            # the head's 1 × 1 conv then depth-to-space, as one transposed conv: the same
+            # arithmetic without the depth-to-space copy
+            return conv_depth_to_space(y, self.head, self.input_stride)
+        logits = self.head(y)
         if self.input_stride > 1:
             logits = nn.functional.interpolate(
                 logits, size=size, mode="bilinear", align_corners=False
