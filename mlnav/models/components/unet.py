@@ -134,6 +134,7 @@ def conv_depth_to_space(y: torch.Tensor, conv: nn.Conv2d, s: int) -> torch.Tenso
     b, _, h, width = out.shape
     # bias[o, i, j] on rows i (mod s), columns j (mod s): one (s, W) pattern per channel
     pattern = conv.bias.view(o, s, 1, s).expand(o, s, width // s, s).reshape(1, o, 1, s * width)
+    pattern = pattern.to(out.dtype)  # under autocast as a conv's bias: bfloat16 out stays so
     return (out.reshape(b, o, h // s, s * width) + pattern).reshape(b, o, h, width)
 
 
