@@ -16,43 +16,41 @@ import json
 import os
 import sys
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from benchmarks.common import parser, print_table, write_json  # noqa: E402
+from benchmarks.common import (  # noqa: E402
+    add_checkpoint_args,
+    load_checkpoint,
+    parser,
+    print_table,
+    write_json,
+)
 
 
 def main() -> None:
     ap = parser(__doc__.splitlines()[0])
-    ap.add_argument("--checkpoint", type=Path, required=True, help="a pipelines.train ckpt")
-    ap.add_argument("--dataset", type=Path, default=Path("data/dataset_paper"))
+    add_checkpoint_args(ap)
     ap.add_argument("--samples", type=int, default=32, help="validation crops")
     ap.add_argument("--top", type=int, default=6, help="failure combinations listed")
     args = ap.parse_args()
-    if not args.checkpoint.is_file():
-        ap.error(f"--checkpoint {args.checkpoint}: no such file; train one with pipelines.train")
+    module, dm = load_checkpoint(ap, args)
 
     import h5py
     import torch
 
     from mlnav.ace.ace import FAIL_NAMES, FAIL_UNKNOWN, Ace, AceParams
     from mlnav.ace.rover import rover_from_config
-    from mlnav.data.datamodule import AceMapDataModule, spread_indices
+    from mlnav.data.datamodule import spread_indices
     from mlnav.grid import CEILING_LAYER, Grid
-    from mlnav.models.lightning_module import HeuristicModule
 
-    torch.set_num_threads(1)
-    dm = AceMapDataModule(args.dataset)
-    dm.setup("fit")
     ds = dm.val_set
     with h5py.File(ds.shards[0], "r") as f:
         config = json.loads(f.attrs["config"])
     ace = Ace(
         rover_from_config(config["rover"]), AceParams.from_config(config.get("ace")), dm.resolution
     )
-    module = HeuristicModule.load_from_checkpoint(str(args.checkpoint), map_location="cpu").eval()
 
     outcome = Counter()  # (class, wrong) -> cells
     missed, failing = Counter(), Counter()  # failure-bit combination -> cells

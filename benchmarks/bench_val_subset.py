@@ -14,43 +14,35 @@ from __future__ import annotations
 
 import os
 import sys
-from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from benchmarks.common import parser, print_table, write_json  # noqa: E402
+from benchmarks.common import (  # noqa: E402
+    add_checkpoint_args,
+    load_checkpoint,
+    parser,
+    print_table,
+    write_json,
+)
 
 
 def main() -> None:
     ap = parser(__doc__.splitlines()[0])
-    ap.add_argument("--checkpoint", type=Path, required=True, help="a pipelines.train ckpt")
-    ap.add_argument("--dataset", type=Path, default=Path("data/dataset_paper"))
+    add_checkpoint_args(ap)
     ap.add_argument("--block", type=int, default=64, help="pairs per block of the first ones")
     ap.add_argument("--blocks", type=int, default=2, help="consecutive blocks from pair 0")
     ap.add_argument("--spread", type=int, default=160, help="pairs spread over the split")
     args = ap.parse_args()
-    if not args.checkpoint.is_file():
-        ap.error(f"--checkpoint {args.checkpoint}: no such file; train one with pipelines.train")
+    module, dm = load_checkpoint(ap, args)
 
-    import torch
+    from torch.utils.data import DataLoader, Subset
 
-    from mlnav.data.datamodule import AceMapDataModule, spread_indices
-    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.data.datamodule import spread_indices
+    from mlnav.models.train import pixel_accuracy
 
-    torch.set_num_threads(1)
-    dm = AceMapDataModule(args.dataset)
-    dm.setup("fit")
     ds = dm.val_set
-    module = HeuristicModule.load_from_checkpoint(str(args.checkpoint), map_location="cpu").eval()
 
     def accuracy(indices: list[int]) -> float:
-        right = total = 0
-        with torch.no_grad():
-            for i in indices:
-                x, y, mask = (t.unsqueeze(0) for t in ds[i])
-                pred = module(x) > module.decision_logit
-                right += int((pred == y.bool())[mask].sum())
-                total += int(mask.sum())
-        return right / max(total, 1)
+        return pixel_accuracy(module, DataLoader(Subset(ds, indices), batch_size=1))
 
     rows, figures = [], {}
     for b in range(args.blocks):

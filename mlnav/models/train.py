@@ -296,20 +296,25 @@ def write_curves(out_dir: str | Path) -> Path:
     return write_atomic(Path(out_dir) / "curves.csv", buf.getvalue())
 
 
-def _train_accuracy(module, dm, n_samples: int = 256) -> float:
-    """Pixel accuracy on up to ``n_samples`` unaugmented whole training crops spread evenly
-    over the split (its first samples are a few terrains only), inside the footprint mask,
-    of the calibrated prediction (as ``val_acc_pixel``)."""
+def pixel_accuracy(module, loader) -> float:
+    """Pixel accuracy of ``module`` (a HeuristicModule, put in eval mode) over the (x, y, mask)
+    batches of ``loader``: the calibrated prediction (as ``val_acc_pixel``) inside the mask."""
     import torch
 
     module.eval()
     right = total = 0
     with torch.no_grad():
-        for x, y, m in dm.whole_crop_loader(n_samples):
+        for x, y, m in loader:
             pred = module(x) > module.decision_logit
             right += int((pred == y.bool())[m].sum())
             total += int(m.sum())
     return right / max(total, 1)
+
+
+def _train_accuracy(module, dm, n_samples: int = 256) -> float:
+    """Pixel accuracy on up to ``n_samples`` unaugmented whole training crops spread evenly
+    over the split (its first samples are a few terrains only)."""
+    return pixel_accuracy(module, dm.whole_crop_loader(n_samples))
 
 
 def read_metrics(out_dir: str | Path) -> dict[str, Any]:

@@ -451,26 +451,15 @@ def test_per_epoch_validation_reads_pairs_spread_over_the_split(dataset_dir):
         AceMapDataModule(dataset_dir, val_subset=0)
 
 
-def _pixel_accuracy(module, loader) -> float:
-    right = total = 0
-    module.eval()
-    with torch.no_grad():
-        for x, y, mask in loader:
-            pred = module(x) > module.decision_logit
-            right += int((pred == y.bool())[mask].sum())
-            total += int(mask.sum())
-    return right / total
-
-
 def test_final_figures_see_the_whole_split_whatever_the_epochs_validate(dataset_dir, tmp_path):
     from mlnav.models.lightning_module import HeuristicModule
-    from mlnav.models.train import train
+    from mlnav.models.train import pixel_accuracy, train
 
     m = train(train_cfg(dataset_dir, tmp_path / "vs", "unet", "data.val_subset=1"))
     dm = AceMapDataModule(dataset_dir, batch_size=2)
     dm.setup("fit")
     best = HeuristicModule.load_from_checkpoint(m["best_checkpoint"])
-    assert m["val_acc_pixel"] == pytest.approx(_pixel_accuracy(best, dm.whole_val_dataloader()))
+    assert m["val_acc_pixel"] == pytest.approx(pixel_accuracy(best, dm.whole_val_dataloader()))
     assert m["n_val"] == 2
 
 
