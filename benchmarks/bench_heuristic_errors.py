@@ -6,8 +6,10 @@
 ACE is recomputed on each validation crop (evenly spread over the split) to get the failure
 bits of every label (``mlnav/ace/ace.py``: unknown, roll, pitch, bogie, clearance, ...); the
 network's calibrated decision (p > 0.5, as ``val_acc_pixel``) is scored inside the footprint
-mask. Two tables: cells by outcome (pass, fail by the unknown rule, fail by geometry), and the
-missed failures by their exact combination of failed checks: what the network has not learned.
+mask. Three tables: cells by outcome (pass, fail by the unknown rule, fail by geometry), the
+missed failures by their exact combination of failed checks (what the network has not
+learned), and the geometry-decided cells by their distance to ACE's decision boundary (whether
+the errors are coarse or only a matter of precision near a limit).
 """
 
 from __future__ import annotations
@@ -28,6 +30,10 @@ from benchmarks.common import (  # noqa: E402
     write_json,
 )
 
+# Bin edges of a cell's distance to ACE's decision boundary (|decision_margin|, a share of the
+# nearest limit).
+MARGIN_EDGES = (0.0, 0.02, 0.05, 0.10, 0.25, np.inf)
+
 
 def main() -> None:
     ap = parser(__doc__.splitlines()[0])
@@ -41,6 +47,7 @@ def main() -> None:
     import torch
 
     from mlnav.ace.ace import FAIL_NAMES, FAIL_UNKNOWN, Ace, AceParams
+    from mlnav.ace.margin import decision_margin
     from mlnav.ace.rover import rover_from_config
     from mlnav.data.datamodule import spread_indices
     from mlnav.grid import CEILING_LAYER, Grid
@@ -54,12 +61,14 @@ def main() -> None:
 
     outcome = Counter()  # (class, wrong) -> cells
     missed, failing = Counter(), Counter()  # failure-bit combination -> cells
+    by_margin = Counter()  # (margin bin, label, wrong) -> cells
     with torch.no_grad():
         for i in spread_indices(len(ds), args.samples):
             x, _, mask = ds[i]
             height, ceiling, fail = ds.read(i)
             grid = Grid(height, dm.resolution, layers={CEILING_LAYER: ceiling})
-            bits = ace.map(grid, bounds=False).result.fail_bits
+            result = ace.map(grid).result
+            bits = result.fail_bits
             pred = (module(x[None])[0] > module.decision_logit).numpy()
             m = mask.numpy()
             wrong = pred != fail
@@ -73,6 +82,12 @@ def main() -> None:
                 failing[int(v)] += int(n)
             for v, n in zip(*np.unique(bits[sel & wrong], return_counts=True), strict=True):
                 missed[int(v)] += int(n)
+            margin = decision_margin(result, ace.rover)
+            decided = m & np.isfinite(margin)
+            b = np.digitize(np.abs(margin[decided]), MARGIN_EDGES[1:-1])
+            keys = np.stack([b, fail[decided], wrong[decided]], axis=1)
+            for key, n in zip(*np.unique(keys, axis=0, return_counts=True), strict=True):
+                by_margin[tuple(int(k) for k in key)] += int(n)
 
     total = sum(outcome.values())
     errors = sum(n for (_, w), n in outcome.items() if w)
@@ -112,6 +127,29 @@ def main() -> None:
         f"missed failures ({n_missed:,} cells) by the checks that fail",
         ["failed checks", "failing cells", "missed %", "share of misses %"],
         combos,
+    )
+
+    rows = []
+    n_decided = sum(by_margin.values())
+    n_wrong = sum(n for (_, _, w), n in by_margin.items() if w)
+    for i, (lo, hi) in enumerate(zip(MARGIN_EDGES[:-1], MARGIN_EDGES[1:], strict=True)):
+        name = f"{100 * lo:.0f}-{100 * hi:.0f} %" if np.isfinite(hi) else f"> {100 * lo:.0f} %"
+        row, fig = [name], {}
+        for label, key in ((0, "pass"), (1, "fail")):
+            cells = by_margin[(i, label, 0)] + by_margin[(i, label, 1)]
+            acc = by_margin[(i, label, 0)] / max(cells, 1)
+            row += [f"{cells / max(n_decided, 1):.3f}", f"{100 * acc:.1f}"]
+            fig[key] = {"share": cells / max(n_decided, 1), "accuracy": acc}
+        bin_wrong = by_margin[(i, 0, 1)] + by_margin[(i, 1, 1)]
+        row.append(f"{100 * bin_wrong / max(n_wrong, 1):.1f}")
+        fig["share_of_errors"] = bin_wrong / max(n_wrong, 1)
+        rows.append(row)
+        figures.setdefault("by_margin", {})[name] = fig
+    print_table(
+        f"cells decided by a limit ({n_decided:,}), by distance to the nearest limit "
+        "(pass: least slack; fail: largest violation; share of the limit)",
+        ["margin", "pass share", "pass acc %", "fail share", "fail acc %", "share of errors %"],
+        rows,
     )
     write_json(args.json, figures)
 

@@ -36,6 +36,13 @@ train:
   # the fail class weight to n_pass / n_fail inside the footprint mask of the training data.
   loss: bce
   pos_weight: auto
+  # Auxiliary regression of each label's ACE decision margin (mlnav/ace/margin.py) by a
+  # training-only second head of the U-Net, weighted against the BCE (0 = off). Most wrong
+  # cells of a trained net lie within a few percent of a limit (bench_heuristic_errors.py),
+  # where the binary label says only which side a cell is on. Targets: margin / margin_scale,
+  # clipped to ±1. Costs ACE with its bounds per training sample (~0.1 s per paper crop).
+  margin_weight: 0.0
+  margin_scale: 0.25
   patience: 6             # early stopping on val_loss
   accelerator: cpu        # gpu for paper scale: train.accelerator=gpu
   devices: 1

@@ -16,6 +16,12 @@ the compute, which is what makes paper-scale data trainable on a CPU. The window
 keeps only cells whose footprint lies inside the window too, so every label the loss sees
 is decided by input the network sees. Validation always uses the whole crop.
 
+With ``margin_targets`` every training sample carries a fourth array, ``margin`` (8, C, C)
+float32: ACE's signed decision margin of each label (:mod:`mlnav.ace.margin`; > 0 fails, NaN
+where no limit decides it), recomputed by ACE on the sample's own map (about 0.1 s per crop),
+windowed and transformed with the labels. It is the target of the auxiliary regression
+``train.margin_weight``.
+
 Windows leave a train/test-resolution gap (FixRes, Touvron et al. 2019): a net trained on
 windows meets other statistics on the whole crop (a larger unknown periphery, zero padding
 far from the labelled cells). ``full_crop_epochs`` closes it in the same run: the last N
@@ -106,15 +112,19 @@ class AceMapDataset(Dataset):
         augment: bool = False,
         limit: int | None = None,
         window_mask: np.ndarray | None = None,
+        margin_ace: Any = None,
     ):
         """``window_mask`` (8, W, W): the footprint mask of a W-cell window; given, every
-        sample is a random W × W window of the crop (training sub-crops)."""
+        sample is a random W × W window of the crop (training sub-crops). ``margin_ace``: an
+        :class:`~mlnav.ace.ace.Ace` of the dataset's rover; given, samples carry the labels'
+        decision margins as a fourth array."""
         self.root = Path(root)
         self.split = split
         self.normalization = normalization
         self.mask = mask
         self.augment = augment
         self.window_mask = window_mask
+        self.margin_ace = margin_ace
         self.shards = schema.list_shards(self.root, split)
         if not self.shards:
             raise FileNotFoundError(
@@ -146,19 +156,34 @@ class AceMapDataset(Dataset):
         f = self._file(s)
         return f["height"][i], f["ceiling"][i], f["fail"][i].astype(bool)
 
-    def __getitem__(self, idx: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def margin(self, height: np.ndarray, ceiling: np.ndarray) -> np.ndarray:
+        """(8, C, C) float32 decision margins of the labels of a raw (height, ceiling) crop:
+        ACE recomputed on it with its bounds."""
+        from mlnav.ace.margin import decision_margin
+        from mlnav.grid import CEILING_LAYER, Grid
+
+        grid = Grid(height, self.margin_ace.resolution, layers={CEILING_LAYER: ceiling})
+        return decision_margin(self.margin_ace.map(grid).result, self.margin_ace.rover)
+
+    def __getitem__(self, idx: int) -> tuple[torch.Tensor, ...]:
         height, ceiling, fail = self.read(idx)
         mask = self.mask
+        # Per-heading arrays that move with the labels: the labels, and their margins.
+        per_heading = [fail]
+        if self.margin_ace is not None:
+            per_heading.append(self.margin(height, ceiling))
         if self.window_mask is not None:
             # Window first, then the symmetry: half the pixels to transform. The window's
             # footprint mask, like the crop's, maps onto itself under the square's symmetries.
             w = self.window_mask.shape[-1]
             r0, c0 = (int(v) for v in torch.randint(0, height.shape[-1] - w + 1, (2,)))
             win = np.s_[..., r0 : r0 + w, c0 : c0 + w]
-            height, ceiling, fail = height[win], ceiling[win], fail[win]
+            height, ceiling = height[win], ceiling[win]
+            per_heading = [a[win] for a in per_heading]
             mask = mask[win] & self.window_mask
         x = self.normalization.apply(height, ceiling)
-        y = fail.astype(np.float32)
+        y = per_heading[0].astype(np.float32)
+        extra = per_heading[1:]
         if self.augment:
             # One of the square's 8 symmetries, drawn from torch's RNG: Lightning seeds it per
             # worker, so a seeded run repeats its augmentations.
@@ -166,7 +191,9 @@ class AceMapDataset(Dataset):
             rot, flip = g % 4, g >= 4
             x, y = transform_pair(x, y, rot90=rot, flip_ns=flip)
             mask = transform_labels(mask, rot90=rot, flip_ns=flip)
-        return torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(mask)
+            extra = [transform_labels(a, rot90=rot, flip_ns=flip) for a in extra]
+        out = (torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(mask))
+        return out + tuple(torch.from_numpy(a) for a in extra)
 
     def __del__(self) -> None:
         for f in self._files.values():
@@ -191,11 +218,14 @@ class AceMapDataModule(L.LightningDataModule):
         train_crop: int | None = None,
         full_crop_from_epoch: int | None = None,
         val_subset: int | None = None,
+        margin_targets: bool = False,
     ):
         """``full_crop_from_epoch``: with ``train_crop``, epochs from this one on (0-based)
         train on whole crops (the trainer must reload its loaders every epoch).
         ``val_subset``: the per-epoch validation (``val_dataloader``) reads only this many
-        pairs, spread evenly over the split; :meth:`whole_val_dataloader` reads all."""
+        pairs, spread evenly over the split; :meth:`whole_val_dataloader` reads all.
+        ``margin_targets``: training samples carry their labels' decision margins (validation
+        and the BatchNorm loader do not)."""
         super().__init__()
         self.root = Path(root)
         self.batch_size = batch_size
@@ -223,6 +253,16 @@ class AceMapDataModule(L.LightningDataModule):
                 "(e.g. 160), or data.full_crop_epochs=0"
             )
         self.full_crop_from_epoch = full_crop_from_epoch
+        self.margin_ace = None
+        if margin_targets:
+            from mlnav.ace.ace import Ace, AceParams
+            from mlnav.ace.rover import rover_from_config
+
+            self.margin_ace = Ace(
+                rover_from_config(config["rover"]),
+                AceParams.from_config(config.get("ace")),
+                self.resolution,
+            )
         if val_subset is not None and int(val_subset) < 1:
             raise ValueError(
                 f"data.val_subset must be a positive number of validation pairs, got "
@@ -242,6 +282,7 @@ class AceMapDataModule(L.LightningDataModule):
             self.augment,
             self.limit_train,
             window_mask=window_mask,
+            margin_ace=self.margin_ace,
         )
 
     def setup(self, stage: str | None = None) -> None:

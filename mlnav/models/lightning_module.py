@@ -15,6 +15,14 @@ its own Bayes decision of that one calibrated probability:
 - balanced accuracy, recall, specificity, F1 of the fail class: fail iff logit > 0, i.e.
   calibrated p > the fail prior 1/(1+w): the rule with the best mean of the two recalls;
 - AUROC: threshold-free.
+
+Auxiliary margin regression (``margin_weight`` > 0, U-Net). ACE thresholds continuous bounds
+at hard limits; most of a trained net's wrong cells lie within a few percent of a limit
+(``benchmarks/bench_heuristic_errors.py``), where a binary label says only which side a cell
+is on. A second 1 × 1 head on the U-Net's last feature regresses each label's decision margin
+(:mod:`mlnav.ace.margin`, scaled by ``margin_scale`` and clipped to ±1), so the shared
+features must also encode how far each cell is from its limit. The head is for training only:
+it is not part of the network (``self.model``), the export, or the planner's inference.
 """
 
 from __future__ import annotations
@@ -25,6 +33,7 @@ from typing import Any
 import lightning as L
 import torch
 import torch.nn.functional as F
+from torch import nn
 from torchmetrics import Metric
 
 from mlnav.models.factory import build_model
@@ -59,6 +68,43 @@ def masked_loss(
         p_true = torch.exp(-bce)
         return ((1 - p_true) ** gamma * bce * w).sum() / n
     raise ValueError(f"unknown loss {kind!r}; valid: 'bce', 'focal'")
+
+
+def masked_margin_loss(
+    pred: torch.Tensor, margin: torch.Tensor, mask: torch.Tensor, scale: float
+) -> torch.Tensor:
+    """Mean squared error of ``pred`` against ``clip(margin / scale, -1, 1)`` over the masked
+    cells whose margin is defined (finite). Beyond ``scale`` a label is far from its limit,
+    and the target saturates there: the regression spends its capacity near the boundary.
+    Weights, not an index (see :func:`masked_loss`); no defined cell gives 0."""
+    defined = mask & torch.isfinite(margin)
+    w = defined.to(pred.dtype)
+    target = torch.nan_to_num(margin / scale, nan=0.0).clamp(-1.0, 1.0)
+    return (w * (pred - target) ** 2).sum() / w.sum().clamp_min(1.0)
+
+
+# Networks whose last feature a second head can read (features / cell_outputs).
+MARGIN_MODELS = ("unet",)
+
+
+def check_margin_config(model_name: str, weight: Any, scale: Any) -> tuple[float, float]:
+    """(weight, scale) of the auxiliary margin regression as floats, or ValueError naming
+    the fix: weight >= 0 (0 = off), scale > 0, and a weight > 0 only for ``MARGIN_MODELS``."""
+    try:
+        w, s = float(weight), float(scale)
+    except (TypeError, ValueError):
+        w = s = math.nan
+    if not (w >= 0 and s > 0):
+        raise ValueError(
+            f"train.margin_weight={weight!r} must be a number >= 0 (0 = off) and "
+            f"train.margin_scale={scale!r} a number > 0 (e.g. 0.25: a quarter of a limit)"
+        )
+    if w > 0 and model_name not in MARGIN_MODELS:
+        raise ValueError(
+            f"train.margin_weight={weight} needs a network whose last feature a second head "
+            f"can read ({', '.join(MARGIN_MODELS)}), not {model_name}; or train.margin_weight=0"
+        )
+    return w, s
 
 
 class BinnedAUROC(Metric):
@@ -200,6 +246,8 @@ class HeuristicModule(L.LightningModule):
         crop_size: int = 320,
         dataset_hash: str = "",
         code_version: str = "unknown",
+        margin_weight: float = 0.0,
+        margin_scale: float = 0.25,
     ):
         super().__init__()
         self.save_hyperparameters()
@@ -209,6 +257,14 @@ class HeuristicModule(L.LightningModule):
             # hold a plain U-Net; runs since always store it (conf/model/unet.yaml has it).
             kwargs.setdefault("morph_kernels", ())
         self.model = build_model(model_name, **kwargs)
+        self.margin_head: nn.Conv2d | None = None
+        margin_weight, margin_scale = check_margin_config(model_name, margin_weight, margin_scale)
+        if margin_weight > 0:
+            head = self.model.head
+            self.margin_head = nn.Conv2d(head.in_channels, head.out_channels, kernel_size=1)
+            # Zero: the new loss starts with no gradient into the trained features (warm start)
+            nn.init.zeros_(self.margin_head.weight)
+            nn.init.zeros_(self.margin_head.bias)
         self.train_counts = BinaryCounts(self.decision_logit)  # calibrated p > 0.5
         self.val_calibrated = BinaryCounts(self.decision_logit)
         self.val_balanced = BinaryCounts(0.0)  # calibrated p > the fail prior
@@ -223,7 +279,7 @@ class HeuristicModule(L.LightningModule):
         return self.model(x)
 
     def _loss(self, batch: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, torch.Tensor]:
-        x, y, mask = batch
+        x, y, mask = batch[:3]
         # float32 logits for the loss and the metrics, also under bf16 autocast
         # (train.precision=bf16-mixed), where the network's output is bfloat16
         logits = self(x).float()
@@ -231,8 +287,26 @@ class HeuristicModule(L.LightningModule):
         return loss, logits
 
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
-        loss, logits = self._loss(batch)
-        _, y, mask = batch
+        y, mask = batch[1], batch[2]
+        if self.margin_head is not None:
+            if len(batch) < 4:
+                raise ValueError(
+                    "train.margin_weight > 0 needs training batches with decision margins: "
+                    "build the AceMapDataModule with margin_targets=True"
+                )
+            x, size = batch[0], batch[0].shape[-2:]
+            feats = self.model.features(x)  # one pass for both heads
+            logits = self.model.cell_outputs(feats, self.model.head, size).float()
+            loss = masked_loss(logits, y, mask, self.hparams.loss, self.hparams.pos_weight)
+            pred = self.model.cell_outputs(feats, self.margin_head, size).float()
+            margin_loss = masked_margin_loss(pred, batch[3], mask, self.hparams.margin_scale)
+            self.log(
+                "train_margin_loss", margin_loss, on_step=True, on_epoch=True, batch_size=len(y)
+            )
+            self.log("train_label_loss", loss, on_step=True, on_epoch=True, batch_size=len(y))
+            loss = loss + self.hparams.margin_weight * margin_loss
+        else:
+            loss, logits = self._loss(batch)
         self.train_counts.update(logits, y, mask)
         self.log("train_loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(y))
         return loss

@@ -30,13 +30,20 @@ def train(cfg: Any) -> dict[str, Any]:
     from mlnav.data.datamodule import AceMapDataModule
     from mlnav.data.schema import write_json_atomic
     from mlnav.grid import code_version
-    from mlnav.models.lightning_module import HeuristicModule, WholeCropBatchNorm
+    from mlnav.models.lightning_module import (
+        HeuristicModule,
+        WholeCropBatchNorm,
+        check_margin_config,
+    )
     from mlnav.models.normalization import InputNormalization
 
     cfg = as_dict(cfg, "train")
     tcfg, dcfg, mcfg = cfg["train"], cfg["data"], cfg["model"]
     ema_decay = tcfg.get("ema_decay")
     ema_decay = None if ema_decay is None else check_ema_decay(ema_decay)  # before any output
+    margin_weight, margin_scale = check_margin_config(
+        mcfg["name"], tcfg.get("margin_weight", 0.0), tcfg.get("margin_scale", 0.25)
+    )
     out = Path(cfg["out_dir"])
     if tcfg["accelerator"] == "cpu":
         torch.set_num_threads(int(tcfg["threads"]))
@@ -55,6 +62,7 @@ def train(cfg: Any) -> dict[str, Any]:
         train_crop=dcfg.get("train_crop"),
         full_crop_from_epoch=full_crop_from_epoch(max_epochs, full_crop_epochs),
         val_subset=dcfg.get("val_subset"),
+        margin_targets=margin_weight > 0,
     )
     dm.setup("fit")
     # What decides the weights: the model, the optimisation and the data (not thread counts).
@@ -92,6 +100,8 @@ def train(cfg: Any) -> dict[str, Any]:
         crop_size=dm.crop_size,
         dataset_hash=dm.dataset_hash,
         code_version=code_version(),
+        margin_weight=margin_weight,
+        margin_scale=margin_scale,
     )
     resume = out / "last.ckpt"
     if init_from and not resume.is_file():  # a resumed run continues from its own weights

@@ -558,3 +558,98 @@ def test_last_checkpoint_is_every_epoch_even_without_a_better_val_loss(
     assert step_of("best.ckpt") == (0, 3)
     assert step_of("last.ckpt") == (1, 6)  # 2 epochs × 3 batches
     assert sorted(p.name for p in (tmp_path / "last").glob("*.ckpt")) == ["best.ckpt", "last.ckpt"]
+
+
+@pytest.mark.parametrize("train_crop", [None, 96])
+def test_margin_targets_move_with_the_labels(dataset_dir, train_crop):
+    """With margin_targets a training sample carries its labels' ACE decision margins, through
+    the same window and symmetry: the margin's sign is the label wherever a limit decides it
+    (ties within float noise of a limit aside), and validation samples carry none."""
+    dm = AceMapDataModule(
+        dataset_dir, batch_size=2, augment=True, train_crop=train_crop, margin_targets=True
+    )
+    dm.setup("fit")
+    torch.manual_seed(5)
+    checked = 0
+    for i in range(4):
+        x, y, mask, margin = dm.train_set[i]
+        assert margin.shape == y.shape and margin.dtype == torch.float32
+        decided = mask & torch.isfinite(margin) & (margin.abs() > 1e-5)
+        assert bool(((margin > 0) == y.bool())[decided].all())
+        checked += int(decided.sum())
+    assert checked > 1000
+    assert len(dm.val_set[0]) == 3 and len(next(iter(dm.whole_crop_loader(2)))) == 3
+
+
+def test_masked_margin_loss_is_the_clipped_squared_error_of_the_defined_cells():
+    from mlnav.models.lightning_module import masked_margin_loss
+
+    pred = torch.tensor([0.5, 0.0, 1.0, 9.0])
+    margin = torch.tensor([0.05, -0.5, float("nan"), 0.1])
+    mask = torch.tensor([True, True, True, False])
+    # scale 0.1: targets 0.5 and clip(-5) = -1; the NaN cell and the masked cell drop out:
+    # ((0.5 - 0.5)² + (0 + 1)²) / 2 = 0.5
+    assert float(masked_margin_loss(pred, margin, mask, 0.1)) == pytest.approx(0.5)
+    assert float(masked_margin_loss(pred, margin, torch.zeros(4, dtype=torch.bool), 0.1)) == 0
+
+
+def test_margin_head_learns_on_one_batch_from_a_zero_start(dataset_dir):
+    """The training-only head starts at zero (no gradient into the features yet) and its
+    margin loss falls by half on a fixed batch."""
+    from mlnav.models.lightning_module import HeuristicModule, masked_margin_loss
+
+    dm = AceMapDataModule(dataset_dir, batch_size=2, augment=False, margin_targets=True)
+    dm.setup("fit")
+    x, y, mask, margin = (
+        torch.stack(t) for t in zip(dm.train_set[0], dm.train_set[1], strict=True)
+    )
+    module = HeuristicModule("unet", {"base_channels": 4, "depth": 2}, margin_weight=1.0)
+    assert not module.margin_head.weight.any() and not module.margin_head.bias.any()
+    opt = torch.optim.Adam(module.parameters(), lr=1e-2)
+    losses = []
+    for _ in range(40):
+        opt.zero_grad()
+        feats = module.model.features(x)
+        pred = module.model.cell_outputs(feats, module.margin_head, x.shape[-2:])
+        loss = masked_margin_loss(pred, margin, mask, module.hparams.margin_scale)
+        loss.backward()
+        opt.step()
+        losses.append(float(loss))
+    assert losses[-1] < 0.5 * losses[0], losses
+    # The U-Net's own output is features then its head, as before the split.
+    torch.testing.assert_close(
+        module.model(x),
+        module.model.cell_outputs(module.model.features(x), module.model.head, x.shape[-2:]),
+    )
+
+
+def test_margin_regression_trains_a_head_the_export_leaves_out(dataset_dir, tmp_path):
+    from mlnav.models.export import load_model_from_checkpoint
+    from mlnav.models.train import train
+
+    out = tmp_path / "margin"
+    m = train(train_cfg(dataset_dir, out, "unet", "train.margin_weight=1.0"))
+    log = (out / "logs" / "csv" / "version_0" / "metrics.csv").read_text().splitlines()[0]
+    assert "train_margin_loss_epoch" in log and "train_label_loss_epoch" in log
+    state = torch.load(m["best_checkpoint"], map_location="cpu", weights_only=False)["state_dict"]
+    assert state["margin_head.weight"].abs().sum() > 0  # trained away from its zero start
+    model, _ = load_model_from_checkpoint(m["best_checkpoint"])
+    assert not any("margin" in k for k in model.state_dict())
+    assert model(torch.zeros(1, 3, 160, 160)).shape == (1, 8, 160, 160)
+
+
+@pytest.mark.parametrize(
+    ("model", "overrides", "match"),
+    [
+        ("unet", ["train.margin_weight=-1"], "train.margin_weight=-1 must be a number >= 0"),
+        ("unet", ["train.margin_weight=fast"], "train.margin_weight='fast' must be a number"),
+        ("unet", ["train.margin_weight=1", "train.margin_scale=0"], "margin_scale=0"),
+        ("segnet", ["train.margin_weight=1"], "not segnet; or train.margin_weight=0"),
+    ],
+)
+def test_bad_margin_config_is_refused_with_the_fix(dataset_dir, tmp_path, model, overrides, match):
+    from mlnav.models.train import train
+
+    with pytest.raises(ValueError, match=match):
+        train(train_cfg(dataset_dir, tmp_path / "bad_margin", model, *overrides))
+    assert not (tmp_path / "bad_margin").exists()

@@ -213,8 +213,13 @@ class UNet(DivisibleInputMixin, nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, in_channels, H, W) float32 → (B, out_channels, H, W) logits."""
+        return self.cell_outputs(self.features(x), self.head, x.shape[-2:])
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, in_channels, H, W) → the last decoder feature (B, base_channels, H/s, W/s) on
+        the working grid (s = ``input_stride``), after the context blocks: what the head reads.
+        """
         self.check_input(x)
-        size = x.shape[-2:]
         x = self.morph(x)
         if self.shuffle:
             # pixel_unshuffle then the stem's first conv, as one strided conv on the cells: the
@@ -232,14 +237,18 @@ class UNet(DivisibleInputMixin, nn.Module):
         y = skips.pop()
         for up in self.ups:
             y = up(y, skips.pop())
-        y = self.context(y)
+        return self.context(y)
+
+    def cell_outputs(self, y: torch.Tensor, head: nn.Conv2d, size: torch.Size) -> torch.Tensor:
+        """A 1 × 1 ``head`` (``base_channels`` → ``n·s²`` channels under ``"shuffle"``, else
+        ``n``) on working-grid features ``y`` → (B, n, *size): one output per cell. The U-Net's
+        own head gives the logits; a training-only head (``train.margin_weight``) reads the
+        same features the same way."""
         if self.shuffle:
             # the head's 1 × 1 conv then depth-to-space, as one transposed conv: the same
             # arithmetic without the depth-to-space copy
-            return conv_depth_to_space(y, self.head, self.input_stride)
-        logits = self.head(y)
+            return conv_depth_to_space(y, head, self.input_stride)
+        out = head(y)
         if self.input_stride > 1:
-            logits = nn.functional.interpolate(
-                logits, size=size, mode="bilinear", align_corners=False
-            )
-        return logits
+            out = nn.functional.interpolate(out, size=size, mode="bilinear", align_corners=False)
+        return out
