@@ -24,6 +24,11 @@ data:
   # window-to-crop gap (FixRes) in the same run, at the cosine schedule's tail learning rate;
   # 0 = windows throughout. (train.init_from with whole crops is the two-run alternative.)
   full_crop_epochs: 0
+  # With train.margin_weight > 0: a folder where the training labels' ACE decision margins are
+  # computed once (resumable; paper scale: 9,500 crops, 9.6 min on 2 cores, 8.9 GB) and read
+  # back every epoch; null = recompute them per sample, which nearly doubles a paper-scale CPU
+  # step (2.4 s against 1.6 s with the cache). A folder outside data/dataset: not a DVC output.
+  margin_cache: null
 
 train:
   seed: 0

@@ -20,7 +20,8 @@ With ``margin_targets`` every training sample carries a fourth array, ``margin``
 float32: ACE's signed decision margin of each label (:mod:`mlnav.ace.margin`; > 0 fails, NaN
 where no limit decides it), recomputed by ACE on the sample's own map (about 0.1 s per crop),
 windowed and transformed with the labels. It is the target of the auxiliary regression
-``train.margin_weight``.
+``train.margin_weight``. With ``margin_cache`` they are computed once per dataset and read
+back (:mod:`mlnav.data.margin_cache`).
 
 Windows leave a train/test-resolution gap (FixRes, Touvron et al. 2019): a net trained on
 windows meets other statistics on the whole crop (a larger unknown periphery, zero padding
@@ -113,11 +114,13 @@ class AceMapDataset(Dataset):
         limit: int | None = None,
         window_mask: np.ndarray | None = None,
         margin_ace: Any = None,
+        margin_cache: str | Path | None = None,
     ):
         """``window_mask`` (8, W, W): the footprint mask of a W-cell window; given, every
         sample is a random W × W window of the crop (training sub-crops). ``margin_ace``: an
         :class:`~mlnav.ace.ace.Ace` of the dataset's rover; given, samples carry the labels'
-        decision margins as a fourth array."""
+        decision margins as a fourth array, read from ``margin_cache`` (a folder built by
+        :func:`~mlnav.data.margin_cache.build_margin_cache`) if given."""
         self.root = Path(root)
         self.split = split
         self.normalization = normalization
@@ -125,6 +128,7 @@ class AceMapDataset(Dataset):
         self.augment = augment
         self.window_mask = window_mask
         self.margin_ace = margin_ace
+        self.margin_cache = None if margin_cache is None else Path(margin_cache)
         self.shards = schema.list_shards(self.root, split)
         if not self.shards:
             raise FileNotFoundError(
@@ -143,12 +147,19 @@ class AceMapDataset(Dataset):
     def __len__(self) -> int:
         return len(self.index)
 
-    def _file(self, s: int) -> h5py.File:
+    def _file(self, s: int, cache: bool = False) -> h5py.File:
+        """Shard ``s`` (or its margin cache file), opened once per process."""
         if os.getpid() != self._pid:  # forked into a worker: never reuse the parent's handles
             self._files, self._pid = {}, os.getpid()
-        if s not in self._files:
-            self._files[s] = h5py.File(self.shards[s], "r")
-        return self._files[s]
+        key = (s, cache)
+        if key not in self._files:
+            path = self.shards[s]
+            if cache:
+                from mlnav.data.margin_cache import cache_file
+
+                path = cache_file(self.margin_cache, path)
+            self._files[key] = h5py.File(path, "r")
+        return self._files[key]
 
     def read(self, idx: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Raw (height (C, C), ceiling (C, C), fail (8, C, C) bool) of sample ``idx``."""
@@ -157,20 +168,20 @@ class AceMapDataset(Dataset):
         return f["height"][i], f["ceiling"][i], f["fail"][i].astype(bool)
 
     def margin(self, height: np.ndarray, ceiling: np.ndarray) -> np.ndarray:
-        """(8, C, C) float32 decision margins of the labels of a raw (height, ceiling) crop:
-        ACE recomputed on it with its bounds."""
-        from mlnav.ace.margin import decision_margin
-        from mlnav.grid import CEILING_LAYER, Grid
+        """(8, C, C) float32 decision margins of the labels of a raw (height, ceiling) crop."""
+        from mlnav.data.margin_cache import crop_margins
 
-        grid = Grid(height, self.margin_ace.resolution, layers={CEILING_LAYER: ceiling})
-        return decision_margin(self.margin_ace.map(grid).result, self.margin_ace.rover)
+        return crop_margins(self.margin_ace, height, ceiling)
 
     def __getitem__(self, idx: int) -> tuple[torch.Tensor, ...]:
         height, ceiling, fail = self.read(idx)
         mask = self.mask
         # Per-heading arrays that move with the labels: the labels, and their margins.
         per_heading = [fail]
-        if self.margin_ace is not None:
+        if self.margin_cache is not None:
+            s, i = self.index[idx]
+            per_heading.append(self._file(s, cache=True)["margin"][i].astype(np.float32))
+        elif self.margin_ace is not None:
             per_heading.append(self.margin(height, ceiling))
         if self.window_mask is not None:
             # Window first, then the symmetry: half the pixels to transform. The window's
@@ -219,13 +230,15 @@ class AceMapDataModule(L.LightningDataModule):
         full_crop_from_epoch: int | None = None,
         val_subset: int | None = None,
         margin_targets: bool = False,
+        margin_cache: str | Path | None = None,
     ):
         """``full_crop_from_epoch``: with ``train_crop``, epochs from this one on (0-based)
         train on whole crops (the trainer must reload its loaders every epoch).
         ``val_subset``: the per-epoch validation (``val_dataloader``) reads only this many
         pairs, spread evenly over the split; :meth:`whole_val_dataloader` reads all.
         ``margin_targets``: training samples carry their labels' decision margins (validation
-        and the BatchNorm loader do not)."""
+        and the BatchNorm loader do not); ``margin_cache``: a folder where they are computed
+        once, at :meth:`setup`, and read back."""
         super().__init__()
         self.root = Path(root)
         self.batch_size = batch_size
@@ -263,6 +276,12 @@ class AceMapDataModule(L.LightningDataModule):
                 AceParams.from_config(config.get("ace")),
                 self.resolution,
             )
+        self.margin_cache = None if margin_cache is None else Path(margin_cache)
+        if self.margin_cache is not None and self.margin_ace is None:
+            raise ValueError(
+                "data.margin_cache is set but no margins are trained: set train.margin_weight "
+                "> 0, or data.margin_cache=null"
+            )
         if val_subset is not None and int(val_subset) < 1:
             raise ValueError(
                 f"data.val_subset must be a positive number of validation pairs, got "
@@ -283,9 +302,22 @@ class AceMapDataModule(L.LightningDataModule):
             self.limit_train,
             window_mask=window_mask,
             margin_ace=self.margin_ace,
+            margin_cache=self.margin_cache,
         )
 
-    def setup(self, stage: str | None = None) -> None:
+    def setup(self, stage: str | None = None, progress: bool = True) -> None:
+        if self.margin_cache is not None:
+            from mlnav.data.margin_cache import build_margin_cache
+
+            # the whole split, whatever limit_train reads: a cache serves every later run
+            build_margin_cache(
+                schema.list_shards(self.root, "train"),
+                self.margin_ace,
+                self.margin_cache,
+                self.dataset_hash,
+                workers=max(1, self.num_workers),
+                progress=progress,
+            )
         self.train_set = self._train_split(self.window_mask)
         if self.full_crop_from_epoch is not None:
             self.full_train_set = self._train_split(None)

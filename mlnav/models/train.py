@@ -63,6 +63,7 @@ def train(cfg: Any) -> dict[str, Any]:
         full_crop_from_epoch=full_crop_from_epoch(max_epochs, full_crop_epochs),
         val_subset=dcfg.get("val_subset"),
         margin_targets=margin_weight > 0,
+        margin_cache=dcfg.get("margin_cache"),
     )
     dm.setup("fit")
     # What decides the weights: the model, the optimisation and the data (not thread counts).
@@ -73,7 +74,8 @@ def train(cfg: Any) -> dict[str, Any]:
             for k, v in tcfg.items()
             if k not in ("threads", "on_config_change", "max_time", "init_from")
         },
-        "data": {k: v for k, v in dcfg.items() if k not in ("num_workers", "dir")},
+        # margin_cache: where the margins are kept, not what they are (float16 of the same)
+        "data": {k: v for k, v in dcfg.items() if k not in ("num_workers", "dir", "margin_cache")},
         "dataset_hash": dm.dataset_hash,
         "code": source_hash("models", "data", "grid.py"),
     }

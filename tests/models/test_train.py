@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 import torch
@@ -66,7 +67,6 @@ def test_datamodule_samples(dataset_dir):
 def test_training_windows_keep_only_labels_their_input_decides(dataset_dir):
     """A random ``train_crop`` window (after the symmetry) carries labels that equal ACE
     recomputed on the window's own input, wherever its mask is set."""
-    import h5py
 
     from mlnav.ace.ace import Ace, AceParams
     from mlnav.ace.rover import rover_from_config
@@ -560,15 +560,21 @@ def test_last_checkpoint_is_every_epoch_even_without_a_better_val_loss(
     assert sorted(p.name for p in (tmp_path / "last").glob("*.ckpt")) == ["best.ckpt", "last.ckpt"]
 
 
-@pytest.mark.parametrize("train_crop", [None, 96])
-def test_margin_targets_move_with_the_labels(dataset_dir, train_crop):
+@pytest.mark.parametrize(("train_crop", "cached"), [(None, False), (96, False), (96, True)])
+def test_margin_targets_move_with_the_labels(dataset_dir, tmp_path, train_crop, cached):
     """With margin_targets a training sample carries its labels' ACE decision margins, through
-    the same window and symmetry: the margin's sign is the label wherever a limit decides it
-    (ties within float noise of a limit aside), and validation samples carry none."""
+    the same window and symmetry, computed per sample or read from the cache: the margin's
+    sign is the label wherever a limit decides it (ties within float noise of a limit aside),
+    and validation samples carry none."""
     dm = AceMapDataModule(
-        dataset_dir, batch_size=2, augment=True, train_crop=train_crop, margin_targets=True
+        dataset_dir,
+        batch_size=2,
+        augment=True,
+        train_crop=train_crop,
+        margin_targets=True,
+        margin_cache=tmp_path / "margins" if cached else None,
     )
-    dm.setup("fit")
+    dm.setup("fit", progress=False)
     torch.manual_seed(5)
     checked = 0
     for i in range(4):
@@ -653,3 +659,34 @@ def test_bad_margin_config_is_refused_with_the_fix(dataset_dir, tmp_path, model,
     with pytest.raises(ValueError, match=match):
         train(train_cfg(dataset_dir, tmp_path / "bad_margin", model, *overrides))
     assert not (tmp_path / "bad_margin").exists()
+
+
+def test_margin_cache_holds_the_margins_resumes_and_refuses_another_dataset(dataset_dir, tmp_path):
+    from mlnav.data import margin_cache as mc
+
+    cache = tmp_path / "margins"
+    kw = {"batch_size": 2, "augment": False, "margin_targets": True}
+    dm = AceMapDataModule(dataset_dir, margin_cache=cache, num_workers=2, **kw)
+    dm.setup("fit", progress=False)  # one process per shard, two at a time
+    live = AceMapDataModule(dataset_dir, **kw)
+    live.setup("fit")
+    for i in range(len(dm.train_set)):
+        cached, computed = dm.train_set[i][3], live.train_set[i][3].clamp(-1, 1)
+        assert torch.equal(torch.isnan(cached), torch.isnan(computed))
+        # float16: 2^-11 relative, under 5e-4 absolute on [-1, 1]
+        torch.testing.assert_close(cached, computed, atol=5e-4, rtol=0, equal_nan=True)
+    files = sorted(cache.glob("train/shard-*.h5"))
+    assert len(files) == len(dm.train_set.shards) and not list(cache.rglob(".*.tmp"))
+    # Resume: only the missing file is written again.
+    kept = {f: f.stat().st_mtime_ns for f in files[1:]}
+    files[0].unlink()
+    AceMapDataModule(dataset_dir, margin_cache=cache, **kw).setup("fit", progress=False)
+    assert files[0].is_file() and all(f.stat().st_mtime_ns == t for f, t in kept.items())
+    # A cache of another dataset is refused with the fix.
+    with h5py.File(files[0], "a") as f:
+        f.attrs["dataset_hash"] = "0123456789abcdef"
+    with pytest.raises(ValueError, match="belongs to another dataset .* data.margin_cache"):
+        AceMapDataModule(dataset_dir, margin_cache=cache, **kw).setup("fit", progress=False)
+    with pytest.raises(ValueError, match="data.margin_cache is set but no margins are trained"):
+        AceMapDataModule(dataset_dir, margin_cache=cache)
+    assert mc.cache_file(cache, dm.train_set.shards[0]) == files[0]
