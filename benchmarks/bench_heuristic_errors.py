@@ -14,7 +14,6 @@ the errors are coarse or only a matter of precision near a limit).
 
 from __future__ import annotations
 
-import json
 import os
 import sys
 from collections import Counter
@@ -43,21 +42,14 @@ def main() -> None:
     args = ap.parse_args()
     module, dm = load_checkpoint(ap, args)
 
-    import h5py
     import torch
 
-    from mlnav.ace.ace import FAIL_NAMES, FAIL_UNKNOWN, Ace, AceParams
+    from mlnav.ace.ace import FAIL_NAMES, FAIL_UNKNOWN
     from mlnav.ace.margin import decision_margin
-    from mlnav.ace.rover import rover_from_config
     from mlnav.data.datamodule import spread_indices
     from mlnav.grid import CEILING_LAYER, Grid
 
-    ds = dm.val_set
-    with h5py.File(ds.shards[0], "r") as f:
-        config = json.loads(f.attrs["config"])
-    ace = Ace(
-        rover_from_config(config["rover"]), AceParams.from_config(config.get("ace")), dm.resolution
-    )
+    ds, ace = dm.val_set, dm.ace
 
     outcome = Counter()  # (class, wrong) -> cells
     missed, failing = Counter(), Counter()  # failure-bit combination -> cells

@@ -48,14 +48,19 @@ from mlnav.data.augment import transform_labels, transform_pair
 from mlnav.models.normalization import InputNormalization
 
 
+def dataset_ace(rover_cfg: dict[str, Any], ace_cfg: dict[str, Any] | None, resolution: float):
+    """The :class:`~mlnav.ace.ace.Ace` that labelled a dataset, from its stored configs."""
+    from mlnav.ace.ace import Ace, AceParams
+    from mlnav.ace.rover import rover_from_config
+
+    return Ace(rover_from_config(rover_cfg), AceParams.from_config(ace_cfg), resolution)
+
+
 def footprint_mask(
     rover_cfg: dict[str, Any], ace_cfg: dict[str, Any] | None, resolution: float, crop: int
 ) -> np.ndarray:
     """(8, crop, crop) bool: poses whose ACE windows all lie on a crop of this size."""
-    from mlnav.ace.ace import Ace, AceParams
-    from mlnav.ace.rover import rover_from_config
-
-    ace = Ace(rover_from_config(rover_cfg), AceParams.from_config(ace_cfg), resolution)
+    ace = dataset_ace(rover_cfg, ace_cfg, resolution)
     mask = np.zeros((8, crop, crop), bool)
     for k in range(8):
         r0, r1, c0, c1 = ace.interior(k, crop, crop)
@@ -167,12 +172,6 @@ class AceMapDataset(Dataset):
         f = self._file(s)
         return f["height"][i], f["ceiling"][i], f["fail"][i].astype(bool)
 
-    def margin(self, height: np.ndarray, ceiling: np.ndarray) -> np.ndarray:
-        """(8, C, C) float32 decision margins of the labels of a raw (height, ceiling) crop."""
-        from mlnav.data.margin_cache import crop_margins
-
-        return crop_margins(self.margin_ace, height, ceiling)
-
     def __getitem__(self, idx: int) -> tuple[torch.Tensor, ...]:
         height, ceiling, fail = self.read(idx)
         mask = self.mask
@@ -182,7 +181,9 @@ class AceMapDataset(Dataset):
             s, i = self.index[idx]
             per_heading.append(self._file(s, cache=True)["margin"][i].astype(np.float32))
         elif self.margin_ace is not None:
-            per_heading.append(self.margin(height, ceiling))
+            from mlnav.data.margin_cache import crop_margins
+
+            per_heading.append(crop_margins(self.margin_ace, height, ceiling))
         if self.window_mask is not None:
             # Window first, then the symmetry: half the pixels to transform. The window's
             # footprint mask, like the crop's, maps onto itself under the square's symmetries.
@@ -266,16 +267,9 @@ class AceMapDataModule(L.LightningDataModule):
                 "(e.g. 160), or data.full_crop_epochs=0"
             )
         self.full_crop_from_epoch = full_crop_from_epoch
-        self.margin_ace = None
-        if margin_targets:
-            from mlnav.ace.ace import Ace, AceParams
-            from mlnav.ace.rover import rover_from_config
-
-            self.margin_ace = Ace(
-                rover_from_config(config["rover"]),
-                AceParams.from_config(config.get("ace")),
-                self.resolution,
-            )
+        # The ACE that labelled this dataset (its rover and parameters).
+        self.ace = dataset_ace(config["rover"], config.get("ace"), self.resolution)
+        self.margin_ace = self.ace if margin_targets else None
         self.margin_cache = None if margin_cache is None else Path(margin_cache)
         if self.margin_cache is not None and self.margin_ace is None:
             raise ValueError(

@@ -32,18 +32,16 @@ def cache_file(cache_dir: Path, shard: Path) -> Path:
 
 
 def _is_complete(path: Path, n_samples: int, dataset_hash: str) -> bool:
-    try:
-        with h5py.File(path, "r") as f:
-            attrs = dict(f.attrs)
-    except OSError:
-        return False  # missing or unreadable: (re)build it
-    if attrs.get("dataset_hash") != dataset_hash:
-        raise ValueError(
-            f"margin cache {path} belongs to another dataset (hash {attrs.get('dataset_hash')}"
-            f", this one {dataset_hash}); delete {path.parent.parent} or set "
-            "data.margin_cache to a new folder"
-        )
-    return bool(attrs.get("complete")) and int(attrs.get("n_samples", -1)) == n_samples
+    from mlnav.data.schema import h5_is_complete
+
+    return h5_is_complete(
+        path,
+        n_samples,
+        "dataset_hash",
+        dataset_hash,
+        fix=f"is a margin cache that belongs to another dataset — delete {path.parent.parent} "
+        "or set data.margin_cache to a new folder",
+    )
 
 
 def crop_margins(ace: Any, height: np.ndarray, ceiling: np.ndarray) -> np.ndarray:

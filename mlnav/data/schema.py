@@ -156,17 +156,30 @@ def shard_is_complete(path: Path, expected_samples: int, config_hash: str) -> bo
     Raises ValueError if it was made with another config: mixing shards of two configs would
     be silent corruption.
     """
+    return h5_is_complete(
+        path,
+        expected_samples,
+        "config_hash",
+        config_hash,
+        fix="was generated with another dataset config; delete its directory or set "
+        "dataset.out_dir to a new folder",
+    )
+
+
+def h5_is_complete(
+    path: Path, expected_samples: int, hash_attr: str, expected_hash: str, fix: str
+) -> bool:
+    """True if the HDF5 file ``path`` is finished (``complete`` attribute, written last) with
+    ``n_samples == expected_samples``; False if it is missing or unreadable (rebuild it).
+    ValueError naming ``fix`` if its ``hash_attr`` attribute is not ``expected_hash``: the file
+    belongs to another run, and overwriting or mixing it would be silent corruption."""
     try:
         with h5py.File(path, "r") as f:
             attrs = dict(f.attrs)
     except OSError:
-        return False  # unreadable: regenerate it
-    if attrs.get("config_hash") != config_hash:
-        raise ValueError(
-            f"{path} was generated with another dataset config (hash "
-            f"{attrs.get('config_hash')} != {config_hash}); delete its directory or set "
-            "dataset.out_dir to a new folder"
-        )
+        return False
+    if attrs.get(hash_attr) != expected_hash:
+        raise ValueError(f"{path} {fix} ({hash_attr} {attrs.get(hash_attr)} != {expected_hash})")
     return bool(attrs.get("complete")) and int(attrs.get("n_samples", -1)) == expected_samples
 
 

@@ -258,8 +258,10 @@ class HeuristicModule(L.LightningModule):
             kwargs.setdefault("morph_kernels", ())
         self.model = build_model(model_name, **kwargs)
         self.margin_head: nn.Conv2d | None = None
-        margin_weight, margin_scale = check_margin_config(model_name, margin_weight, margin_scale)
-        if margin_weight > 0:
+        self.margin_weight, self.margin_scale = check_margin_config(
+            model_name, margin_weight, margin_scale
+        )
+        if self.margin_weight > 0:
             head = self.model.head
             self.margin_head = nn.Conv2d(head.in_channels, head.out_channels, kernel_size=1)
             # Zero: the new loss starts with no gradient into the trained features (warm start)
@@ -279,34 +281,45 @@ class HeuristicModule(L.LightningModule):
         return self.model(x)
 
     def _loss(self, batch: tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, torch.Tensor]:
+        """(label loss, float32 logits) of an (x, y, mask, ...) batch."""
+        loss, logits, _ = self._losses(batch)
+        return loss, logits
+
+    def _losses(
+        self, batch: tuple[torch.Tensor, ...]
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """(label loss, float32 logits, margin loss or None). The margin loss needs the margin
+        head and a batch that carries margins (x, y, mask, margin); both heads read one
+        forward pass of the network's features."""
         x, y, mask = batch[:3]
+        size = x.shape[-2:]
+        margin_loss = None
+        if self.margin_head is not None and len(batch) > 3:
+            feats = self.model.features(x)
+            logits = self.model.cell_outputs(feats, self.model.head, size)
+            pred = self.model.cell_outputs(feats, self.margin_head, size).float()
+            margin_loss = masked_margin_loss(pred, batch[3], mask, self.margin_scale)
+        else:
+            logits = self(x)
         # float32 logits for the loss and the metrics, also under bf16 autocast
         # (train.precision=bf16-mixed), where the network's output is bfloat16
-        logits = self(x).float()
+        logits = logits.float()
         loss = masked_loss(logits, y, mask, self.hparams.loss, self.hparams.pos_weight)
-        return loss, logits
+        return loss, logits, margin_loss
 
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         y, mask = batch[1], batch[2]
-        if self.margin_head is not None:
-            if len(batch) < 4:
-                raise ValueError(
-                    "train.margin_weight > 0 needs training batches with decision margins: "
-                    "build the AceMapDataModule with margin_targets=True"
-                )
-            x, size = batch[0], batch[0].shape[-2:]
-            feats = self.model.features(x)  # one pass for both heads
-            logits = self.model.cell_outputs(feats, self.model.head, size).float()
-            loss = masked_loss(logits, y, mask, self.hparams.loss, self.hparams.pos_weight)
-            pred = self.model.cell_outputs(feats, self.margin_head, size).float()
-            margin_loss = masked_margin_loss(pred, batch[3], mask, self.hparams.margin_scale)
-            self.log(
-                "train_margin_loss", margin_loss, on_step=True, on_epoch=True, batch_size=len(y)
+        if self.margin_head is not None and len(batch) < 4:
+            raise ValueError(
+                "train.margin_weight > 0 needs training batches with decision margins: "
+                "build the AceMapDataModule with margin_targets=True"
             )
-            self.log("train_label_loss", loss, on_step=True, on_epoch=True, batch_size=len(y))
-            loss = loss + self.hparams.margin_weight * margin_loss
-        else:
-            loss, logits = self._loss(batch)
+        loss, logits, margin_loss = self._losses(batch)
+        if margin_loss is not None:
+            log = {"on_step": True, "on_epoch": True, "batch_size": len(y)}
+            self.log("train_margin_loss", margin_loss, **log)
+            self.log("train_label_loss", loss, **log)
+            loss = loss + self.margin_weight * margin_loss
         self.train_counts.update(logits, y, mask)
         self.log("train_loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=len(y))
         return loss
