@@ -34,6 +34,10 @@ train:
   seed: 0
   max_epochs: 20
   lr: 1.0e-3
+  # Cosine decay of lr: "epoch" steps it at each epoch's end (to 0 after max_epochs: a
+  # 1-epoch run stays at lr throughout), "step" after every optimiser step, down to 0 at the
+  # run's last: what a short warm restart (train.init_from) wants. The demo's runs use "epoch".
+  lr_schedule: epoch
   weight_decay: 1.0e-4
   # Class-weighted BCE rather than focal loss: labels are exact (ACE is deterministic), so
   # there is no label noise for focal loss to discount, and the planner ranks paths by the

@@ -17,3 +17,8 @@ kwargs:
   # ContextBlock). Each adds ~1.7 ms ORT single-thread at 320². A block grown over a trained
   # U-Net starts as the identity (train.init_from). [] = none.
   context_dilations: []
+  # Hidden units of a per-cell MLP head on the working grid (0 = linear 1 × 1 head). A linear
+  # head makes each working cell's 32 logits (4 cells × 8 headings) linear in base_channels
+  # features; ≥ 2·base_channels units can hold a trained linear head exactly, so
+  # train.init_from grows one over a trained U-Net (components/unet.py: grow_head_from).
+  head_hidden: 0

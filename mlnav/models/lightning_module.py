@@ -248,8 +248,10 @@ class HeuristicModule(L.LightningModule):
         code_version: str = "unknown",
         margin_weight: float = 0.0,
         margin_scale: float = 0.25,
+        lr_schedule: str = "epoch",
     ):
         super().__init__()
+        check_lr_schedule(lr_schedule)
         self.save_hyperparameters()
         kwargs = dict(model_kwargs or {})
         if model_name == "unet":
@@ -350,7 +352,25 @@ class HeuristicModule(L.LightningModule):
         opt = torch.optim.AdamW(
             self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay
         )
+        if self.hparams.get("lr_schedule", "epoch") == "step":
+            # cosine over the run's optimiser steps, to 0 at its last one
+            steps = max(int(self.trainer.estimated_stepping_batches), 1)
+            sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps)
+            return {"optimizer": opt, "lr_scheduler": {"scheduler": sched, "interval": "step"}}
         sched = torch.optim.lr_scheduler.CosineAnnealingLR(
             opt, T_max=max(self.hparams.max_epochs, 1)
         )
         return {"optimizer": opt, "lr_scheduler": sched}
+
+
+LR_SCHEDULES = ("epoch", "step")
+
+
+def check_lr_schedule(name: Any) -> str:
+    """``train.lr_schedule`` as one of ``LR_SCHEDULES``, or a ValueError that lists them."""
+    if name not in LR_SCHEDULES:
+        raise ValueError(
+            f"train.lr_schedule={name!r} is not a schedule; valid: "
+            + ", ".join(repr(n) for n in LR_SCHEDULES)
+        )
+    return name

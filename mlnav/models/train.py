@@ -33,6 +33,7 @@ def train(cfg: Any) -> dict[str, Any]:
     from mlnav.models.lightning_module import (
         HeuristicModule,
         WholeCropBatchNorm,
+        check_lr_schedule,
         check_margin_config,
     )
     from mlnav.models.normalization import InputNormalization
@@ -44,6 +45,7 @@ def train(cfg: Any) -> dict[str, Any]:
     margin_weight, margin_scale = check_margin_config(
         mcfg["name"], tcfg.get("margin_weight", 0.0), tcfg.get("margin_scale", 0.25)
     )
+    lr_schedule = check_lr_schedule(tcfg.get("lr_schedule", "epoch"))
     out = Path(cfg["out_dir"])
     if tcfg["accelerator"] == "cpu":
         torch.set_num_threads(int(tcfg["threads"]))
@@ -104,6 +106,7 @@ def train(cfg: Any) -> dict[str, Any]:
         code_version=code_version(),
         margin_weight=margin_weight,
         margin_scale=margin_scale,
+        lr_schedule=lr_schedule,
     )
     resume = out / "last.ckpt"
     if init_from and not resume.is_file():  # a resumed run continues from its own weights
@@ -243,13 +246,13 @@ def warm_start(module: Any, path: str | Path) -> None:
             f"train.init_from={path} is not a pipelines.train checkpoint ({e}); give the "
             "best.ckpt or last.ckpt of an earlier run"
         ) from e
-    # A U-Net may grow context blocks over a trained one (each starts as the identity); a
-    # checkpoint from before the key existed holds none.
-    mine_kw, mine_ctx = _split_context(module.hparams)
-    their_kw, their_ctx = _split_context(src.hparams)
-    grow = bool(mine_ctx) and not their_ctx
-    if not grow:
-        mine_kw[_GROWN], their_kw[_GROWN] = mine_ctx, their_ctx
+    # A U-Net may grow parts over a trained one, each starting as the identity on its
+    # function (context blocks, an MLP head); a checkpoint from before a key existed has none.
+    mine_kw, mine_grown = _split_growth(module.hparams)
+    their_kw, their_grown = _split_growth(src.hparams)
+    grown = {k for k in _GROWN if mine_grown[k] and not their_grown[k]}
+    for k in set(_GROWN) - grown:
+        mine_kw[k], their_kw[k] = mine_grown[k], their_grown[k]
     mine = {**module.hparams, "model_kwargs": mine_kw}
     theirs = {**src.hparams, "model_kwargs": their_kw}
     for key in ("model_name", "model_kwargs", "normalization", "crop_size", "resolution"):
@@ -257,25 +260,35 @@ def warm_start(module: Any, path: str | Path) -> None:
             raise ValueError(
                 f"train.init_from={path} has {key}={theirs.get(key)!r}, this run "
                 f"{mine.get(key)!r}: warm-start only from the same model config and dataset "
-                f"geometry, optionally adding {_GROWN} (or train from scratch with "
-                "train.init_from=null)"
+                f"geometry, optionally adding {' or '.join(_GROWN)} (or train from scratch "
+                "with train.init_from=null)"
             )
-    missing, unexpected = module.model.load_state_dict(src.model.state_dict(), strict=False)
-    if unexpected or any(not (grow and k.startswith("context.")) for k in missing):
+    state = src.model.state_dict()
+    if "head_hidden" in grown:
+        module.model.grow_head_from(state.pop("head.weight"), state.pop("head.bias"))
+    missing, unexpected = module.model.load_state_dict(state, strict=False)
+    # the parameters a growth sets itself (the blocks' own init, grow_head_from)
+    allowed = tuple(p for k in sorted(grown) for p in _GROWN_PARAMS[k])
+    if unexpected or any(not k.startswith(allowed) for k in missing):
         raise ValueError(
             f"train.init_from={path}: its weights do not fit this model (missing {missing}, "
             f"unexpected {unexpected}); warm-start from a run of the same architecture"
         )
 
 
-# The model_kwargs key a warm start may add to a U-Net trained without it.
-_GROWN = "context_dilations"
+# The model_kwargs keys a warm start may add to a U-Net trained without them (a falsy value:
+# none of that part).
+_GROWN = ("context_dilations", "head_hidden")
+_GROWN_PARAMS = {"context_dilations": ("context.",), "head_hidden": ("head.", "head_mlp.")}
 
 
-def _split_context(hparams: Any) -> tuple[dict[str, Any], list[int]]:
-    """(model_kwargs without ``_GROWN``, its dilations or [])."""
+def _split_growth(hparams: Any) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(model_kwargs without the ``_GROWN`` keys, {key: its value, or None where unset})."""
     kwargs = dict(hparams.get("model_kwargs") or {})
-    return kwargs, list(kwargs.pop(_GROWN, None) or [])
+    grown = {k: kwargs.pop(k, None) or None for k in _GROWN}
+    if grown["context_dilations"] is not None:
+        grown["context_dilations"] = list(grown["context_dilations"])
+    return kwargs, grown
 
 
 CURVE_FIELDS = (

@@ -272,6 +272,37 @@ class TestUNet(ModelContract):
         with pytest.raises(ValueError, match="dilations must be ≥ 1"):
             self.build(context_dilations=[0])
 
+    def test_mlp_head_grown_from_a_linear_head_predicts_the_same_and_trains(self):
+        # [W, −W]·[ReLU(y); ReLU(−y)] = W·y: the grown head holds the trained linear one
+        # exactly, its free hidden units start with zero output weights and then learn.
+        plain = self.build(seed=1).eval()
+        with torch.no_grad():  # a "trained" head: nothing at its initial values
+            for p in plain.parameters():
+                p.add_(0.05 * torch.randn_like(p))
+        c = plain.head.in_channels
+        grown = self.build(seed=2, head_hidden=2 * c + 3).eval()
+        state = plain.state_dict()
+        grown.grow_head_from(state.pop("head.weight"), state.pop("head.bias"))
+        missing, unexpected = grown.load_state_dict(state, strict=False)
+        assert not unexpected and all(k.startswith(("head.", "head_mlp.")) for k in missing)
+        x, y = fixed_batch()
+        with torch.no_grad():
+            torch.testing.assert_close(grown(x), plain(x), atol=1e-5, rtol=1e-5)
+        assert torch.count_nonzero(grown.head.weight[:, 2 * c :]) == 0
+        grown.train()
+        nn.BCEWithLogitsLoss()(grown(x), y).backward()
+        assert grown.head.weight.grad[:, 2 * c :].abs().sum() > 0  # the free units move
+
+    def test_mlp_head_too_narrow_to_hold_the_linear_head_is_refused(self):
+        plain = self.build()
+        c = plain.head.in_channels
+        with pytest.raises(ValueError, match=f"give head_hidden ≥ {2 * c}"):
+            self.build(head_hidden=2 * c - 1).grow_head_from(plain.head.weight, plain.head.bias)
+        with pytest.raises(ValueError, match="set head_hidden > 0"):
+            plain.grow_head_from(plain.head.weight, plain.head.bias)
+        with pytest.raises(ValueError, match="head_hidden must be ≥ 0"):
+            self.build(head_hidden=-1)
+
 
 @pytest.mark.parametrize("s", [2, 3])
 def test_space_to_depth_conv_is_unshuffle_then_conv(s):

@@ -231,9 +231,10 @@ def test_unet_stem_and_context_blocks_export_with_parity(tmp_path):
     """Space-to-depth and the stem's first conv export as one strided Conv, the head's 1 × 1
     conv and depth-to-space as one ConvTranspose: no SpaceToDepth or DepthToSpace copy in the
     graph, the first Conv reads the cells (and the morph features) directly. The
-    dilated context blocks (trained: their outputs moved off zero) keep torch's numbers."""
+    dilated context blocks (trained: their outputs moved off zero) and the MLP head keep
+    torch's numbers."""
     torch.manual_seed(0)
-    model = build_model("unet", **SMALL_KWARGS["unet"], context_dilations=[2, 5])
+    model = build_model("unet", **SMALL_KWARGS["unet"], context_dilations=[2, 5], head_hidden=7)
     with torch.no_grad():
         for block in model.context:
             block.body[-1].weight.normal_(0, 0.5)

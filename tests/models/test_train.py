@@ -380,6 +380,65 @@ def test_warm_start_copies_the_weights_and_refuses_another_model(dataset_dir, tm
         train(train_cfg(dataset_dir, tmp_path / "j", "unet", junk))
 
 
+def test_warm_start_grows_an_mlp_head_that_holds_the_linear_one(dataset_dir, tmp_path):
+    """head_hidden over a linear-head run: hidden units 0..2C−1 carry ReLU(±y) of the C
+    features, the head reads them with [W, −W] and the source's bias (lr 0 keeps them), the
+    rest of the net is the source's; another width over a grown run is not a growth."""
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import train
+
+    src = train(train_cfg(dataset_dir, tmp_path / "linear"))["best_checkpoint"]
+    overrides = [f"train.init_from={src}", "train.max_epochs=1", "train.lr=0.0"]
+    grown = train(
+        train_cfg(dataset_dir, tmp_path / "mlp", "unet", *overrides, "model.kwargs.head_hidden=11")
+    )
+    a = dict(HeuristicModule.load_from_checkpoint(src).model.named_parameters())
+    b = dict(
+        HeuristicModule.load_from_checkpoint(grown["best_checkpoint"]).model.named_parameters()
+    )
+    c = a["head.weight"].shape[1]  # base_channels of TINY
+    assert {k for k in b if not k.startswith("head_mlp.")} == a.keys()
+    assert all(torch.equal(a[k], b[k]) for k in a if not k.startswith("head."))
+    eye = torch.eye(c)[:, :, None, None]
+    assert torch.equal(b["head_mlp.0.weight"][: 2 * c], torch.cat([eye, -eye]))
+    assert torch.count_nonzero(b["head_mlp.0.bias"][: 2 * c]) == 0
+    w = a["head.weight"]
+    assert torch.equal(b["head.weight"], torch.cat([w, -w, torch.zeros_like(w[:, :3])], dim=1))
+    assert torch.equal(b["head.bias"], a["head.bias"])
+    with pytest.raises(ValueError, match="has model_kwargs=.*head_hidden"):
+        regrow = (f"train.init_from={grown['best_checkpoint']}", "model.kwargs.head_hidden=12")
+        train(train_cfg(dataset_dir, tmp_path / "regrown", "unet", *regrow))
+    with pytest.raises(ValueError, match=f"give head_hidden ≥ {2 * c}"):
+        narrow = (f"train.init_from={src}", f"model.kwargs.head_hidden={2 * c - 1}")
+        train(train_cfg(dataset_dir, tmp_path / "narrow", "unet", *narrow))
+
+
+@pytest.mark.parametrize("schedule", ["epoch", "step"])
+def test_lr_schedule_decays_per_epoch_or_per_step_to_zero(dataset_dir, tmp_path, schedule):
+    """Cosine to 0 at the run's end: "epoch" steps once per epoch, "step" once per optimiser
+    step (last.ckpt holds the scheduler's state after the final epoch)."""
+    from mlnav.models.train import train
+
+    out = tmp_path / schedule
+    train(
+        train_cfg(dataset_dir, out, "unet", "train.max_epochs=2", f"train.lr_schedule={schedule}")
+    )
+    ckpt = torch.load(out / "last.ckpt", map_location="cpu", weights_only=False)
+    (sched,) = ckpt["lr_schedulers"]
+    steps = ckpt["global_step"]
+    assert steps > 2
+    assert sched["last_epoch"] == (2 if schedule == "epoch" else steps)
+    assert sched["_last_lr"][0] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_bad_lr_schedule_is_refused_with_the_fix(dataset_dir, tmp_path):
+    from mlnav.models.train import train
+
+    with pytest.raises(ValueError, match="train.lr_schedule='cosine' is not a schedule; valid"):
+        train(train_cfg(dataset_dir, tmp_path / "bad", "unet", "train.lr_schedule=cosine"))
+    assert not (tmp_path / "bad").exists()
+
+
 def test_training_is_deterministic_on_cpu(dataset_dir, tmp_path):
     from mlnav.models.train import train
 

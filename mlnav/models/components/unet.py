@@ -172,6 +172,12 @@ class UNet(DivisibleInputMixin, nn.Module):
             ACE's wheel and belly windows at 0.05 m/cell.
         context_dilations: one residual :class:`ContextBlock` per entry, in order, on the
             last decoder feature (working grid): dilations in working cells. ``()`` = none.
+        head_hidden: hidden units of a per-cell MLP head (1 × 1 conv → ReLU → the 1 × 1
+            shuffled head) on the working grid; 0 = the classic linear 1 × 1 head. Under
+            ``"shuffle"`` a linear head gives each working cell's ``s²·out_channels`` logits
+            (32: 4 cells × 8 headings) as linear functions of ``base_channels`` features, a
+            rank-``base_channels`` map; a hidden layer of at least ``2·base_channels`` units
+            lifts that bound and can hold the linear head exactly (:func:`grow_mlp_head`).
     """
 
     def __init__(
@@ -185,6 +191,7 @@ class UNet(DivisibleInputMixin, nn.Module):
         resample: Resample = "shuffle",
         morph_kernels: tuple[int, ...] | list[int] = (11,),
         context_dilations: tuple[int, ...] | list[int] = (),
+        head_hidden: int = 0,
     ) -> None:
         super().__init__()
         if depth < 1:
@@ -193,6 +200,8 @@ class UNet(DivisibleInputMixin, nn.Module):
             raise ValueError(f"input_stride must be ≥ 1, got {input_stride}")
         if resample not in ("shuffle", "average"):
             raise ValueError(f"unknown resample {resample!r}; valid: 'shuffle', 'average'")
+        if head_hidden < 0:
+            raise ValueError(f"head_hidden must be ≥ 0 (0 = a linear head), got {head_hidden}")
         self.input_stride = input_stride
         self.shuffle = resample == "shuffle" and input_stride > 1
         fold = input_stride**2 if self.shuffle else 1  # cells per working-grid cell
@@ -205,7 +214,13 @@ class UNet(DivisibleInputMixin, nn.Module):
             Up(widths[i + 1], widths[i], up_mode) for i in reversed(range(depth))
         )
         self.context = nn.Sequential(*(ContextBlock(widths[0], int(d)) for d in context_dilations))
-        self.head = nn.Conv2d(widths[0], out_channels * fold, kernel_size=1)
+        # hidden layer of the head (bias, no BatchNorm: nothing after it normalizes), or none
+        self.head_mlp: nn.Module = (
+            nn.Sequential(nn.Conv2d(widths[0], head_hidden, 1), nn.ReLU(inplace=True))
+            if head_hidden
+            else nn.Identity()
+        )
+        self.head = nn.Conv2d(head_hidden or widths[0], out_channels * fold, kernel_size=1)
 
     @property
     def required_divisor(self) -> int:
@@ -216,9 +231,9 @@ class UNet(DivisibleInputMixin, nn.Module):
         return self.cell_outputs(self.features(x), self.head, x.shape[-2:])
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, in_channels, H, W) → the last decoder feature (B, base_channels, H/s, W/s) on
-        the working grid (s = ``input_stride``), after the context blocks: what the head reads.
-        """
+        """(B, in_channels, H, W) → what the 1 × 1 head reads on the working grid (H/s × W/s,
+        s = ``input_stride``): the last decoder feature after the context blocks
+        (``base_channels``), or the hidden layer of an MLP head (``head_hidden``)."""
         self.check_input(x)
         x = self.morph(x)
         if self.shuffle:
@@ -237,7 +252,38 @@ class UNet(DivisibleInputMixin, nn.Module):
         y = skips.pop()
         for up in self.ups:
             y = up(y, skips.pop())
-        return self.context(y)
+        return self.head_mlp(self.context(y))
+
+    def grow_head_from(self, weight: torch.Tensor, bias: torch.Tensor) -> None:
+        """Set the MLP head (``head_hidden`` ≥ 2·``base_channels``) to compute exactly the
+        linear 1 × 1 head ``weight`` (n, C, 1, 1), ``bias`` (n,) of a U-Net trained without
+        one: W·y + b = [W, −W]·[ReLU(y); ReLU(−y)] + b. Hidden units 0..2C−1 carry ReLU(±y);
+        the others keep their random input weights and get zero output weights, so a warm
+        start (``train.init_from``) begins from the source's predictions and grows from there.
+        """
+        if not isinstance(self.head_mlp, nn.Sequential):
+            raise ValueError("grow_head_from needs an MLP head: set head_hidden > 0")
+        c = weight.shape[1]
+        hidden = self.head_mlp[0]
+        if weight.shape != (self.head.out_channels, c, 1, 1) or hidden.in_channels != c:
+            raise ValueError(
+                f"a linear head of shape {tuple(weight.shape)} does not fit this U-Net's head "
+                f"({hidden.in_channels} features → {self.head.out_channels} outputs)"
+            )
+        if hidden.out_channels < 2 * c:
+            raise ValueError(
+                f"head_hidden={hidden.out_channels} cannot hold a linear head on {c} features "
+                f"exactly; give head_hidden ≥ {2 * c}"
+            )
+        eye = torch.eye(c, dtype=weight.dtype)[:, :, None, None]
+        with torch.no_grad():
+            hidden.weight[:c] = eye
+            hidden.weight[c : 2 * c] = -eye
+            hidden.bias[: 2 * c] = 0.0
+            self.head.weight.zero_()
+            self.head.weight[:, :c] = weight
+            self.head.weight[:, c : 2 * c] = -weight
+            self.head.bias.copy_(bias)
 
     def cell_outputs(self, y: torch.Tensor, head: nn.Conv2d, size: torch.Size) -> torch.Tensor:
         """A 1 × 1 ``head`` (``base_channels`` → ``n·s²`` channels under ``"shuffle"``, else
