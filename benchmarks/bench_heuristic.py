@@ -3,13 +3,16 @@ eager at 1 thread, each architecture at its conf/model defaults, deployment size
 
     python benchmarks/bench_heuristic.py [--json reports/bench_heuristic.json] [--runs 30]
                                          [--models unet,pspnet] [--set resample=average]
-                                         [--profile]
+                                         [--profile] [--onnx models/heuristic.onnx ...]
 
 One call = what the planner pays once per cycle: normalize a (320, 320) relative-height crop,
 run the network, get (8, 320, 320) logits. Weights are random (latency does not depend on
 them). Target for the deployed U-Net: ≤ 25 ms median single-thread, ≤ 13 MB. ``--profile``
 adds, per model, ONNX Runtime's own per-operator kernel times at 1 thread (its profiler adds
-some overhead: the shares, not the sums, are the figure to read).
+some overhead: the shares, not the sums, are the figure to read). ``--onnx FILE`` (repeatable)
+times exported files instead, through the planner's loader at the file's own crop size: the
+artifact a planner would deploy, measured on the machine it runs on (rows named by the file;
+no torch column; only the architectures named by ``--models``, if given, beside them).
 """
 
 from __future__ import annotations
@@ -29,6 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SIZE = 320  # cells: conf/dataset crop_size at 0.05 m/cell
 RESOLUTION = 0.05
 TARGET_MS, TARGET_MB = 25.0, 13.0  # deployed U-Net, single-thread median
+ALL_MODELS = "unet,segnet,deeplabv3plus,pspnet"
 
 
 def model_config(name: str) -> dict:
@@ -126,10 +130,45 @@ def bench_model(
     }
 
 
+def bench_file(path: Path, runs: int) -> dict:
+    """``bench_model``'s figures for an exported file: ORT at 1 and 2 threads through the
+    planner's loader, on a random crop of the file's own size (NaN for torch and parity)."""
+    from mlnav.planner.heuristic_onnx import OnnxHeuristic
+
+    ort_ms, size = {}, None
+    for threads in (1, 2):
+        heuristic = OnnxHeuristic(path, threads=threads)
+        size = heuristic.metadata.crop_size
+        rng = np.random.default_rng(0)
+        height = rng.normal(0.0, 0.3, (size, size)).astype(np.float32)
+        height[rng.random(height.shape) < 0.2] = np.nan
+        ort_ms[threads] = latencies_ms(lambda h=heuristic, z=height: h.predict_logits(z), runs)
+    return {
+        "ops": [],
+        "ort1": ort_ms[1],
+        "ort2": ort_ms[2],
+        "torch1": np.full(runs, np.nan),
+        "onnx_mb": path.stat().st_size / 1e6,
+        "params": float("nan"),
+        "parity": float("nan"),
+        "size": size,
+    }
+
+
 def main() -> None:
     ap = parser(__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=30, help="timed calls per setting (≥ 20)")
-    ap.add_argument("--models", default="unet,segnet,deeplabv3plus,pspnet")
+    ap.add_argument(
+        "--models", default=None, help="comma list (default: all four; none with --onnx)"
+    )
+    ap.add_argument(
+        "--onnx",
+        action="append",
+        default=[],
+        type=Path,
+        metavar="FILE",
+        help="time this exported heuristic (repeatable)",
+    )
     ap.add_argument(
         "--set",
         action="append",
@@ -146,6 +185,9 @@ def main() -> None:
     bad = [item for item in args.set if "=" not in item or item.startswith("=")]
     if bad:
         ap.error(f"--set {bad[0]!r}: expected KEY=VALUE, e.g. --set resample=average")
+    missing = [str(p) for p in args.onnx if not p.is_file()]
+    if missing:
+        ap.error(f"--onnx {missing[0]}: no such file; export one with pipelines.export")
     from omegaconf import OmegaConf
 
     # The dotlist parser of the configs: values typed as in a Hydra override (16 → int).
@@ -153,37 +195,45 @@ def main() -> None:
     import torch
 
     torch.set_num_threads(1)  # the torch column is single-thread, and so is the export
-    names = [n.strip() for n in args.models.split(",") if n.strip()]
+    models = args.models if args.models is not None else "" if args.onnx else ALL_MODELS
+    names = [n.strip() for n in models.split(",") if n.strip()]
     rows, figures, results = [], {}, []
     with tempfile.TemporaryDirectory() as tmp:
-        for name in names:
-            r = bench_model(name, args.runs, Path(tmp), overrides, args.profile)
+        jobs = [(n, lambda n=n: bench_model(n, args.runs, Path(tmp), overrides, args.profile))
+                for n in names]  # fmt: skip
+        jobs += [(p.stem, lambda p=p: bench_file(p, args.runs)) for p in args.onnx]
+        names = [n for n, _ in jobs]
+        for name, job in jobs:
+            r = job()
             results.append(r)
             med = {k: float(np.median(r[k])) for k in ("ort1", "ort2", "torch1")}
             p95 = {k: float(np.percentile(r[k], 95)) for k in ("ort1", "ort2")}
             rows.append(
                 [
                     name,
-                    f"{r['params'] / 1e6:.2f} M",
+                    f"{r['params'] / 1e6:.2f} M" if np.isfinite(r["params"]) else "-",
                     f"{r['onnx_mb']:.2f}",
                     med["ort1"],
                     p95["ort1"],
                     med["ort2"],
                     p95["ort2"],
-                    med["torch1"],
-                    f"{r['parity']:.1e}",
+                    med["torch1"] if np.isfinite(med["torch1"]) else "-",
+                    f"{r['parity']:.1e}" if np.isfinite(r["parity"]) else "-",
                 ]
             )
-            figures |= {
-                f"{name}_ort1_ms": med["ort1"],
-                f"{name}_ort1_p95_ms": p95["ort1"],
-                f"{name}_ort2_ms": med["ort2"],
-                f"{name}_ort2_p95_ms": p95["ort2"],
-                f"{name}_torch1_ms": med["torch1"],
-                f"{name}_onnx_mb": r["onnx_mb"],
-                f"{name}_params": r["params"],
-                f"{name}_parity": r["parity"],
+            row = {
+                "ort1_ms": med["ort1"],
+                "ort1_p95_ms": p95["ort1"],
+                "ort2_ms": med["ort2"],
+                "ort2_p95_ms": p95["ort2"],
+                "torch1_ms": med["torch1"],
+                "onnx_mb": r["onnx_mb"],
+                "params": r["params"],
+                "parity": r["parity"],
+                "crop_size": r.get("size", SIZE),
             }
+            # an exported file has no torch model beside it: no torch, parity or params figures
+            figures |= {f"{name}_{k}": v for k, v in row.items() if np.isfinite(v)}
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
     print_table(
         f"Learned heuristic per call at {SIZE}², {args.runs} runs (ms; target unet ≤ "
@@ -204,6 +254,12 @@ def main() -> None:
     if "unet_ort1_ms" in figures:
         ok = figures["unet_ort1_ms"] <= TARGET_MS and figures["unet_onnx_mb"] <= TARGET_MB
         print(f"deployed U-Net target {'met' if ok else 'NOT met'}")
+    for path in args.onnx:
+        ok = (
+            figures[f"{path.stem}_ort1_ms"] <= TARGET_MS
+            and figures[f"{path.stem}_onnx_mb"] <= TARGET_MB
+        )
+        print(f"{path}: deployment target {'met' if ok else 'NOT met'}")
     write_json(args.json, {**figures, "size": SIZE, "runs": args.runs})
 
 

@@ -534,3 +534,28 @@ def test_random_parity_crops_are_terrain_like():
     # neighbouring cells differ by slope steps and rock edges, not by decimetres everywhere
     step = np.abs(np.diff(a[0], axis=1))
     assert np.nanmedian(step) < 0.02
+
+
+def test_latency_benchmark_times_an_exported_file(tiny, tmp_path, monkeypatch, capsys):
+    """``bench_heuristic.py --onnx FILE``: the file through the planner's loader at its own
+    crop size, no architecture built beside it unless --models names one; a missing file is
+    a usage error naming the fix."""
+    import json
+    import sys
+
+    from benchmarks import bench_heuristic
+
+    _, path = tiny
+    out = tmp_path / "b.json"
+    argv = ["bench_heuristic.py", "--onnx", str(path), "--runs", "20", "--json", str(out)]
+    monkeypatch.setattr(sys, "argv", argv)
+    bench_heuristic.main()
+    figures = json.loads(out.read_text())
+    assert figures["tiny_crop_size"] == S and figures["tiny_ort1_ms"] > 0
+    assert figures["tiny_onnx_mb"] == pytest.approx(path.stat().st_size / 1e6)
+    assert not [k for k in figures if k.startswith(("tiny_torch", "tiny_parity", "unet_"))]
+    assert "deployment target met" in capsys.readouterr().out
+    monkeypatch.setattr(sys, "argv", ["bench_heuristic.py", "--onnx", str(tmp_path / "no")])
+    with pytest.raises(SystemExit):
+        bench_heuristic.main()
+    assert "no such file; export one with pipelines.export" in capsys.readouterr().err
