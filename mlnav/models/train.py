@@ -330,7 +330,7 @@ def pixel_accuracy(module, loader) -> float:
     right = total = 0
     with torch.no_grad():
         for x, y, m in loader:
-            pred = module(x) > module.decision_logit
+            pred = module(x).float() > module.decision_logit  # float32 also under autocast
             right += int((pred == y.bool())[m].sum())
             total += int(m.sum())
     return right / max(total, 1)

@@ -749,3 +749,36 @@ def test_margin_cache_holds_the_margins_resumes_and_refuses_another_dataset(data
     with pytest.raises(ValueError, match="data.margin_cache is set but no margins are trained"):
         AceMapDataModule(dataset_dir, margin_cache=cache)
     assert mc.cache_file(cache, dm.train_set.shards[0]) == files[0]
+
+
+def test_val_subset_benchmark_scores_blocks_and_spread_also_under_bf16(
+    dataset_dir, tmp_path, monkeypatch
+):
+    """``bench_val_subset.py --bf16``: each subset's accuracy in float32 and under bfloat16
+    autocast, the float32 figure equal to pixel_accuracy on the same pairs."""
+    import json
+    import sys
+
+    from torch.utils.data import DataLoader, Subset
+
+    from benchmarks import bench_val_subset
+    from mlnav.data.datamodule import spread_indices
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import pixel_accuracy, train
+
+    ckpt = train(train_cfg(dataset_dir, tmp_path / "run"))["best_checkpoint"]
+    out = tmp_path / "subset.json"
+    argv = ["bench_val_subset.py", "--checkpoint", ckpt, "--dataset", str(dataset_dir)]
+    argv += ["--block", "2", "--blocks", "1", "--spread", "3", "--bf16", "--json", str(out)]
+    monkeypatch.setattr(sys, "argv", argv)
+    bench_val_subset.main()
+    figures = json.loads(out.read_text())
+    figures.pop("machine")
+    assert set(figures) == {"block0_acc", "block0_acc_bf16", "spread_acc", "spread_acc_bf16"}
+    assert all(0.0 <= v <= 1.0 for v in figures.values())
+    dm = AceMapDataModule(dataset_dir)
+    dm.setup("fit")
+    module = HeuristicModule.load_from_checkpoint(ckpt, map_location="cpu")
+    picks = spread_indices(len(dm.val_set), 3)
+    want = pixel_accuracy(module, DataLoader(Subset(dm.val_set, picks), batch_size=1))
+    assert figures["spread_acc"] == pytest.approx(want)
