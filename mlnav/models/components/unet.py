@@ -177,7 +177,7 @@ class UNet(DivisibleInputMixin, nn.Module):
             ``"shuffle"`` a linear head gives each working cell's ``s²·out_channels`` logits
             (32: 4 cells × 8 headings) as linear functions of ``base_channels`` features, a
             rank-``base_channels`` map; a hidden layer of at least ``2·base_channels`` units
-            lifts that bound and can hold the linear head exactly (:func:`grow_mlp_head`).
+            lifts that bound and can hold the linear head exactly (:meth:`grow_head_from`).
     """
 
     def __init__(
@@ -286,7 +286,7 @@ class UNet(DivisibleInputMixin, nn.Module):
             self.head.bias.copy_(bias)
 
     def cell_outputs(self, y: torch.Tensor, head: nn.Conv2d, size: torch.Size) -> torch.Tensor:
-        """A 1 × 1 ``head`` (``base_channels`` → ``n·s²`` channels under ``"shuffle"``, else
+        """A 1 × 1 ``head`` (:meth:`features`' channels → ``n·s²`` under ``"shuffle"``, else
         ``n``) on working-grid features ``y`` → (B, n, *size): one output per cell. The U-Net's
         own head gives the logits; a training-only head (``train.margin_weight``) reads the
         same features the same way."""
