@@ -89,6 +89,14 @@ def op_profile(path: Path, x: np.ndarray, runs: int) -> list[tuple[str, float]]:
     return [(op, t / runs / 1e3) for op, t in us.most_common()]
 
 
+def random_crop(size: int) -> np.ndarray:
+    """(size, size) float32 relative heights with 20 % unknown cells, as in a perceived map."""
+    rng = np.random.default_rng(0)
+    height = rng.normal(0.0, 0.3, (size, size)).astype(np.float32)
+    height[rng.random(height.shape) < 0.2] = np.nan
+    return height
+
+
 def bench_model(
     name: str, runs: int, workdir: Path, overrides: dict | None = None, profile: bool = False
 ) -> dict:
@@ -103,9 +111,7 @@ def bench_model(
     meta = HeuristicMetadata(resolution=RESOLUTION, crop_size=SIZE, model=name)
     path = export_onnx(model, workdir / f"{name}.onnx", input_size=SIZE, metadata=meta)
 
-    rng = np.random.default_rng(0)
-    height = rng.normal(0.0, 0.3, (SIZE, SIZE)).astype(np.float32)
-    height[rng.random(height.shape) < 0.2] = np.nan  # occlusions, as in a perceived map
+    height = random_crop(SIZE)
     x = meta.normalization.apply(height)[None]  # what predict_logits feeds the network
     parity = check_parity(model, path, x)
 
@@ -132,25 +138,24 @@ def bench_model(
 
 def bench_file(path: Path, runs: int) -> dict:
     """``bench_model``'s figures for an exported file: ORT at 1 and 2 threads through the
-    planner's loader, on a random crop of the file's own size (NaN for torch and parity)."""
+    planner's loader, on a random crop of the file's own size. No torch model lies beside it:
+    its torch, parity and params figures are None."""
     from mlnav.planner.heuristic_onnx import OnnxHeuristic
 
-    ort_ms, size = {}, None
+    size = OnnxHeuristic(path, threads=1).metadata.crop_size
+    height = random_crop(size)
+    ort_ms = {}
     for threads in (1, 2):
         heuristic = OnnxHeuristic(path, threads=threads)
-        size = heuristic.metadata.crop_size
-        rng = np.random.default_rng(0)
-        height = rng.normal(0.0, 0.3, (size, size)).astype(np.float32)
-        height[rng.random(height.shape) < 0.2] = np.nan
-        ort_ms[threads] = latencies_ms(lambda h=heuristic, z=height: h.predict_logits(z), runs)
+        ort_ms[threads] = latencies_ms(lambda h=heuristic: h.predict_logits(height), runs)
     return {
         "ops": [],
         "ort1": ort_ms[1],
         "ort2": ort_ms[2],
-        "torch1": np.full(runs, np.nan),
+        "torch1": None,
         "onnx_mb": path.stat().st_size / 1e6,
-        "params": float("nan"),
-        "parity": float("nan"),
+        "params": None,
+        "parity": None,
         "size": size,
     }
 
@@ -197,43 +202,40 @@ def main() -> None:
     torch.set_num_threads(1)  # the torch column is single-thread, and so is the export
     models = args.models if args.models is not None else "" if args.onnx else ALL_MODELS
     names = [n.strip() for n in models.split(",") if n.strip()]
-    rows, figures, results = [], {}, []
+    rows, figures = [], {}
     with tempfile.TemporaryDirectory() as tmp:
-        jobs = [(n, lambda n=n: bench_model(n, args.runs, Path(tmp), overrides, args.profile))
-                for n in names]  # fmt: skip
-        jobs += [(p.stem, lambda p=p: bench_file(p, args.runs)) for p in args.onnx]
-        names = [n for n, _ in jobs]
-        for name, job in jobs:
-            r = job()
-            results.append(r)
-            med = {k: float(np.median(r[k])) for k in ("ort1", "ort2", "torch1")}
-            p95 = {k: float(np.percentile(r[k], 95)) for k in ("ort1", "ort2")}
-            rows.append(
-                [
-                    name,
-                    f"{r['params'] / 1e6:.2f} M" if np.isfinite(r["params"]) else "-",
-                    f"{r['onnx_mb']:.2f}",
-                    med["ort1"],
-                    p95["ort1"],
-                    med["ort2"],
-                    p95["ort2"],
-                    med["torch1"] if np.isfinite(med["torch1"]) else "-",
-                    f"{r['parity']:.1e}" if np.isfinite(r["parity"]) else "-",
-                ]
-            )
-            row = {
-                "ort1_ms": med["ort1"],
-                "ort1_p95_ms": p95["ort1"],
-                "ort2_ms": med["ort2"],
-                "ort2_p95_ms": p95["ort2"],
-                "torch1_ms": med["torch1"],
-                "onnx_mb": r["onnx_mb"],
-                "params": r["params"],
-                "parity": r["parity"],
-                "crop_size": r.get("size", SIZE),
-            }
-            # an exported file has no torch model beside it: no torch, parity or params figures
-            figures |= {f"{name}_{k}": v for k, v in row.items() if np.isfinite(v)}
+        work = Path(tmp)
+        results = [(n, bench_model(n, args.runs, work, overrides, args.profile)) for n in names]
+        results += [(p.stem, bench_file(p, args.runs)) for p in args.onnx]
+    for name, r in results:
+        med = {k: float(np.median(r[k])) for k in ("ort1", "ort2")}
+        p95 = {k: float(np.percentile(r[k], 95)) for k in ("ort1", "ort2")}
+        torch1 = None if r["torch1"] is None else float(np.median(r["torch1"]))
+        rows.append(
+            [
+                name,
+                "-" if r["params"] is None else f"{r['params'] / 1e6:.2f} M",
+                f"{r['onnx_mb']:.2f}",
+                med["ort1"],
+                p95["ort1"],
+                med["ort2"],
+                p95["ort2"],
+                "-" if torch1 is None else torch1,
+                "-" if r["parity"] is None else f"{r['parity']:.1e}",
+            ]
+        )
+        row = {
+            "ort1_ms": med["ort1"],
+            "ort1_p95_ms": p95["ort1"],
+            "ort2_ms": med["ort2"],
+            "ort2_p95_ms": p95["ort2"],
+            "torch1_ms": torch1,
+            "onnx_mb": r["onnx_mb"],
+            "params": r["params"],
+            "parity": r["parity"],
+            "crop_size": r.get("size", SIZE),
+        }
+        figures |= {f"{name}_{k}": v for k, v in row.items() if v is not None}
     load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
     print_table(
         f"Learned heuristic per call at {SIZE}², {args.runs} runs (ms; target unet ≤ "
@@ -242,7 +244,7 @@ def main() -> None:
          "parity"],
         rows,
     )  # fmt: skip
-    for name, r in zip(names, results, strict=True):
+    for name, r in results:
         if r["ops"]:
             total = sum(ms for _, ms in r["ops"])
             print_table(

@@ -352,7 +352,7 @@ class HeuristicModule(L.LightningModule):
         opt = torch.optim.AdamW(
             self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay
         )
-        if self.hparams.get("lr_schedule", "epoch") == "step":
+        if self.hparams.lr_schedule == "step":
             # cosine over the run's optimiser steps, to 0 at its last one
             steps = max(int(self.trainer.estimated_stepping_batches), 1)
             sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=steps)

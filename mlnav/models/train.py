@@ -268,7 +268,7 @@ def warm_start(module: Any, path: str | Path) -> None:
         module.model.grow_head_from(state.pop("head.weight"), state.pop("head.bias"))
     missing, unexpected = module.model.load_state_dict(state, strict=False)
     # the parameters a growth sets itself (the blocks' own init, grow_head_from)
-    allowed = tuple(p for k in sorted(grown) for p in _GROWN_PARAMS[k])
+    allowed = tuple(p for k in sorted(grown) for p in _GROWN[k])
     if unexpected or any(not k.startswith(allowed) for k in missing):
         raise ValueError(
             f"train.init_from={path}: its weights do not fit this model (missing {missing}, "
@@ -277,9 +277,8 @@ def warm_start(module: Any, path: str | Path) -> None:
 
 
 # The model_kwargs keys a warm start may add to a U-Net trained without them (a falsy value:
-# none of that part).
-_GROWN = ("context_dilations", "head_hidden")
-_GROWN_PARAMS = {"context_dilations": ("context.",), "head_hidden": ("head.", "head_mlp.")}
+# none of that part), each with the parameter prefixes that the growth sets itself.
+_GROWN = {"context_dilations": ("context.",), "head_hidden": ("head.", "head_mlp.")}
 
 
 def _split_growth(hparams: Any) -> tuple[dict[str, Any], dict[str, Any]]:
