@@ -85,8 +85,6 @@ def train(cfg: Any) -> dict[str, Any]:
     if init_from:
         # The starting weights decide the result too: the file's hash, not its path.
         decisive["init_from"] = _checkpoint_hash(init_from)
-    out.mkdir(parents=True, exist_ok=True)  # config and data checked: now outputs
-    claim_run_dir(out, fingerprint(decisive), tcfg.get("on_config_change", "error"))
     pos_weight = tcfg["pos_weight"]
     if pos_weight == "auto":
         f = dm.fail_fraction()
@@ -108,9 +106,14 @@ def train(cfg: Any) -> dict[str, Any]:
         margin_scale=margin_scale,
         lr_schedule=lr_schedule,
     )
-    resume = out / "last.ckpt"
-    if init_from and not resume.is_file():  # a resumed run continues from its own weights
+    if init_from:
+        # Before any output: a checkpoint that does not fit this model is refused with the
+        # output folder untouched. A resumed run then continues from its own last.ckpt
+        # (trainer.fit restores those weights over these).
         warm_start(module, init_from)
+    out.mkdir(parents=True, exist_ok=True)  # config, data and starting weights checked
+    claim_run_dir(out, fingerprint(decisive), tcfg.get("on_config_change", "error"))
+    resume = out / "last.ckpt"
     n_params = sum(p.numel() for p in module.model.parameters())
     ckpt = ModelCheckpoint(dirpath=out, filename="best", monitor="val_loss", mode="min")
     # last.ckpt after every epoch, improved or not: Lightning's save_last writes it only beside

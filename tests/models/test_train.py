@@ -372,12 +372,14 @@ def test_warm_start_copies_the_weights_and_refuses_another_model(dataset_dir, tm
                 "model.kwargs.base_channels=6",
             )
         )
+    assert not (tmp_path / "other").exists()  # refused before any output
     with pytest.raises(FileNotFoundError, match="no such checkpoint"):
         train(train_cfg(dataset_dir, tmp_path / "none", "unet", "train.init_from=/no/such.ckpt"))
     (tmp_path / "junk.ckpt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="is not a pipelines.train checkpoint"):
         junk = f"train.init_from={tmp_path}/junk.ckpt"
         train(train_cfg(dataset_dir, tmp_path / "j", "unet", junk))
+    assert not (tmp_path / "j").exists()
 
 
 def test_warm_start_grows_an_mlp_head_that_holds_the_linear_one(dataset_dir, tmp_path):
