@@ -256,6 +256,25 @@ def warm_start(module: Any, path: str | Path) -> None:
     grown = {k for k in _GROWN if mine_grown[k] and not their_grown[k]}
     for k in set(_GROWN) - grown:
         mine_kw[k], their_kw[k] = mine_grown[k], their_grown[k]
+    # ... and widen its levels (UNet.widen_from): each as wide as the source's or wider.
+    mine_w = _pop_level_widths(module.hparams.get("model_name"), mine_kw)
+    their_w = _pop_level_widths(src.hparams.get("model_name"), their_kw)
+    widened = mine_w != their_w
+    if widened and (
+        mine_w is None or their_w is None or len(mine_w) != len(their_w)
+    ):  # another model or depth: the comparison below names it
+        mine_kw["widths"], their_kw["widths"] = mine_w, their_w
+    elif widened and any(a < b for a, b in zip(mine_w, their_w, strict=True)):
+        raise ValueError(
+            f"train.init_from={path} has level widths {their_w}, this run {mine_w}: a warm "
+            "start may widen levels, not narrow them; give model.kwargs.widths with every "
+            f"level ≥ {their_w}, or train from scratch with train.init_from=null"
+        )
+    if widened and "head_hidden" in grown:
+        raise ValueError(
+            f"train.init_from={path}: widen the levels and grow the MLP head in two warm "
+            "starts (first model.kwargs.widths, then model.kwargs.head_hidden over that run)"
+        )
     mine = {**module.hparams, "model_kwargs": mine_kw}
     theirs = {**src.hparams, "model_kwargs": their_kw}
     for key in ("model_name", "model_kwargs", "normalization", "crop_size", "resolution"):
@@ -263,13 +282,16 @@ def warm_start(module: Any, path: str | Path) -> None:
             raise ValueError(
                 f"train.init_from={path} has {key}={theirs.get(key)!r}, this run "
                 f"{mine.get(key)!r}: warm-start only from the same model config and dataset "
-                f"geometry, optionally adding {' or '.join(_GROWN)} (or train from scratch "
-                "with train.init_from=null)"
+                f"geometry, optionally adding {' or '.join(_GROWN)} or widening its levels "
+                "with model.kwargs.widths (or train from scratch with train.init_from=null)"
             )
     state = src.model.state_dict()
     if "head_hidden" in grown:
         module.model.grow_head_from(state.pop("head.weight"), state.pop("head.bias"))
-    missing, unexpected = module.model.load_state_dict(state, strict=False)
+    if widened:
+        missing, unexpected = module.model.widen_from(state)
+    else:
+        missing, unexpected = module.model.load_state_dict(state, strict=False)
     # the parameters a growth sets itself (the blocks' own init, grow_head_from)
     allowed = tuple(p for k in sorted(grown) for p in _GROWN[k])
     if unexpected or any(not k.startswith(allowed) for k in missing):
@@ -282,6 +304,21 @@ def warm_start(module: Any, path: str | Path) -> None:
 # The model_kwargs keys a warm start may add to a U-Net trained without them (a falsy value:
 # none of that part), each with the parameter prefixes that the growth sets itself.
 _GROWN = {"context_dilations": ("context.",), "head_hidden": ("head.", "head_mlp.")}
+
+
+def _pop_level_widths(model_name: Any, kwargs: dict[str, Any]) -> list[int] | None:
+    """A U-Net's channels per level, with ``widths`` and ``base_channels`` taken out of its
+    ``kwargs`` (they are two spellings of one thing); None for another model."""
+    if model_name != "unet":
+        return None
+    import inspect
+
+    from mlnav.models.components.unet import UNet, level_widths
+
+    default = {k: p.default for k, p in inspect.signature(UNet).parameters.items()}
+    base = kwargs.pop("base_channels", default["base_channels"])
+    widths = kwargs.pop("widths", None)
+    return level_widths(base, kwargs.get("depth", default["depth"]), widths)
 
 
 def _split_growth(hparams: Any) -> tuple[dict[str, Any], dict[str, Any]]:

@@ -272,6 +272,44 @@ class TestUNet(ModelContract):
         with pytest.raises(ValueError, match="dilations must be ≥ 1"):
             self.build(context_dilations=[0])
 
+    @pytest.mark.parametrize(
+        "kwargs",
+        [{}, {"up_mode": "bilinear"}, {"context_dilations": [2], "head_hidden": 20}],
+        ids=["transpose", "bilinear", "context+mlp-head"],
+    )
+    def test_widened_unet_computes_the_narrow_one_and_trains(self, kwargs):
+        # Random weights and BatchNorm statistics in the narrow net, so that nothing in the
+        # comparison is trivially zero; the wide one equals it in both modes, and the zero
+        # weights on its new input channels get a gradient (they can learn).
+        torch.manual_seed(0)
+        narrow = self.build(**kwargs).train()  # widths [8, 16, 32, 64]
+        x, y = fixed_batch()
+        with torch.no_grad():
+            for _ in range(3):
+                narrow(x)
+            for p in narrow.parameters():
+                p.add_(0.1 * torch.randn_like(p))
+        wide = self.build(widths=[16, 16, 48, 64], **kwargs)
+        assert wide.widths == [16, 16, 48, 64]
+        assert wide.widen_from(narrow.state_dict()) == ([], [])
+        for mode in (False, True):
+            narrow.train(mode), wide.train(mode)
+            with torch.no_grad():
+                torch.testing.assert_close(wide(x), narrow(x), rtol=0, atol=1e-5)
+        # a decoder's first conv reads [upsampled, skip]: each block widened on its own
+        w = wide.ups[-1].conv[0].weight  # level 0: 2 × 16 inputs, the source's 2 × 8
+        assert torch.equal(w[:8, 16:24], narrow.ups[-1].conv[0].weight[:, 8:])
+        assert not w[:8, 8:16].any() and not w[:8, 24:].any()
+        nn.BCEWithLogitsLoss()(wide(x), y).backward()
+        assert w.grad[:8, 8:16].abs().sum() > 0
+
+    def test_widen_from_refuses_a_wider_source_and_bad_widths_are_named(self):
+        wide = self.build(widths=[16, 16, 32, 64])
+        with pytest.raises(ValueError, match="cannot widen .*no wider at any level"):
+            self.build().widen_from(wide.state_dict())
+        with pytest.raises(ValueError, match="depth \\+ 1 = 4 positive channel counts"):
+            self.build(widths=[16, 32])
+
     def test_mlp_head_grown_from_a_linear_head_predicts_the_same_and_trains(self):
         # [W, −W]·[ReLU(y); ReLU(−y)] = W·y: the grown head holds the trained linear one
         # exactly, its free hidden units start with zero output weights and then learn.

@@ -369,7 +369,7 @@ def test_warm_start_copies_the_weights_and_refuses_another_model(dataset_dir, tm
                 tmp_path / "other",
                 "unet",
                 f"train.init_from={src}",
-                "model.kwargs.base_channels=6",
+                "model.kwargs.up_mode=bilinear",
             )
         )
     assert not (tmp_path / "other").exists()  # refused before any output
@@ -380,6 +380,37 @@ def test_warm_start_copies_the_weights_and_refuses_another_model(dataset_dir, tm
         junk = f"train.init_from={tmp_path}/junk.ckpt"
         train(train_cfg(dataset_dir, tmp_path / "j", "unet", junk))
     assert not (tmp_path / "j").exists()
+
+
+def test_warm_start_widens_the_levels_and_refuses_to_narrow_them(dataset_dir, tmp_path):
+    """widths over a base_channels run: every source weight in the leading channels of the
+    wide one, zero on its new input channels (lr 0 keeps them: UNet.widen_from); narrower
+    levels, or a widening together with an MLP head's growth, are refused before any output."""
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import train
+
+    src = train(train_cfg(dataset_dir, tmp_path / "narrow"))["best_checkpoint"]  # [4, 8, 16]
+    overrides = [f"train.init_from={src}", "train.max_epochs=1", "train.lr=0.0"]
+    wide = train(
+        train_cfg(
+            dataset_dir, tmp_path / "wide", "unet", *overrides, "model.kwargs.widths=[8,8,20]"
+        )
+    )
+    a = dict(HeuristicModule.load_from_checkpoint(src).model.named_parameters())
+    b = dict(HeuristicModule.load_from_checkpoint(wide["best_checkpoint"]).model.named_parameters())
+    assert a.keys() == b.keys() and wide["params"] > sum(p.numel() for p in a.values())
+    w0, w1 = a["stem.3.weight"], b["stem.3.weight"]  # level 0: 4 → 8 channels
+    assert w1.shape == (8, 8, 3, 3) and torch.equal(w1[:4, :4], w0) and not w1[:4, 4:].any()
+    assert torch.equal(b["downs.1.1.0.weight"][:16, :8], a["downs.1.1.0.weight"])  # 8 → 20
+    for name, bad, match in [
+        ("narrower", "model.kwargs.widths=[4,8,12]", "may widen levels, not narrow them"),
+        ("mlp", "model.kwargs.head_hidden=16", "in two warm starts"),
+    ]:
+        out = tmp_path / name
+        widen = [] if "widths" in bad else ["model.kwargs.widths=[8,8,20]"]
+        with pytest.raises(ValueError, match=match):
+            train(train_cfg(dataset_dir, out, "unet", f"train.init_from={src}", bad, *widen))
+        assert not out.exists()
 
 
 def test_warm_start_grows_an_mlp_head_that_holds_the_linear_one(dataset_dir, tmp_path):

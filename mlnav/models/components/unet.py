@@ -11,6 +11,7 @@ output (B, out_channels, H, W) float32 logits, no activation.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from typing import Literal
 
 import torch
@@ -138,6 +139,26 @@ def conv_depth_to_space(y: torch.Tensor, conv: nn.Conv2d, s: int) -> torch.Tenso
     return (out.reshape(b, o, h // s, s * width) + pattern).reshape(b, o, h, width)
 
 
+def level_widths(base_channels: int, depth: int, widths: Sequence[int] | None) -> list[int]:
+    """Channels per level, finest first: ``widths`` checked, or ``base_channels · 2**l``."""
+    if widths is None:
+        return [base_channels * 2**level for level in range(depth + 1)]
+    widths = [int(w) for w in widths]
+    if len(widths) != depth + 1 or min(widths) < 1:
+        raise ValueError(
+            f"widths must give depth + 1 = {depth + 1} positive channel counts (finest level "
+            f"first), got {widths}; e.g. {[16 * 2 ** min(level, 2) for level in range(depth + 1)]}"
+            " or null for base_channels · 2**level"
+        )
+    return widths
+
+
+def _is_decoder_input(name: str) -> bool:
+    """A decoder's first conv (``ups.<i>.conv.0``): it reads [upsampled, skip]."""
+    parts = name.split(".")
+    return len(parts) == 4 and parts[0] == "ups" and parts[2:] == ["conv", "0"]
+
+
 class UNet(DivisibleInputMixin, nn.Module):
     """U-Net: (B, in_channels, H, W) → (B, out_channels, H, W) logits.
 
@@ -172,6 +193,13 @@ class UNet(DivisibleInputMixin, nn.Module):
             ACE's wheel and belly windows at 0.05 m/cell.
         context_dilations: one residual :class:`ContextBlock` per entry, in order, on the
             last decoder feature (working grid): dilations in working cells. ``()`` = none.
+        widths: channels of each level, ``depth + 1`` of them, finest first; overrides
+            ``base_channels · 2**l`` when given. ONNX Runtime's x86 convolutions run on blocks
+            of 16 channels (its NCHWc layout, AVX-512), so 12 channels cost what 16 do: at 320²
+            ``[16, 32, 48, 96, 192]`` times as ``base_channels=12`` ([12, 24, 48, 96, 192])
+            single-thread, while 24 at the finest level costs 1.8× (``benchmarks/
+            bench_heuristic.py --set``). A wider U-Net can start from a narrower one's
+            function exactly (:meth:`widen_from`, ``train.init_from``).
         head_hidden: hidden units of a per-cell MLP head (1 × 1 conv → ReLU → the 1 × 1
             shuffled head) on the working grid; 0 = the classic linear 1 × 1 head. Under
             ``"shuffle"`` a linear head gives each working cell's ``s²·out_channels`` logits
@@ -192,6 +220,7 @@ class UNet(DivisibleInputMixin, nn.Module):
         morph_kernels: tuple[int, ...] | list[int] = (11,),
         context_dilations: tuple[int, ...] | list[int] = (),
         head_hidden: int = 0,
+        widths: Sequence[int] | None = None,
     ) -> None:
         super().__init__()
         if depth < 1:
@@ -205,7 +234,8 @@ class UNet(DivisibleInputMixin, nn.Module):
         self.input_stride = input_stride
         self.shuffle = resample == "shuffle" and input_stride > 1
         fold = input_stride**2 if self.shuffle else 1  # cells per working-grid cell
-        widths = [base_channels * 2**level for level in range(depth + 1)]
+        widths = level_widths(base_channels, depth, widths)
+        self.widths = widths
         self.depth = depth
         self.morph = MorphFeatures(morph_kernels)
         self.stem = DoubleConv((in_channels + self.morph.extra_channels) * fold, widths[0])
@@ -253,6 +283,59 @@ class UNet(DivisibleInputMixin, nn.Module):
         for up in self.ups:
             y = up(y, skips.pop())
         return self.head_mlp(self.context(y))
+
+    def widen_from(self, state: Mapping[str, torch.Tensor]) -> tuple[list[str], list[str]]:
+        """Load the ``state_dict`` of a U-Net with the same layout and narrower (or equal)
+        levels so that this one computes exactly its function (Net2Net-style widening).
+
+        Every weight goes to the leading channels of its tensor; the input channels the source
+        has no counterpart for get zero weights, so the new channels (fresh random weights,
+        their own BatchNorm) feed nothing until training moves those zeros, and their gradient
+        does. A decoder's first conv reads [upsampled, skip], two blocks of its level's width,
+        each widened on its own. Returns (missing, unexpected) keys as ``load_state_dict``
+        does; a source wider anywhere, or with another kernel size, is a ValueError.
+        """
+        mine = self.state_dict()
+        missing = [k for k in mine if k not in state]
+        unexpected = [k for k in state if k not in mine]
+        new = {k: v.clone() for k, v in mine.items()}
+        inputs = {}  # module name → (input-channel dim of its weight, input blocks)
+        for name, m in self.named_modules():
+            if isinstance(m, nn.ConvTranspose2d):
+                inputs[name] = (0, 1)
+            elif isinstance(m, nn.Conv2d):
+                inputs[name] = (1, 2 if _is_decoder_input(name) else 1)
+        for key, old in state.items():
+            if key not in mine:
+                continue
+            target = new[key]
+            if old.dim() == 0:  # BatchNorm's num_batches_tracked
+                target.copy_(old)
+                continue
+            if old.dim() != target.dim() or any(
+                a > b for a, b in zip(old.shape, target.shape, strict=True)
+            ):
+                raise ValueError(
+                    f"cannot widen {key}: the source's {tuple(old.shape)} does not fit into "
+                    f"{tuple(target.shape)}; widen from a U-Net no wider at any level"
+                )
+            if old.dim() != 4:  # biases, BatchNorm vectors: per output channel
+                target[: old.shape[0]] = old
+                continue
+            if old.shape[2:] != target.shape[2:]:
+                raise ValueError(f"cannot widen {key}: kernel {tuple(old.shape)} → {target.shape}")
+            in_dim, blocks = inputs[key.rsplit(".", 1)[0]]
+            out_dim = 1 - in_dim
+            n_in, n_old = target.shape[in_dim] // blocks, old.shape[in_dim] // blocks
+            # The source's output channels: its weights on its inputs, zero on the new ones.
+            # New output channels keep their fresh weights: nothing reads them yet.
+            rows = target.narrow(out_dim, 0, old.shape[out_dim])
+            rows.zero_()
+            for blk in range(blocks):
+                part = old.narrow(in_dim, blk * n_old, n_old)
+                rows.narrow(in_dim, blk * n_in, n_old).copy_(part)
+        self.load_state_dict(new)
+        return missing, unexpected
 
     def grow_head_from(self, weight: torch.Tensor, bias: torch.Tensor) -> None:
         """Set the MLP head (``head_hidden`` ≥ 2·``base_channels``) to compute exactly the
