@@ -286,7 +286,8 @@ class UNet(DivisibleInputMixin, nn.Module):
 
     def widen_from(self, state: Mapping[str, torch.Tensor]) -> tuple[list[str], list[str]]:
         """Load the ``state_dict`` of a U-Net with the same layout and narrower (or equal)
-        levels so that this one computes exactly its function (Net2Net-style widening).
+        levels so that this one computes exactly its function (a function-preserving
+        widening; Net2Net copies units instead, here the new ones start with zero influence).
 
         Every weight goes to the leading channels of its tensor; the input channels the source
         has no counterpart for get zero weights, so the new channels (fresh random weights,
