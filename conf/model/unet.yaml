@@ -5,7 +5,7 @@ kwargs:
   base_channels: 12  # at stride 2: 18 ms single-thread ORT at 320², 1.1 M params (4.5 MB)
   # Channels per level, finest first (depth + 1 of them), instead of base_channels · 2**level.
   # ORT's x86 convs work on blocks of 16 channels, so [16, 32, 48, 96, 192] runs as fast as
-  # base_channels 12 ([12, 24, 48, 96, 192]) at 320², and 24 at the finest level 1.8× slower
+  # base_channels 12 ([12, 24, 48, 96, 192]) at 320², and 24 at the finest level ~1.7× slower
   # (components/unet.py). train.init_from widens a trained U-Net exactly (UNet.widen_from).
   widths: null
   depth: 4           # bottleneck stride 2**depth cells of the working grid (1.6 m at stride 2)

@@ -195,9 +195,10 @@ class UNet(DivisibleInputMixin, nn.Module):
             last decoder feature (working grid): dilations in working cells. ``()`` = none.
         widths: channels of each level, ``depth + 1`` of them, finest first; overrides
             ``base_channels · 2**l`` when given. ONNX Runtime's x86 convolutions run on blocks
-            of 16 channels (its NCHWc layout, AVX-512), so 12 channels cost what 16 do: at 320²
+            of 16 channels on AVX-512 (its NCHWc layout; 8 on AVX2), so there 12 channels
+            cost what 16 do: at 320²
             ``[16, 32, 48, 96, 192]`` times as ``base_channels=12`` ([12, 24, 48, 96, 192])
-            single-thread, while 24 at the finest level costs 1.8× (``benchmarks/
+            single-thread, while 24 at the finest level costs ~1.7× (``benchmarks/
             bench_heuristic.py --set``). A wider U-Net can start from a narrower one's
             function exactly (:meth:`widen_from`, ``train.init_from``).
         head_hidden: hidden units of a per-cell MLP head (1 × 1 conv → ReLU → the 1 × 1
