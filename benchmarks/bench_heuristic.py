@@ -107,7 +107,15 @@ def bench_model(
     from mlnav.planner.heuristic_onnx import HeuristicMetadata, OnnxHeuristic
 
     torch.manual_seed(0)
-    model = build_model(name, **{**model_config(name), **(overrides or {})}).eval()
+    kwargs = {**model_config(name), **(overrides or {})}
+    if name == "unet" and kwargs.get("footprint_hidden") and "footprint_wheels" not in kwargs:
+        from mlnav.ace.ace import Ace
+        from mlnav.ace.rover import load_rover
+        from mlnav.models.train import footprint_kwargs
+
+        # what pipelines.train fills in: the default rover's wheels at this resolution
+        kwargs.update(footprint_kwargs(Ace(load_rover(), None, RESOLUTION)))
+    model = build_model(name, **kwargs).eval()
     meta = HeuristicMetadata(resolution=RESOLUTION, crop_size=SIZE, model=name)
     path = export_onnx(model, workdir / f"{name}.onnx", input_size=SIZE, metadata=meta)
 

@@ -38,6 +38,10 @@ train:
   # 1-epoch run stays at lr throughout), "step" after every optimiser step, down to 0 at the
   # run's last: what a short warm restart (train.init_from) wants. The demo's runs use "epoch".
   lr_schedule: epoch
+  # lr multipliers by the network's module name (its state_dict prefix), e.g. {footprint: 10}:
+  # a part grown over a trained net by train.init_from starts at zero and has far to go,
+  # the trained rest only a little. null = one lr for all.
+  lr_scales: null
   weight_decay: 1.0e-4
   # Class-weighted BCE rather than focal loss: labels are exact (ACE is deterministic), so
   # there is no label noise for focal loss to discount, and the planner ranks paths by the

@@ -27,3 +27,8 @@ kwargs:
   # features; ≥ 2·base_channels units can hold a trained linear head exactly, so
   # train.init_from grows one over a trained U-Net (components/unet.py: grow_head_from).
   head_hidden: 0
+  # Hidden units of a per-heading footprint correction (0 = none; components/footprint.py):
+  # ACE's bogie, rocker, roll and pitch wheel-pair height differences at the rover's own wheel
+  # offsets (pipelines.train fills them from the dataset), through a small MLP shared by the 8
+  # headings, added to that heading's logits. Grows over a trained U-Net (train.init_from).
+  footprint_hidden: 0

@@ -249,6 +249,7 @@ class HeuristicModule(L.LightningModule):
         margin_weight: float = 0.0,
         margin_scale: float = 0.25,
         lr_schedule: str = "epoch",
+        lr_scales: dict[str, float] | None = None,
     ):
         super().__init__()
         check_lr_schedule(lr_schedule)
@@ -263,6 +264,12 @@ class HeuristicModule(L.LightningModule):
         self.margin_weight, self.margin_scale = check_margin_config(
             model_name, margin_weight, margin_scale
         )
+        if self.margin_weight > 0 and getattr(self.model, "footprint", None) is not None:
+            raise ValueError(
+                "train.margin_weight > 0 reads the U-Net's head alone, which a footprint "
+                "correction adds to: set train.margin_weight=0 or model.kwargs.footprint_hidden=0"
+            )
+        check_lr_scales(self.model, lr_scales)
         if self.margin_weight > 0:
             head = self.model.head
             self.margin_head = nn.Conv2d(head.in_channels, head.out_channels, kernel_size=1)
@@ -349,8 +356,16 @@ class HeuristicModule(L.LightningModule):
             metric.reset()
 
     def configure_optimizers(self):
+        lr = self.hparams.lr
+        scales = self.hparams.get("lr_scales") or {}
+        groups: dict[float, list[nn.Parameter]] = {}
+        for name, p in self.named_parameters():
+            part = name.removeprefix("model.").split(".", 1)[0]
+            groups.setdefault(float(scales.get(part, 1.0)), []).append(p)
         opt = torch.optim.AdamW(
-            self.parameters(), lr=self.hparams.lr, weight_decay=self.hparams.weight_decay
+            [{"params": ps, "lr": lr * s} for s, ps in sorted(groups.items())],
+            lr=lr,
+            weight_decay=self.hparams.weight_decay,
         )
         if self.hparams.lr_schedule == "step":
             # cosine over the run's optimiser steps, to 0 at its last one
@@ -364,6 +379,20 @@ class HeuristicModule(L.LightningModule):
 
 
 LR_SCHEDULES = ("epoch", "step")
+
+
+def check_lr_scales(model: nn.Module, scales: dict[str, float] | None) -> None:
+    """``train.lr_scales``: positive multipliers keyed by the network's top-level module
+    names, or a ValueError that lists them."""
+    names = [n for n, m in model.named_children() if any(True for _ in m.parameters())]
+    for key, value in (scales or {}).items():
+        if key not in names:
+            raise ValueError(
+                f"train.lr_scales has {key!r}, not a part of this network with parameters; "
+                f"valid: {', '.join(names)}"
+            )
+        if not float(value) > 0:
+            raise ValueError(f"train.lr_scales.{key}={value}: a multiplier must be > 0")
 
 
 def check_lr_schedule(name: Any) -> str:

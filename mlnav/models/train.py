@@ -89,9 +89,13 @@ def train(cfg: Any) -> dict[str, Any]:
     if pos_weight == "auto":
         f = dm.fail_fraction()
         pos_weight = (1.0 - f) / max(f, 1e-6)  # n_pass / n_fail: both classes weigh the same
+    model_kwargs = dict(mcfg.get("kwargs") or {})
+    if mcfg["name"] == "unet" and model_kwargs.get("footprint_hidden"):
+        # where the dataset's rover puts its wheels, per heading, on this dataset's grid
+        model_kwargs.update(footprint_kwargs(dm.ace))
     module = HeuristicModule(
         model_name=mcfg["name"],
-        model_kwargs=mcfg.get("kwargs") or {},
+        model_kwargs=model_kwargs,
         lr=float(tcfg["lr"]),
         weight_decay=float(tcfg["weight_decay"]),
         loss=tcfg["loss"],
@@ -105,6 +109,7 @@ def train(cfg: Any) -> dict[str, Any]:
         margin_weight=margin_weight,
         margin_scale=margin_scale,
         lr_schedule=lr_schedule,
+        lr_scales={str(k): float(v) for k, v in (tcfg.get("lr_scales") or {}).items()},
     )
     if init_from:
         # Before any output: a checkpoint that does not fit this model is refused with the
@@ -303,7 +308,27 @@ def warm_start(module: Any, path: str | Path) -> None:
 
 # The model_kwargs keys a warm start may add to a U-Net trained without them (a falsy value:
 # none of that part), each with the parameter prefixes that the growth sets itself.
-_GROWN = {"context_dilations": ("context.",), "head_hidden": ("head.", "head_mlp.")}
+_GROWN = {
+    "context_dilations": ("context.",),
+    "head_hidden": ("head.", "head_mlp."),
+    "footprint_hidden": ("footprint.",),
+}
+# Derived from the dataset (footprint_kwargs), which the warm start compares on its own.
+_DERIVED = ("footprint_wheels", "footprint_window")
+
+
+def footprint_kwargs(ace: Any) -> dict[str, Any]:
+    """The U-Net's ``footprint_wheels`` and ``footprint_window`` for the ACE of a dataset."""
+    import numpy as np
+
+    from mlnav.grid import N_HEADINGS, heading_of_channel
+
+    fp = ace.footprint
+    wheels = [
+        fp.cell_offsets(fp.wheel_xy, float(psi)).tolist()
+        for psi in heading_of_channel(np.arange(N_HEADINGS))
+    ]
+    return {"footprint_wheels": wheels, "footprint_window": 2 * fp.wheel_half + 1}
 
 
 def _pop_level_widths(model_name: Any, kwargs: dict[str, Any]) -> list[int] | None:
@@ -324,6 +349,8 @@ def _pop_level_widths(model_name: Any, kwargs: dict[str, Any]) -> list[int] | No
 def _split_growth(hparams: Any) -> tuple[dict[str, Any], dict[str, Any]]:
     """(model_kwargs without the ``_GROWN`` keys, {key: its value, or None where unset})."""
     kwargs = dict(hparams.get("model_kwargs") or {})
+    for k in _DERIVED:
+        kwargs.pop(k, None)
     grown = {k: kwargs.pop(k, None) or None for k in _GROWN}
     if grown["context_dilations"] is not None:
         grown["context_dilations"] = list(grown["context_dilations"])

@@ -342,6 +342,113 @@ class TestUNet(ModelContract):
             self.build(head_hidden=-1)
 
 
+def _perseverance_wheels() -> list:
+    from mlnav.ace.ace import Ace
+    from mlnav.ace.rover import load_rover
+    from mlnav.models.train import footprint_kwargs
+
+    return footprint_kwargs(Ace(load_rover(), None, 0.05))["footprint_wheels"]
+
+
+class TestFootprintCorrection:
+    """The per-heading wheel-pair correction (components/footprint.py)."""
+
+    def test_features_are_the_wheel_pair_differences_at_each_headings_offsets(self):
+        from mlnav.models.components.footprint import FootprintCorrection
+
+        rng = np.random.default_rng(0)
+        wheels = rng.integers(-7, 8, (8, 6, 2)).tolist()
+        m = FootprintCorrection(wheels, stride=1, feature_channels=3, hidden=4)
+        h, w = 13, 11
+        hi, lo = rng.normal(size=(2, h, w)).astype(np.float32)
+        feats = m.features(torch.from_numpy(hi)[None, None], torch.from_numpy(lo)[None, None])
+        assert feats.shape == (8, 12, h, w)
+
+        def at(a, dr, dc):  # a[r + dr, c + dc], 0 off the map
+            out = np.zeros_like(a)
+            rs, cs = slice(max(-dr, 0), min(h - dr, h)), slice(max(-dc, 0), min(w - dc, w))
+            out[rs, cs] = a[rs.start + dr : rs.stop + dr, cs.start + dc : cs.stop + dc]
+            return out
+
+        for k in (0, 3, 7):
+            up = [at(hi, *o) for o in wheels[k]]
+            dn = [at(lo, *o) for o in wheels[k]]
+            want = []
+            for s in (0, 3):
+                f, mid, r = s, s + 1, s + 2
+                want += [
+                    up[mid] - dn[r],  # bogie
+                    up[r] - dn[mid],
+                    up[f] - (dn[mid] + dn[r]) / 2,  # rocker
+                    (up[mid] + up[r]) / 2 - dn[f],
+                ]
+            want += [
+                sum(up[:3]) / 3 - sum(dn[3:]) / 3,  # roll
+                sum(up[3:]) / 3 - sum(dn[:3]) / 3,
+                (up[0] + up[3]) / 2 - (dn[2] + dn[5]) / 2,  # pitch
+                (up[2] + up[5]) / 2 - (dn[0] + dn[3]) / 2,
+            ]
+            np.testing.assert_allclose(feats[k].numpy(), np.stack(want), atol=1e-5)
+        # On a coarser working grid the offsets are the fine ones rounded to working cells.
+        coarse = FootprintCorrection(wheels, stride=2, feature_channels=3, hidden=4)
+        assert coarse.offsets[5][2] == tuple(round(v / 2) for v in wheels[5][2])
+
+    @pytest.mark.parametrize("s", [1, 2, 3])
+    def test_fused_evaluation_form_is_the_training_form(self, s):
+        # Every parameter and BatchNorm statistic random: the grouped convolutions of one
+        # image compute the headings-as-batch form exactly (what training runs).
+        from mlnav.models.components.footprint import FootprintCorrection
+
+        torch.manual_seed(0)
+        wheels = np.random.default_rng(1).integers(-9, 10, (8, 6, 2)).tolist()
+        m = FootprintCorrection(wheels, s, feature_channels=5, hidden=7)
+        with torch.no_grad():
+            for p in m.parameters():
+                p.normal_(0, 0.5)
+            m.norm.running_mean.normal_()
+            m.norm.running_var.uniform_(0.5, 2.0)
+        m.eval()
+        hi, lo, y = torch.randn(2, 1, 12, 10), torch.randn(2, 1, 12, 10), torch.randn(2, 5, 12, 10)
+        with torch.no_grad():
+            fused = m(hi, lo, y)
+            torch.testing.assert_close(fused, m.batch_form(hi, lo, y), atol=1e-5, rtol=1e-5)
+        assert fused.shape == (2, 8, 12 * s, 10 * s)
+
+    def test_grown_over_a_unet_it_starts_from_its_predictions_and_trains(self):
+        plain = build_model("unet", base_channels=8, depth=2).eval()
+        with torch.no_grad():
+            for p in plain.parameters():
+                p.add_(0.05 * torch.randn_like(p))
+        grown = build_model(
+            "unet",
+            base_channels=8,
+            depth=2,
+            footprint_hidden=6,
+            footprint_wheels=_perseverance_wheels(),
+        )
+        missing, unexpected = grown.load_state_dict(plain.state_dict(), strict=False)
+        assert not unexpected and missing and all(k.startswith("footprint.") for k in missing)
+        x, y = fixed_batch()
+        for mode in (False, True):  # eval (the fused form) and train (the batch form)
+            plain.train(mode), grown.train(mode)
+            with torch.no_grad():
+                torch.testing.assert_close(grown(x), plain(x), atol=1e-6, rtol=1e-6)
+        nn.BCEWithLogitsLoss()(grown(x), y).backward()
+        assert grown.footprint.out.weight.grad.abs().sum() > 0  # the zero output layer learns
+
+    def test_bad_footprint_configs_name_the_fix(self):
+        wheels = _perseverance_wheels()
+        kw = {"base_channels": 8, "depth": 2, "footprint_hidden": 4}
+        with pytest.raises(ValueError, match="pipelines.train fills them"):
+            build_model("unet", **kw)
+        with pytest.raises(ValueError, match="6 wheels for each of 8 headings"):
+            build_model("unet", **kw, footprint_wheels=wheels[:7])
+        with pytest.raises(ValueError, match="footprint_window=11 must be one of morph_kernels"):
+            build_model("unet", **kw, footprint_wheels=wheels, morph_kernels=[5])
+        with pytest.raises(ValueError, match="needs resample='shuffle'"):
+            build_model("unet", **kw, footprint_wheels=wheels, resample="average")
+
+
 @pytest.mark.parametrize("s", [2, 3])
 def test_space_to_depth_conv_is_unshuffle_then_conv(s):
     """The U-Net's stem: one strided conv of the cells computes what the 3 × 3 conv of the

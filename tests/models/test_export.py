@@ -251,6 +251,27 @@ def test_unet_stem_and_context_blocks_export_with_parity(tmp_path):
     assert ops.count("ConvTranspose") == SMALL_KWARGS["unet"]["depth"] + 1
 
 
+def test_unet_with_a_footprint_correction_exports_with_parity(tmp_path):
+    """The footprint correction (trained: its output off zero) exports in its fused form:
+    grouped convolutions of one image, no batch of headings."""
+    from mlnav.ace.ace import Ace
+    from mlnav.ace.rover import load_rover
+    from mlnav.models.train import footprint_kwargs
+
+    torch.manual_seed(0)
+    fp = footprint_kwargs(Ace(load_rover(), None, 0.05))
+    model = build_model("unet", **SMALL_KWARGS["unet"], footprint_hidden=6, **fp)
+    with torch.no_grad():
+        model.footprint.out.weight.normal_(0, 0.5)
+        model.footprint.out.bias.normal_(0, 0.5)
+    model.eval()
+    path = export_onnx(model, tmp_path / "f.onnx", input_size=S, metadata=meta("unet"))
+    assert check_parity(model, path, meta("unet").normalization.apply(heights(2))) <= TOL
+    convs = [n for n in onnx.load(str(path)).graph.node if n.op_type in ("Conv", "ConvTranspose")]
+    groups = [a.i for n in convs for a in n.attribute if a.name == "group"]
+    assert groups.count(8) == 2  # the fused mix and output layers
+
+
 def test_metadata_props_keys_and_values(tiny):
     _, path = tiny
     p = props_of(path)

@@ -446,6 +446,52 @@ def test_warm_start_grows_an_mlp_head_that_holds_the_linear_one(dataset_dir, tmp
         train(train_cfg(dataset_dir, tmp_path / "narrow", "unet", *narrow))
 
 
+def test_warm_start_grows_a_footprint_correction_with_its_own_lr(dataset_dir, tmp_path):
+    """footprint_hidden over a plain run: the source's weights, the dataset rover's wheel
+    offsets filled in, the same predictions at the start (its output layer is zero); with
+    train.lr_scales the new part trains at its own lr, and a bad key or the margin head
+    beside it is refused."""
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import footprint_kwargs, train, warm_start
+
+    dm = AceMapDataModule(dataset_dir, batch_size=2)
+    dm.setup("fit")
+    wanted = footprint_kwargs(dm.ace)  # the test grid's wheel window: 7 cells
+    window = f"model.kwargs.morph_kernels=[{wanted['footprint_window']}]"
+    src = train(train_cfg(dataset_dir, tmp_path / "plain", "unet", window))["best_checkpoint"]
+    fp = [window, "model.kwargs.footprint_hidden=5"]
+    grown = train(
+        train_cfg(
+            dataset_dir, tmp_path / "fp", "unet", f"train.init_from={src}", "train.lr=0.0", *fp
+        )
+    )
+    a = HeuristicModule.load_from_checkpoint(src).eval()
+    b = HeuristicModule.load_from_checkpoint(grown["best_checkpoint"]).eval()
+    pa, pb = dict(a.model.named_parameters()), dict(b.model.named_parameters())
+    assert {k for k in pb if not k.startswith("footprint.")} == pa.keys()
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
+    assert {k: b.hparams.model_kwargs[k] for k in wanted} == wanted
+    assert [g["lr"] for g in b.configure_optimizers()["optimizer"].param_groups] == [0.0]
+    # At the start (before training moves BatchNorm statistics) it predicts what the source
+    # does: the correction's output layer is zero.
+    kw = dict(a.hparams.model_kwargs, footprint_hidden=5, **wanted)
+    start = HeuristicModule(**{**a.hparams, "model_kwargs": kw})
+    warm_start(start, src)
+    x = dm.val_set[0][0][None]
+    with torch.no_grad():
+        torch.testing.assert_close(start.eval()(x), a(x))
+    scaled = HeuristicModule("unet", kw, lr=1e-3, lr_scales={"footprint": 10.0})
+    groups = scaled.configure_optimizers()["optimizer"].param_groups
+    assert [g["lr"] for g in groups] == [1e-3, 1e-2]
+    assert {id(p) for p in groups[1]["params"]} == {
+        id(p) for p in scaled.model.footprint.parameters()
+    }
+    with pytest.raises(ValueError, match="'nope', not a part of this network.*footprint"):
+        HeuristicModule("unet", kw, lr_scales={"nope": 2.0})
+    with pytest.raises(ValueError, match="margin_weight=0 or model.kwargs.footprint_hidden=0"):
+        HeuristicModule("unet", kw, margin_weight=0.5)
+
+
 @pytest.mark.parametrize("schedule", ["epoch", "step"])
 def test_lr_schedule_decays_per_epoch_or_per_step_to_zero(dataset_dir, tmp_path, schedule):
     """Cosine to 0 at the run's end: "epoch" steps once per epoch, "step" once per optimiser

@@ -17,6 +17,7 @@ from typing import Literal
 import torch
 import torch.nn as nn
 
+from mlnav.models.components.footprint import FootprintCorrection
 from mlnav.models.components.input_size import DivisibleInputMixin
 from mlnav.models.components.morph import MorphFeatures
 
@@ -207,6 +208,17 @@ class UNet(DivisibleInputMixin, nn.Module):
             (32: 4 cells × 8 headings) as linear functions of ``base_channels`` features, a
             rank-``base_channels`` map; a hidden layer of at least ``2·base_channels`` units
             lifts that bound and can hold the linear head exactly (:meth:`grow_head_from`).
+        footprint_hidden: hidden units of a :class:`FootprintCorrection` (0 = none): per
+            heading, ACE's bogie, rocker, roll and pitch wheel-pair height differences at the
+            rover's own wheel offsets, mapped by a small MLP shared by the 8 headings (with
+            the last decoder feature) to a correction of that heading's logits. Needs
+            ``resample="shuffle"`` (or stride 1) and the wheel window among
+            ``morph_kernels``; starts at zero, so it can grow over a trained U-Net.
+        footprint_wheels: (8, 6, 2) wheel cell offsets per heading channel
+            (``Footprint.cell_offsets``); ``pipelines.train`` fills it from the dataset's
+            rover when ``footprint_hidden`` > 0.
+        footprint_window: the wheel window (cells, ACE's ``2·wheel_half + 1``) whose max and
+            min the correction reads.
     """
 
     def __init__(
@@ -222,6 +234,9 @@ class UNet(DivisibleInputMixin, nn.Module):
         context_dilations: tuple[int, ...] | list[int] = (),
         head_hidden: int = 0,
         widths: Sequence[int] | None = None,
+        footprint_hidden: int = 0,
+        footprint_wheels: Sequence | None = None,
+        footprint_window: int = 11,
     ) -> None:
         super().__init__()
         if depth < 1:
@@ -252,6 +267,35 @@ class UNet(DivisibleInputMixin, nn.Module):
             else nn.Identity()
         )
         self.head = nn.Conv2d(head_hidden or widths[0], out_channels * fold, kernel_size=1)
+        self.footprint: FootprintCorrection | None = None
+        if footprint_hidden:
+            self.footprint = self._footprint(
+                footprint_hidden, footprint_wheels, footprint_window, out_channels, resample
+            )
+
+    def _footprint(
+        self, hidden: int, wheels: Sequence | None, window: int, out_channels: int, resample: str
+    ) -> FootprintCorrection:
+        if wheels is None:
+            raise ValueError(
+                "footprint_hidden > 0 needs footprint_wheels (the rover's wheel cell offsets "
+                "per heading); pipelines.train fills them from the dataset's rover"
+            )
+        if int(window) not in self.morph.kernels:
+            raise ValueError(
+                f"footprint_window={window} must be one of morph_kernels {list(self.morph.kernels)}"
+                f": the correction reads that window's max and min; add it, e.g. "
+                f"morph_kernels=[{window}]"
+            )
+        if out_channels != 8:
+            raise ValueError(f"a footprint correction predicts 8 headings, not {out_channels}")
+        if self.input_stride > 1 and not self.shuffle:
+            raise ValueError(
+                f"footprint_hidden needs resample='shuffle' (got {resample!r}): it corrects "
+                "each cell's logit through the shuffled head's depth-to-space"
+            )
+        self.footprint_morph_channel = 3 + 3 * self.morph.kernels.index(int(window))
+        return FootprintCorrection(wheels, self.input_stride, self.head.in_channels, hidden)
 
     @property
     def required_divisor(self) -> int:
@@ -259,12 +303,25 @@ class UNet(DivisibleInputMixin, nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, in_channels, H, W) float32 → (B, out_channels, H, W) logits."""
-        return self.cell_outputs(self.features(x), self.head, x.shape[-2:])
+        y, morph = self._trunk(x)
+        logits = self.cell_outputs(y, self.head, x.shape[-2:])
+        if self.footprint is None:
+            return logits
+        c, s = self.footprint_morph_channel, self.input_stride
+        hi, lo = morph[:, c : c + 1], morph[:, c + 1 : c + 2]
+        if s > 1:  # the working cell's s × s windows: the highest max, the lowest min
+            hi, lo = nn.functional.max_pool2d(hi, s), -nn.functional.max_pool2d(-lo, s)
+        correction = self.footprint(hi, lo, y)
+        return logits + correction.to(logits.dtype)
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """(B, in_channels, H, W) → what the 1 × 1 head reads on the working grid (H/s × W/s,
         s = ``input_stride``): the last decoder feature after the context blocks
         (``base_channels``), or the hidden layer of an MLP head (``head_hidden``)."""
+        return self._trunk(x)[0]
+
+    def _trunk(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(:meth:`features`, the input with its morph channels)."""
         self.check_input(x)
         x = self.morph(x)
         if self.shuffle:
@@ -283,7 +340,7 @@ class UNet(DivisibleInputMixin, nn.Module):
         y = skips.pop()
         for up in self.ups:
             y = up(y, skips.pop())
-        return self.head_mlp(self.context(y))
+        return self.head_mlp(self.context(y)), x
 
     def widen_from(self, state: Mapping[str, torch.Tensor]) -> tuple[list[str], list[str]]:
         """Load the ``state_dict`` of a U-Net with the same layout and narrower (or equal)

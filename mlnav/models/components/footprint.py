@@ -1,0 +1,181 @@
+"""Per-heading logit correction from ACE's wheel-pair height differences, read at the
+rover's own wheel offsets.
+
+ACE's bogie and rocker checks compare the terrain maxima and minima of two or three wheel
+windows 1.1-2.3 m apart (SPEC §4): the bogie angle bound is monotone in
+``max(middle) - min(rear)`` and ``max(rear) - min(middle)`` per side, so its pass/fail is a
+threshold on those two numbers. A U-Net sees such pairs only through its receptive field and
+its coarse levels; this module hands them over at the exact offsets of every heading, and a
+small MLP **shared by the eight headings** (the rover is the same at every heading, only its
+footprint turns) maps them, together with the U-Net's own feature, to a correction of that
+heading's logits. Its output layer starts at zero, so grown over a trained U-Net
+(``train.init_from``) it starts from that U-Net's predictions exactly.
+
+Features per heading and side (``WHEEL_NAMES`` order: front, middle, rear), metres of
+relative height, from the wheel-window max ``hi`` and min ``lo`` (the 11-cell windows of
+:class:`~mlnav.models.components.morph.MorphFeatures`, ACE's own first stage) max- and
+min-pooled to the working grid, shifted by the wheel offset rounded to working cells:
+
+- bogie: ``hi(M) - lo(R)``, ``hi(R) - lo(M)``;
+- rocker: ``hi(F) - (lo(M) + lo(R))/2``, ``(hi(M) + hi(R))/2 - lo(F)``;
+
+and across sides roll (left mean hi - right mean lo and back) and pitch (front hi - rear lo
+and back): 12 per heading.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn as nn
+
+N_FEATURES = 12
+N_HEADINGS = 8
+N_WHEELS = 6
+
+
+def check_wheel_offsets(wheels: Sequence) -> list[list[list[int]]]:
+    """(8, 6, 2) integer (d_row, d_col) cell offsets of the wheels from the rover's cell, per
+    heading channel, ``WHEEL_NAMES`` order (``Footprint.cell_offsets``)."""
+    try:
+        out = [[[int(v) for v in wheel] for wheel in heading] for heading in wheels]
+    except TypeError as e:
+        raise ValueError(f"footprint_wheels must be nested lists (8, 6, 2) of ints: {e}") from e
+    if len(out) != N_HEADINGS or any(
+        len(h) != N_WHEELS or any(len(w) != 2 for w in h) for h in out
+    ):
+        raise ValueError(
+            "footprint_wheels must give (d_row, d_col) of 6 wheels for each of 8 headings; "
+            "pipelines.train fills it from the dataset's rover when footprint_hidden > 0"
+        )
+    return out
+
+
+def _difference_weights() -> torch.Tensor:
+    """(12, 12, 1, 1): the features of one heading as linear combinations of its gathered
+    (wheel, hi/lo) values, input channel ``2·wheel + (0 hi, 1 lo)``."""
+    weights = torch.zeros(N_FEATURES, 2 * N_WHEELS)
+
+    def hi(wheel: int) -> int:
+        return 2 * wheel
+
+    def lo(wheel: int) -> int:
+        return 2 * wheel + 1
+
+    rows: list[dict[int, float]] = []
+    for side in (0, 3):  # left, right: front, middle, rear
+        f, m, r = side, side + 1, side + 2
+        rows += [
+            {hi(m): 1.0, lo(r): -1.0},  # bogie
+            {hi(r): 1.0, lo(m): -1.0},
+            {hi(f): 1.0, lo(m): -0.5, lo(r): -0.5},  # rocker
+            {hi(m): 0.5, hi(r): 0.5, lo(f): -1.0},
+        ]
+    third = 1.0 / 3.0
+    rows += [
+        {**{hi(i): third for i in (0, 1, 2)}, **{lo(i): -third for i in (3, 4, 5)}},  # roll
+        {**{hi(i): third for i in (3, 4, 5)}, **{lo(i): -third for i in (0, 1, 2)}},
+        {hi(0): 0.5, hi(3): 0.5, lo(2): -0.5, lo(5): -0.5},  # pitch
+        {hi(2): 0.5, hi(5): 0.5, lo(0): -0.5, lo(3): -0.5},
+    ]
+    for i, row in enumerate(rows):
+        for j, v in row.items():
+            weights[i, j] = v
+    return weights[:, :, None, None]
+
+
+class FootprintCorrection(nn.Module):
+    """(hi, lo) (B, 1, h, w) wheel-window max / min on the working grid and the U-Net's
+    feature (B, C, h, w) on the same grid → (B, 8, s·h, s·w) logit corrections, one per cell
+    and heading channel (each working cell predicts its s × s cells, as the shuffled head
+    does).
+
+    Training runs the eight headings as a batch of 8·B (one BatchNorm and MLP for all);
+    evaluation runs :meth:`_fused`, the same function as one image's grouped convolutions.
+    """
+
+    def __init__(self, wheels: Sequence, stride: int, feature_channels: int, hidden: int) -> None:
+        super().__init__()
+        if hidden < 1:
+            raise ValueError(f"footprint_hidden must be ≥ 1 (0 = no correction), got {hidden}")
+        fine = check_wheel_offsets(wheels)
+        # Offsets on the working grid (python ints: slices, not tensors, in the graph).
+        self.offsets = tuple(
+            tuple((round(dr / stride), round(dc / stride)) for dr, dc in heading)
+            for heading in fine
+        )
+        self.pad = max(abs(v) for heading in self.offsets for w in heading for v in w)
+        self.stride = stride
+        self.norm = nn.BatchNorm2d(N_FEATURES)  # shared by the headings, like the MLP
+        self.mix = nn.Conv2d(N_FEATURES, hidden, 1, bias=False)
+        self.context = nn.Conv2d(feature_channels, hidden, 1)
+        self.out = nn.Conv2d(hidden, stride * stride, 1)  # one logit per cell of the s × s
+        self.register_buffer("_combine", _difference_weights(), persistent=False)
+        nn.init.zeros_(self.out.weight)
+        nn.init.zeros_(self.out.bias)
+
+    def gather(self, hi: torch.Tensor, lo: torch.Tensor) -> torch.Tensor:
+        """(B, 1, h, w) each → (B, 8·6·2, h, w): per heading, per wheel, (hi, lo) at the wheel
+        (0 where the wheel is off the map; the labels there are masked or fail anyway).
+
+        One slice per wheel and heading of the stacked maps: ~50 graph nodes where one per
+        feature would be ~300 (ONNX Runtime spends tens of µs a node on these small maps)."""
+        h, w = hi.shape[-2:]
+        p = self.pad
+        both = nn.functional.pad(torch.cat([hi, lo], dim=1), (p, p, p, p))
+        taps = [
+            both[:, :, p + dr : p + dr + h, p + dc : p + dc + w]
+            for heading in self.offsets
+            for dr, dc in heading
+        ]
+        return torch.cat(taps, dim=1)
+
+    def features(self, hi: torch.Tensor, lo: torch.Tensor) -> torch.Tensor:
+        """(B, 1, h, w) each → (B·8, 12, h, w), heading-major: the differences of the module
+        docstring, as a fixed 1 × 1 convolution (``_combine``) of the gathered values."""
+        g = self.gather(hi, lo)
+        b, _, h, w = g.shape
+        g = g.view(b * N_HEADINGS, 2 * N_WHEELS, h, w)
+        return nn.functional.conv2d(g, self._combine.to(g.dtype))
+
+    def forward(self, hi: torch.Tensor, lo: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        if self.training:
+            return self.batch_form(hi, lo, y)
+        return self._fused(hi, lo, y)
+
+    def batch_form(self, hi: torch.Tensor, lo: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """The correction with the headings as a batch (what training runs)."""
+        b, _, h, w = y.shape
+        z = self.mix(self.norm(self.features(hi, lo)))  # (B·8, hidden, h, w)
+        z = z.view(b, N_HEADINGS, -1, h, w) + self.context(y).unsqueeze(1)
+        z = torch.relu(z).view(b * N_HEADINGS, -1, h, w)
+        out = self.out(z).view(b, N_HEADINGS * self.stride**2, h, w)
+        return nn.functional.pixel_shuffle(out, self.stride) if self.stride > 1 else out
+
+    def _fused(self, hi: torch.Tensor, lo: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
+        """:meth:`batch_form` in eval mode, on one image's channels instead of eight
+        headings' batch. BatchNorm (running statistics), the fixed differences and ``mix``
+        fold into one grouped 1 × 1 conv of the gathered values whose 8 groups share
+        weights; ``context`` becomes 8 copies of itself, and ``out`` with depth-to-space one
+        grouped transposed conv (kernel and stride s) plus its per-cell bias. ONNX Runtime
+        runs the batch form's small convolutions on 8·B images with layout changes around
+        each: ~20 ms single-thread at 320², against a few for this form."""
+        bn, k, s = self.norm, N_HEADINGS, self.stride
+        scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
+        shift = bn.bias - bn.running_mean * scale
+        mix = self.mix.weight[:, :, 0, 0]  # (hidden, 12 features)
+        weight = (mix * scale) @ self._combine[:, :, 0, 0]  # (hidden, 12 gathered values)
+        bias = mix @ shift + self.context.bias
+        g = self.gather(hi, lo)
+        z = nn.functional.conv2d(g, weight.repeat(k, 1)[:, :, None, None], bias.repeat(k), groups=k)
+        z = torch.relu(z + nn.functional.conv2d(y, self.context.weight.repeat(k, 1, 1, 1)))
+        # out: hidden → s² cells per heading; tap (i, j) of the transposed kernel = cell i·s + j
+        taps = self.out.weight[:, :, 0, 0].t().reshape(-1, 1, s, s)  # (hidden, 1, s, s)
+        out = nn.functional.conv_transpose2d(z, taps.repeat(k, 1, 1, 1), stride=s, groups=k)
+        b, _, rows, cols = out.shape
+        pattern = self.out.bias.view(1, 1, s, 1, s).expand(1, 1, s, cols // s, s)
+        pattern = pattern.reshape(1, 1, s, cols).to(out.dtype)  # one row pattern of s rows
+        return (out.view(b, k, rows // s, s * cols) + pattern.view(1, 1, 1, s * cols)).view(
+            b, k, rows, cols
+        )
