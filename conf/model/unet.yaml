@@ -31,4 +31,6 @@ kwargs:
   # ACE's bogie, rocker, roll and pitch wheel-pair height differences at the rover's own wheel
   # offsets (pipelines.train fills them from the dataset), through a small MLP shared by the 8
   # headings, added to that heading's logits. Grows over a trained U-Net (train.init_from).
+  # 16 units: +0.15 points of paper-scale validation accuracy in a matched warm start, but
+  # ~1.5x the ORT single-thread latency (+12 ms at 320²): over the 25 ms budget, so 0 here.
   footprint_hidden: 0

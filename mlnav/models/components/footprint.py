@@ -21,6 +21,16 @@ min-pooled to the working grid, shifted by the wheel offset rounded to working c
 
 and across sides roll (left mean hi - right mean lo and back) and pitch (front hi - rear lo
 and back): 12 per heading.
+
+Measured (README, session 14): grown over the deployed 93.74 % U-Net with
+``footprint_hidden=16`` and ``train.lr_scales={footprint: 10}``, two epochs gave 93.91 %
+validation accuracy against 93.75 % for the same schedule without it, and ~1.5× the ORT
+single-thread latency (+12-13 ms at 320²): over the 25 ms budget, so the deployed U-Net has
+none. On 16 validation crops (``bench_heuristic_errors.py``) the cells failing the bogie
+limit alone were still missed at 37.4 % (39.4 % without), those failing clearance alone at
+10.1 % (13.1 %), and passing cells were called right less often (92.8 against 93.8 %). The
+offsets rounded to 0.1 m and the 12-cell pooled windows are coarser than ACE's one-cell
+windows: a likely reason (not measured) why the exact bogie threshold was not learnt.
 """
 
 from __future__ import annotations
@@ -158,9 +168,12 @@ class FootprintCorrection(nn.Module):
         headings' batch. BatchNorm (running statistics), the fixed differences and ``mix``
         fold into one grouped 1 × 1 conv of the gathered values whose 8 groups share
         weights; ``context`` becomes 8 copies of itself, and ``out`` with depth-to-space one
-        grouped transposed conv (kernel and stride s) plus its per-cell bias. ONNX Runtime
-        runs the batch form's small convolutions on 8·B images with layout changes around
-        each: ~20 ms single-thread at 320², against a few for this form."""
+        grouped transposed conv (kernel and stride s) plus its per-cell bias. Measured at
+        320² with ``context_dilations=[8, 11]``, ORT single-thread: the batch form added
+        16.7 ms to the U-Net's 21.8, this form 12-13 ms (``bench_heuristic.py --set
+        footprint_hidden=16``): the 128-channel hidden map and ORT's grouped convolutions
+        cost most of it, the 48 slices and their concatenation ~3 ms.
+        """
         bn, k, s = self.norm, N_HEADINGS, self.stride
         scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
         shift = bn.bias - bn.running_mean * scale
