@@ -313,7 +313,8 @@ _GROWN = {
     "head_hidden": ("head.", "head_mlp."),
     "footprint_hidden": ("footprint.",),
 }
-# Derived from the dataset (footprint_kwargs), which the warm start compares on its own.
+# Derived from the dataset a run trains on (footprint_kwargs), not chosen: a warm start keeps
+# this run's (the source's dataset may be another rover's; its weights still apply).
 _DERIVED = ("footprint_wheels", "footprint_window")
 
 
