@@ -466,18 +466,20 @@ def test_space_to_depth_conv_is_unshuffle_then_conv(s):
 
 @pytest.mark.parametrize("s", [2, 3])
 @pytest.mark.parametrize("bias", [True, False])
-def test_conv_depth_to_space_is_conv_then_shuffle(s, bias):
-    """The U-Net's head: one transposed conv (and the bias that repeats every s cells)
-    computes the 1 × 1 conv then depth-to-space, gradients included."""
+@pytest.mark.parametrize("groups", [1, 2])
+def test_conv_depth_to_space_is_conv_then_shuffle(s, bias, groups):
+    """The U-Net's head (and, grouped, the footprint correction's output): one transposed
+    conv (and the bias that repeats every s cells) computes the 1 × 1 conv then
+    depth-to-space, gradients included."""
     from mlnav.models.components.unet import conv_depth_to_space
 
     torch.manual_seed(s)
-    conv = nn.Conv2d(6, 4 * s * s, 1, bias=bias)
+    conv = nn.Conv2d(6, 4 * s * s, 1, bias=bias, groups=groups)
     if bias:
         nn.init.normal_(conv.bias)  # every sub-cell's bias differs
     y = torch.randn(2, 6, 3, 5, requires_grad=True)
     want = F.pixel_shuffle(conv(y), s)
-    got = conv_depth_to_space(y, conv, s)
+    got = conv_depth_to_space(y, conv.weight, conv.bias, s, groups)
     assert got.shape == (2, 4, 3 * s, 5 * s)
     torch.testing.assert_close(got, want, atol=1e-5, rtol=1e-5)
     g = torch.randn_like(want)

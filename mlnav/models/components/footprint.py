@@ -40,6 +40,8 @@ from collections.abc import Sequence
 import torch
 import torch.nn as nn
 
+from mlnav.models.components.shuffle import conv_depth_to_space
+
 N_FEATURES = 12
 N_HEADINGS = 8
 N_WHEELS = 6
@@ -183,12 +185,6 @@ class FootprintCorrection(nn.Module):
         g = self.gather(hi, lo)
         z = nn.functional.conv2d(g, weight.repeat(k, 1)[:, :, None, None], bias.repeat(k), groups=k)
         z = torch.relu(z + nn.functional.conv2d(y, self.context.weight.repeat(k, 1, 1, 1)))
-        # out: hidden → s² cells per heading; tap (i, j) of the transposed kernel = cell i·s + j
-        taps = self.out.weight[:, :, 0, 0].t().reshape(-1, 1, s, s)  # (hidden, 1, s, s)
-        out = nn.functional.conv_transpose2d(z, taps.repeat(k, 1, 1, 1), stride=s, groups=k)
-        b, _, rows, cols = out.shape
-        pattern = self.out.bias.view(1, 1, s, 1, s).expand(1, 1, s, cols // s, s)
-        pattern = pattern.reshape(1, 1, s, cols).to(out.dtype)  # one row pattern of s rows
-        return (out.view(b, k, rows // s, s * cols) + pattern.view(1, 1, 1, s * cols)).view(
-            b, k, rows, cols
-        )
+        # out: hidden → s² cells per heading, then depth-to-space, as in the U-Net's head
+        out = self.out
+        return conv_depth_to_space(z, out.weight.repeat(k, 1, 1, 1), out.bias.repeat(k), s, k)

@@ -20,6 +20,7 @@ import torch.nn as nn
 from mlnav.models.components.footprint import FootprintCorrection
 from mlnav.models.components.input_size import DivisibleInputMixin
 from mlnav.models.components.morph import MorphFeatures
+from mlnav.models.components.shuffle import conv_depth_to_space, space_to_depth_conv
 
 UpMode = Literal["transpose", "bilinear"]
 Resample = Literal["shuffle", "average"]
@@ -72,22 +73,6 @@ class Up(nn.Module):
         return self.conv(torch.cat([self.up(x), skip], dim=1))
 
 
-def space_to_depth_conv(x: torch.Tensor, conv: nn.Conv2d, s: int) -> torch.Tensor:
-    """``conv(pixel_unshuffle(x, s))`` computed as one convolution of ``x`` with stride ``s``.
-
-    Unshuffled channel ``c·s² + i·s + j`` holds cell (s·r + i, s·q + j) of channel c, so tap
-    (u, v) of the working-grid kernel on that channel is tap (s·u + i, s·v + j) of an
-    ``s·k × s·k`` kernel on the cells, and padding p working cells is ``s·p`` cells. (B, C, H, W)
-    → (B, conv.out_channels, H/s, W/s); ``conv`` must have stride 1, no dilation or groups.
-    """
-    w = conv.weight
-    o, cs2, kh, kw = w.shape
-    w = w.view(o, cs2 // (s * s), s, s, kh, kw).permute(0, 1, 4, 2, 5, 3)
-    w = w.reshape(o, cs2 // (s * s), kh * s, kw * s)
-    pad = (conv.padding[0] * s, conv.padding[1] * s)
-    return nn.functional.conv2d(x, w, conv.bias, stride=s, padding=pad)
-
-
 class ContextBlock(nn.Module):
     """Residual dilated context on the working grid: y + conv1×1(ReLU(BN(conv3×3_d(y)))).
 
@@ -114,30 +99,6 @@ class ContextBlock(nn.Module):
 
     def forward(self, y: torch.Tensor) -> torch.Tensor:
         return y + self.body(y)
-
-
-def conv_depth_to_space(y: torch.Tensor, conv: nn.Conv2d, s: int) -> torch.Tensor:
-    """``pixel_shuffle(conv(y), s)`` for a 1 × 1 ``conv``, as one transposed convolution of
-    kernel and stride ``s`` plus a bias that repeats every ``s`` cells.
-
-    Shuffled input channel ``o·s² + i·s + j`` lands on cell (s·r + i, s·q + j) of output
-    channel o, so that channel's 1 × 1 weights are tap (i, j) of the transposed kernel; its
-    bias differs per (i, j), which a transposed conv's per-channel bias cannot hold. The bias
-    is added as one row pattern of ``s`` rows × W cells per channel (small, contiguous
-    broadcast). (B, C, H, W) → (B, conv.out_channels / s², s·H, s·W).
-    """
-    w = conv.weight
-    os2, c = w.shape[:2]
-    o = os2 // (s * s)
-    kernel = w.view(o, s, s, c).permute(3, 0, 1, 2)  # (C, o, s, s): in, out, tap row, tap col
-    out = nn.functional.conv_transpose2d(y, kernel, stride=s)
-    if conv.bias is None:
-        return out
-    b, _, h, width = out.shape
-    # bias[o, i, j] on rows i (mod s), columns j (mod s): one (s, W) pattern per channel
-    pattern = conv.bias.view(o, s, 1, s).expand(o, s, width // s, s).reshape(1, o, 1, s * width)
-    pattern = pattern.to(out.dtype)  # under autocast as a conv's bias: bfloat16 out stays so
-    return (out.reshape(b, o, h // s, s * width) + pattern).reshape(b, o, h, width)
 
 
 def level_widths(base_channels: int, depth: int, widths: Sequence[int] | None) -> list[int]:
@@ -435,7 +396,7 @@ class UNet(DivisibleInputMixin, nn.Module):
         if self.shuffle:
             # the head's 1 × 1 conv then depth-to-space, as one transposed conv: the same
             # arithmetic without the depth-to-space copy
-            return conv_depth_to_space(y, head, self.input_stride)
+            return conv_depth_to_space(y, head.weight, head.bias, self.input_stride)
         out = head(y)
         if self.input_stride > 1:
             out = nn.functional.interpolate(out, size=size, mode="bilinear", align_corners=False)
