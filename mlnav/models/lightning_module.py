@@ -83,7 +83,7 @@ def masked_margin_loss(
     return (w * (pred - target) ** 2).sum() / w.sum().clamp_min(1.0)
 
 
-# Networks whose last feature a second head can read (features / cell_outputs).
+# Networks whose last feature a second head can read (logits_and_features / cell_outputs).
 MARGIN_MODELS = ("unet",)
 
 
@@ -264,11 +264,6 @@ class HeuristicModule(L.LightningModule):
         self.margin_weight, self.margin_scale = check_margin_config(
             model_name, margin_weight, margin_scale
         )
-        if self.margin_weight > 0 and getattr(self.model, "footprint", None) is not None:
-            raise ValueError(
-                "train.margin_weight > 0 reads the U-Net's head alone, which a footprint "
-                "correction adds to: set train.margin_weight=0 or model.kwargs.footprint_hidden=0"
-            )
         check_lr_scales(self.model, lr_scales)
         if self.margin_weight > 0:
             head = self.model.head
@@ -304,8 +299,7 @@ class HeuristicModule(L.LightningModule):
         size = x.shape[-2:]
         margin_loss = None
         if self.margin_head is not None and len(batch) > 3:
-            feats = self.model.features(x)
-            logits = self.model.cell_outputs(feats, self.model.head, size)
+            logits, feats = self.model.logits_and_features(x)
             pred = self.model.cell_outputs(feats, self.margin_head, size).float()
             margin_loss = masked_margin_loss(pred, batch[3], mask, self.margin_scale)
         else:

@@ -449,8 +449,8 @@ def test_warm_start_grows_an_mlp_head_that_holds_the_linear_one(dataset_dir, tmp
 def test_warm_start_grows_a_footprint_correction_with_its_own_lr(dataset_dir, tmp_path):
     """footprint_hidden over a plain run: the source's weights, the dataset rover's wheel
     offsets filled in, the same predictions at the start (its output layer is zero); with
-    train.lr_scales the new part trains at its own lr, and a bad key or the margin head
-    beside it is refused."""
+    train.lr_scales the new part trains at its own lr (a bad key is refused), and the margin
+    head reads the features of the corrected logits' forward pass."""
     from mlnav.models.lightning_module import HeuristicModule
     from mlnav.models.train import footprint_kwargs, train, warm_start
 
@@ -488,8 +488,20 @@ def test_warm_start_grows_a_footprint_correction_with_its_own_lr(dataset_dir, tm
     }
     with pytest.raises(ValueError, match="'nope', not a part of this network.*footprint"):
         HeuristicModule("unet", kw, lr_scales={"nope": 2.0})
-    with pytest.raises(ValueError, match="margin_weight=0 or model.kwargs.footprint_hidden=0"):
-        HeuristicModule("unet", kw, margin_weight=0.5)
+    # The margin head reads the features of the same forward pass that gives the corrected
+    # logits (UNet.logits_and_features): the two work together.
+    both = HeuristicModule(**{**a.hparams, "model_kwargs": kw, "margin_weight": 0.5}).eval()
+    with torch.no_grad():
+        both.model.footprint.out.bias.fill_(0.3)  # a correction that changes the logits
+        y, mask = dm.val_set[0][1][None], dm.val_set[0][2][None]
+        margin = torch.zeros_like(y)
+        loss, logits, margin_loss = both._losses((x, y, mask, margin))
+        torch.testing.assert_close(logits, both(x).float())
+        torch.testing.assert_close(
+            logits,
+            both.model.cell_outputs(both.model.features(x), both.model.head, x.shape[-2:]) + 0.3,
+        )
+    assert margin_loss is not None and torch.isfinite(margin_loss)
 
 
 @pytest.mark.parametrize("schedule", ["epoch", "step"])

@@ -264,16 +264,21 @@ class UNet(DivisibleInputMixin, nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, in_channels, H, W) float32 → (B, out_channels, H, W) logits."""
+        return self.logits_and_features(x)[0]
+
+    def logits_and_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(the logits, :meth:`features`) of one forward pass: a training-only second head
+        (``train.margin_weight``) reads the same features through :meth:`cell_outputs`."""
         y, morph = self._trunk(x)
         logits = self.cell_outputs(y, self.head, x.shape[-2:])
         if self.footprint is None:
-            return logits
+            return logits, y
         c, s = self.footprint_morph_channel, self.input_stride
         hi, lo = morph[:, c : c + 1], morph[:, c + 1 : c + 2]
         if s > 1:  # the working cell's s × s windows: the highest max, the lowest min
             hi, lo = nn.functional.max_pool2d(hi, s), -nn.functional.max_pool2d(-lo, s)
         correction = self.footprint(hi, lo, y)
-        return logits + correction.to(logits.dtype)
+        return logits + correction.to(logits.dtype), y
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """(B, in_channels, H, W) → what the 1 × 1 head reads on the working grid (H/s × W/s,
