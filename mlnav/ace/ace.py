@@ -561,7 +561,9 @@ class Ace:
 
     # --- (b) the whole 8-heading map ------------------------------------------------------
     @cached_property
-    def _heading_offsets(self) -> list[tuple[np.ndarray, np.ndarray]]:
+    def heading_offsets(self) -> list[tuple[np.ndarray, np.ndarray]]:
+        """Per heading channel k, the (d_row, d_col) cell offsets of the wheels (6, 2) and of
+        the belly windows (M, 2) from the pose's cell (:meth:`Footprint.cell_offsets`)."""
         fp = self.footprint
         return [
             (fp.cell_offsets(fp.wheel_xy, psi), fp.cell_offsets(fp.belly_xy, psi))
@@ -571,7 +573,7 @@ class Ace:
     def interior(self, k: int, rows: int, cols: int) -> tuple[int, int, int, int]:
         """(r_lo, r_hi, c_lo, c_hi): the cells whose heading-k windows all lie on a map of
         ``rows × cols`` cells; every other pose at heading k fails as off-map."""
-        wheel_off, belly_off = self._heading_offsets[k]
+        wheel_off, belly_off = self.heading_offsets[k]
         hw, hb = self.footprint.wheel_half, self.footprint.belly_half
         r_lo = max(int((hw - wheel_off[:, 0]).max()), int((hb - belly_off[:, 0]).max()), 0)
         c_lo = max(int((hw - wheel_off[:, 1]).max()), int((hb - belly_off[:, 1]).max()), 0)
@@ -609,7 +611,7 @@ class Ace:
         }
         wunk = fm.wheel_unknown.view(bool)  # 0/1 uint8 → bool without a copy
         for i, k in enumerate(ks):
-            wheel_off, belly_off = self._heading_offsets[k]
+            wheel_off, belly_off = self.heading_offsets[k]
             r_lo, r_hi, c_lo, c_hi = self.interior(k, h, w)
             if r_lo >= r_hi or c_lo >= c_hi:
                 continue

@@ -378,7 +378,7 @@ LR_SCHEDULES = ("epoch", "step")
 def check_lr_scales(model: nn.Module, scales: dict[str, float] | None) -> None:
     """``train.lr_scales``: positive multipliers keyed by the network's top-level module
     names, or a ValueError that lists them."""
-    names = [n for n, m in model.named_children() if any(True for _ in m.parameters())]
+    names = [n for n, m in model.named_children() if next(m.parameters(), None) is not None]
     for key, value in (scales or {}).items():
         if key not in names:
             raise ValueError(

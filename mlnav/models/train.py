@@ -320,15 +320,8 @@ _DERIVED = ("footprint_wheels", "footprint_window")
 
 def footprint_kwargs(ace: Any) -> dict[str, Any]:
     """The U-Net's ``footprint_wheels`` and ``footprint_window`` for the ACE of a dataset."""
-    import numpy as np
-
-    from mlnav.grid import N_HEADINGS, heading_of_channel
-
+    wheels = [wheel.tolist() for wheel, _ in ace.heading_offsets]
     fp = ace.footprint
-    wheels = [
-        fp.cell_offsets(fp.wheel_xy, float(psi)).tolist()
-        for psi in heading_of_channel(np.arange(N_HEADINGS))
-    ]
     return {"footprint_wheels": wheels, "footprint_window": 2 * fp.wheel_half + 1}
 
 
