@@ -2,7 +2,7 @@
 whole crops and for random training windows (``data.train_crop``).
 
     python benchmarks/bench_training.py [--dataset data/dataset] [--windows none,160,224]
-        [--batch 16] [--threads 2] [--precisions 32,bf16] [--json PATH]
+        [--batch 16] [--threads 2] [--precisions 32,bf16] [--modes eager,compile] [--json PATH]
 
 Per window size: a batch of that dataset through forward, masked class-weighted BCE,
 backward, an AdamW step and the training-accuracy counts (what a Lightning step does; the
@@ -12,7 +12,9 @@ carries fewer labels per pixel than the whole crop), plus the data loader's time
 sample. ``--precisions`` times each window in fp32 (``32``,
 ``train.precision=32-true``) and/or under bfloat16 autocast (``bf16``,
 ``train.precision=bf16-mixed``: Lightning's CPU autocast; fast where the CPU has AMX or
-AVX-512 BF16 (``lscpu`` flags amx_bf16, avx512_bf16).
+AVX-512 BF16 (``lscpu`` flags amx_bf16, avx512_bf16). ``--modes`` times the network eager
+and/or under ``torch.compile`` (``train.compile=true``; its compile time is excluded: two more
+warm-up steps, reported apart).
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=6)
     ap.add_argument("--precisions", default="32", help="comma list of 32, bf16")
+    ap.add_argument("--modes", default="eager", help="comma list of eager, compile")
     ap.add_argument("--model-config", type=Path, default=Path("conf/model/unet.yaml"))
     args = ap.parse_args()
 
@@ -54,6 +57,10 @@ def main() -> None:
     bad = sorted(set(precisions) - {"32", "bf16"})
     if bad:
         sys.exit(f"error: unknown precision(s) {', '.join(bad)}; valid: 32, bf16")
+    modes = [m.strip() for m in args.modes.split(",")]
+    bad = sorted(set(modes) - {"eager", "compile"})
+    if bad:
+        sys.exit(f"error: unknown mode(s) {', '.join(bad)}; valid: eager, compile")
     mcfg = OmegaConf.to_container(OmegaConf.load(args.model_config), resolve=True)
     rows, figures = [], {}
     for w in args.windows.split(","):
@@ -68,12 +75,18 @@ def main() -> None:
         batch = samples[: args.batch]
         x, y, mask = (torch.stack([sample[j] for sample in batch]) for j in range(3))
         labelled = float(mask.sum()) / 8 / args.batch  # labelled cells per sample and heading
-        for precision in precisions:
+        for precision, mode in [(p, m) for p in precisions for m in modes]:
             torch.manual_seed(0)
             module = HeuristicModule(mcfg["name"], mcfg.get("kwargs") or {}, pos_weight=4.0)
+            if mode == "compile":
+                module.model.compile(dynamic=False)  # what train.compile=true does
             opt = torch.optim.AdamW(module.parameters(), lr=1e-3)
             times = []
-            for step in range(args.steps + 2):
+            warmup = 2 if mode == "eager" else 4  # the first steps compile (graphs, autotuning)
+            t_start = time.perf_counter()
+            for step in range(args.steps + warmup):
+                if step == warmup:
+                    first_s = time.perf_counter() - t_start
                 t0 = time.perf_counter()
                 with torch.autocast("cpu", torch.bfloat16, enabled=precision == "bf16"):
                     logits = module(x)
@@ -83,7 +96,7 @@ def main() -> None:
                 loss.backward()
                 opt.step()
                 module.train_counts.update(logits, y, mask)  # the step's training accuracy
-                if step >= 2:
+                if step >= warmup:
                     times.append(time.perf_counter() - t0)
             s_step = float(np.median(times))
             name = "whole crop" if window is None else f"{window}² window"
@@ -91,32 +104,39 @@ def main() -> None:
                 [
                     name,
                     precision,
+                    mode,
                     x.shape[-1],
                     f"{s_step:.3f}",
                     args.batch / s_step,
                     labelled,
                     args.batch * labelled / s_step / 1e3,
                     f"{load_ms:.1f}",
+                    f"{first_s:.1f}",
                 ]
             )
-            key = ("whole" if window is None else f"w{window}") + (
-                "" if precision == "32" else f"_{precision}"
+            key = (
+                ("whole" if window is None else f"w{window}")
+                + ("" if precision == "32" else f"_{precision}")
+                + ("" if mode == "eager" else f"_{mode}")
             )
             figures[f"{key}_s_per_step"] = s_step
             figures[f"{key}_samples_per_s"] = args.batch / s_step
             figures[f"{key}_labelled_kcells_per_s"] = args.batch * labelled / s_step / 1e3
             figures[f"{key}_load_ms_per_sample"] = load_ms
+            figures[f"{key}_warmup_s"] = first_s
     print_table(
         f"{mcfg['name']} training step, batch {args.batch}, {args.threads} threads, {args.dataset}",
         [
             "input",
             "precision",
+            "mode",
             "cells",
             "s/step",
             "samples/s",
             "labelled cells",
             "labelled k/s",
             "load ms",
+            "warm-up s",
         ],
         rows,
     )

@@ -59,8 +59,17 @@ train:
   patience: 6             # early stopping on val_loss
   accelerator: cpu        # gpu for paper scale: train.accelerator=gpu
   devices: 1
-  precision: 32-true      # or bf16-mixed: bfloat16 autocast, fast on AMX CPUs (bench_training)
+  # or bf16-mixed: bfloat16 autocast, fast only where the CPU has AMX or AVX-512 BF16 (lscpu
+  # flags amx_bf16 / avx512_bf16): x1.78 on session 9's Intel CPU, but 7x *slower* than
+  # float32 on session 15's AVX2-only AMD EPYC (bench_training.py); training warns there.
+  precision: 32-true
   threads: 2              # torch intra-op threads on CPU
+  # torch.compile the network (Inductor: fused C++ kernels for the forward and backward) for
+  # training and the final validation. The weights, checkpoints and export are the same as
+  # eager's (state_dict keys unchanged); compiling takes seconds per input shape at float32.
+  # For long runs (README: paper-scale step times with and without); false keeps the demo's
+  # minutes free of compile time. Not part of the run's identity: a run resumes either way.
+  compile: false
   deterministic: true
   # Exponential moving average of the weights, decay per optimiser step (null = none): the
   # average is what validation, best.ckpt / last.ckpt's state_dict and the export see; the raw

@@ -14,6 +14,7 @@ import json
 import math
 import os
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -49,6 +50,7 @@ def train(cfg: Any) -> dict[str, Any]:
     out = Path(cfg["out_dir"])
     if tcfg["accelerator"] == "cpu":
         torch.set_num_threads(int(tcfg["threads"]))
+        warn_emulated_bf16(tcfg["precision"])
     L.seed_everything(int(tcfg["seed"]), workers=True)
 
     max_epochs = int(tcfg["max_epochs"])
@@ -74,7 +76,7 @@ def train(cfg: Any) -> dict[str, Any]:
         "train": {
             k: v
             for k, v in tcfg.items()
-            if k not in ("threads", "on_config_change", "max_time", "init_from")
+            if k not in ("threads", "compile", "on_config_change", "max_time", "init_from")
         },
         # margin_cache: where the margins are kept, not what they are (float16 of the same)
         "data": {k: v for k, v in dcfg.items() if k not in ("num_workers", "dir", "margin_cache")},
@@ -116,6 +118,10 @@ def train(cfg: Any) -> dict[str, Any]:
         # output folder untouched. A resumed run then continues from its own last.ckpt
         # (trainer.fit restores those weights over these).
         warm_start(module, init_from)
+    if tcfg.get("compile"):
+        # In place: the module's parameters and state_dict keys stay those of the eager net,
+        # so checkpoints, EMA copies, warm starts and the export see no difference.
+        module.model.compile(dynamic=False)
     out.mkdir(parents=True, exist_ok=True)  # config, data and starting weights checked
     claim_run_dir(out, fingerprint(decisive), tcfg.get("on_config_change", "error"))
     resume = out / "last.ckpt"
@@ -165,6 +171,8 @@ def train(cfg: Any) -> dict[str, Any]:
     wall = time.perf_counter() - t0
 
     best = HeuristicModule.load_from_checkpoint(ckpt.best_model_path or str(resume))
+    if tcfg.get("compile"):
+        best.model.compile(dynamic=False)
     # The final figures see the whole validation split, whatever limit_val_batches let the
     # per-epoch validations see (5 min per epoch at paper scale on this 2-core CPU), in
     # float32 whatever the training precision: the exported ONNX model runs in float32.
@@ -202,6 +210,42 @@ def train(cfg: Any) -> dict[str, Any]:
     write_curves(out)
     write_json_atomic(out / "metrics.json", metrics)
     return metrics
+
+
+BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
+
+
+def cpu_flags(cpuinfo: str | Path = "/proc/cpuinfo") -> set[str] | None:
+    """The CPU's feature flags (Linux ``/proc/cpuinfo``), or None where they cannot be read."""
+    try:
+        text = Path(cpuinfo).read_text()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        key, _, value = line.partition(":")
+        if key.strip() == "flags":
+            return set(value.split())
+    return None
+
+
+def warn_emulated_bf16(precision: Any, flags: set[str] | None = None) -> bool:
+    """Warn (and return True) when ``precision`` asks for bfloat16 autocast on a CPU without
+    bfloat16 arithmetic (no AMX or AVX-512 BF16 flag): oneDNN then emulates it, and a
+    paper-scale U-Net step ran 7× slower than float32 on an AVX2-only AMD EPYC (session 15),
+    where it is 1.78× faster on an AMX CPU (session 9). Unknown flags: no warning."""
+    if "bf16" not in str(precision):
+        return False
+    flags = cpu_flags() if flags is None else flags
+    if flags is None or flags & set(BF16_CPU_FLAGS):
+        return False
+    warnings.warn(
+        f"train.precision={precision} on a CPU without {' or '.join(BF16_CPU_FLAGS)}: "
+        "bfloat16 is emulated here and trains several times slower than float32; "
+        "use train.precision=32-true (benchmarks/bench_training.py --precisions 32,bf16 "
+        "measures both)",
+        stacklevel=2,
+    )
+    return True
 
 
 def check_ema_decay(decay: Any) -> float:

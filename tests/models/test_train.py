@@ -307,6 +307,47 @@ def test_bf16_mixed_precision_trains_on_cpu(dataset_dir, tmp_path):
     assert logits.dtype == torch.float32 and loss.dtype == torch.float32
 
 
+def test_compiled_training_keeps_the_eager_weights_and_their_layout(dataset_dir, tmp_path):
+    """train.compile=true: Inductor compiles the network (graphs counted), the checkpoint holds
+    the same state_dict keys as the eager run's (no ``_orig_mod.`` prefix: it warm-starts and
+    exports as usual), the weights stay within float32 reordering of eager's, and a compiled
+    run resumes an eager run's folder (compile is not part of the run's identity)."""
+    from torch._dynamo.utils import counters
+
+    from mlnav.models.train import train
+
+    eager = train(train_cfg(dataset_dir, tmp_path / "eager"))
+    counters.clear()
+    compiled = train(train_cfg(dataset_dir, tmp_path / "compiled", "unet", "train.compile=true"))
+    assert counters["stats"]["unique_graphs"] >= 2  # training and validation graphs at least
+    a = torch.load(eager["best_checkpoint"], weights_only=False)["state_dict"]
+    b = torch.load(compiled["best_checkpoint"], weights_only=False)["state_dict"]
+    assert list(a) == list(b)
+    for key in a:
+        assert torch.allclose(a[key].float(), b[key].float(), atol=1e-3), key
+    assert compiled["val_loss"] == pytest.approx(eager["val_loss"], rel=1e-3)
+    again = train(train_cfg(dataset_dir, tmp_path / "eager", "unet", "train.compile=true"))
+    assert again["epochs"] == eager["epochs"]
+
+
+def test_bf16_on_a_cpu_without_bf16_arithmetic_warns_with_the_fix(tmp_path):
+    from mlnav.models.train import cpu_flags, warn_emulated_bf16
+
+    info = tmp_path / "cpuinfo"
+    info.write_text("processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse2 avx2 fma\n")
+    assert cpu_flags(info) == {"fpu", "sse2", "avx2", "fma"}
+    assert cpu_flags(tmp_path / "missing") is None
+    with pytest.warns(UserWarning, match="train.precision=32-true"):
+        assert warn_emulated_bf16("bf16-mixed", cpu_flags(info))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert not warn_emulated_bf16("bf16-mixed", {"avx2", "amx_bf16"})
+        assert not warn_emulated_bf16("bf16-mixed", {"avx512f", "avx512_bf16"})
+        assert not warn_emulated_bf16("32-true", {"avx2"})
+
+
 def test_train_writes_checkpoints_logs_metrics_and_resumes(dataset_dir, tmp_path):
     from mlnav.models.train import train
 
