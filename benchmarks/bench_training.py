@@ -46,6 +46,7 @@ def main() -> None:
 
     from mlnav.data.datamodule import AceMapDataModule
     from mlnav.models.lightning_module import HeuristicModule, masked_loss
+    from mlnav.models.train import compile_network
 
     if not (args.dataset / "index.json").is_file():
         sys.exit(
@@ -79,7 +80,7 @@ def main() -> None:
             torch.manual_seed(0)
             module = HeuristicModule(mcfg["name"], mcfg.get("kwargs") or {}, pos_weight=4.0)
             if mode == "compile":
-                module.model.compile(dynamic=False)  # what train.compile=true does
+                compile_network(module.model)  # what train.compile=true does
             opt = torch.optim.AdamW(module.parameters(), lr=1e-3)
             times = []
             warmup = 2 if mode == "eager" else 4  # the first steps compile (graphs, autotuning)

@@ -60,13 +60,14 @@ train:
   accelerator: cpu        # gpu for paper scale: train.accelerator=gpu
   devices: 1
   # or bf16-mixed: bfloat16 autocast, fast only where the CPU has AMX or AVX-512 BF16 (lscpu
-  # flags amx_bf16 / avx512_bf16): x1.78 on session 9's Intel CPU, but 7x *slower* than
+  # flags amx_bf16 / avx512_bf16): x1.78 on session 9's Intel CPU, but 7.9x *slower* than
   # float32 on session 15's AVX2-only AMD EPYC (bench_training.py); training warns there.
   precision: 32-true
   threads: 2              # torch intra-op threads on CPU
   # torch.compile the network (Inductor: fused C++ kernels for the forward and backward) for
   # training and the final validation. The weights, checkpoints and export are the same as
-  # eager's (state_dict keys unchanged); compiling takes seconds per input shape at float32.
+  # eager's (state_dict keys unchanged); compiling takes under a minute per input shape at
+  # float32 (bench_training.py's warm-up: 45-57 s at paper scale).
   # For long runs (README: paper-scale step times with and without); false keeps the demo's
   # minutes free of compile time. Not part of the run's identity: a run resumes either way.
   compile: false

@@ -119,9 +119,7 @@ def train(cfg: Any) -> dict[str, Any]:
         # (trainer.fit restores those weights over these).
         warm_start(module, init_from)
     if tcfg.get("compile"):
-        # In place: the module's parameters and state_dict keys stay those of the eager net,
-        # so checkpoints, EMA copies, warm starts and the export see no difference.
-        module.model.compile(dynamic=False)
+        compile_network(module.model)
     out.mkdir(parents=True, exist_ok=True)  # config, data and starting weights checked
     claim_run_dir(out, fingerprint(decisive), tcfg.get("on_config_change", "error"))
     resume = out / "last.ckpt"
@@ -172,7 +170,7 @@ def train(cfg: Any) -> dict[str, Any]:
 
     best = HeuristicModule.load_from_checkpoint(ckpt.best_model_path or str(resume))
     if tcfg.get("compile"):
-        best.model.compile(dynamic=False)
+        compile_network(best.model)
     # The final figures see the whole validation split, whatever limit_val_batches let the
     # per-epoch validations see (5 min per epoch at paper scale on this 2-core CPU), in
     # float32 whatever the training precision: the exported ONNX model runs in float32.
@@ -212,6 +210,13 @@ def train(cfg: Any) -> dict[str, Any]:
     return metrics
 
 
+def compile_network(model: Any) -> None:
+    """``train.compile=true``: torch.compile ``model`` in place, one graph per input shape.
+    In place, the parameters and state_dict keys stay those of the eager net, so checkpoints,
+    EMA copies, warm starts and the export see no difference."""
+    model.compile(dynamic=False)
+
+
 BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
 
 
@@ -231,7 +236,7 @@ def cpu_flags(cpuinfo: str | Path = "/proc/cpuinfo") -> set[str] | None:
 def warn_emulated_bf16(precision: Any, flags: set[str] | None = None) -> bool:
     """Warn (and return True) when ``precision`` asks for bfloat16 autocast on a CPU without
     bfloat16 arithmetic (no AMX or AVX-512 BF16 flag): oneDNN then emulates it, and a
-    paper-scale U-Net step ran 7× slower than float32 on an AVX2-only AMD EPYC (session 15),
+    paper-scale U-Net step ran 7.9× slower than float32 on an AVX2-only AMD EPYC (session 15),
     where it is 1.78× faster on an AMX CPU (session 9). Unknown flags: no warning."""
     if "bf16" not in str(precision):
         return False
