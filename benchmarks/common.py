@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
 import time
 from collections.abc import Callable
@@ -56,8 +55,10 @@ def best_of(fn: Callable[[], object], repeats: int = 5, min_time: float = 0.2) -
 
 
 def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    return f"{cpu}, {os.cpu_count()} cpus, Python {platform.python_version()}"
+    """The CPU (model, vector ISA, count) and Python a table's figures were measured with."""
+    from mlnav.hardware import describe_cpu
+
+    return f"{describe_cpu()}, Python {platform.python_version()}"
 
 
 def print_table(title: str, header: list[str], rows: list[list[object]]) -> None:

@@ -238,11 +238,10 @@ def compare_models(models_dir: str | Path, dataset_dir: str | Path, report_dir: 
         w.writeheader()
         w.writerows(rows)
     tmp_csv.replace(report_dir / "models.csv")
-    import os
-    import platform
+    from mlnav.hardware import describe_cpu
 
     note = (
-        f"Measured on {platform.machine()} with {os.cpu_count()} CPUs; pixel accuracies inside "
+        f"Measured on {describe_cpu()}; pixel accuracies inside "
         "the footprint mask (cells whose ACE windows lie in the crop), of the calibrated "
         "P(fail) > 0.5; balanced accuracy and F1 at the balanced decision (raw logit > 0); "
         "ORT latency = median of "

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from mlnav.config import as_dict, claim_run_dir, fingerprint, source_hash
+from mlnav.hardware import cpu_flags
 
 
 def train(cfg: Any) -> dict[str, Any]:
@@ -218,19 +219,6 @@ def compile_network(model: Any) -> None:
 
 
 BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
-
-
-def cpu_flags(cpuinfo: str | Path = "/proc/cpuinfo") -> set[str] | None:
-    """The CPU's feature flags (Linux ``/proc/cpuinfo``), or None where they cannot be read."""
-    try:
-        text = Path(cpuinfo).read_text()
-    except OSError:
-        return None
-    for line in text.splitlines():
-        key, _, value = line.partition(":")
-        if key.strip() == "flags":
-            return set(value.split())
-    return None
 
 
 def warn_emulated_bf16(precision: Any, flags: set[str] | None = None) -> bool:

@@ -331,7 +331,8 @@ def test_compiled_training_keeps_the_eager_weights_and_their_layout(dataset_dir,
 
 
 def test_bf16_on_a_cpu_without_bf16_arithmetic_warns_with_the_fix(tmp_path):
-    from mlnav.models.train import cpu_flags, warn_emulated_bf16
+    from mlnav.hardware import cpu_flags
+    from mlnav.models.train import warn_emulated_bf16
 
     info = tmp_path / "cpuinfo"
     info.write_text("processor\t: 0\nmodel name\t: AMD EPYC\nflags\t\t: fpu sse2 avx2 fma\n")
@@ -607,6 +608,9 @@ def test_compare_writes_table_and_pictures(dataset_dir, tmp_path):
     md = compare_models(models, dataset_dir, tmp_path / "reports")
     text = md.read_text()
     assert "| U-Net |" in text and "| PSPNet |" in text and "/ 95.1" in text  # paper value beside
+    from mlnav.hardware import describe_cpu
+
+    assert f"Measured on {describe_cpu()};" in text  # latency is the CPU's: named, ISA and all
     rows = (tmp_path / "reports" / "models.csv").read_text().splitlines()
     assert rows[0].startswith("model,params,onnx_mb") and len(rows) == 3
     for png in ("model_curves.png", "model_predictions.png"):
