@@ -298,19 +298,28 @@ def warm_start(module: Any, path: str | Path) -> None:
     grown = {k for k in _GROWN if mine_grown[k] and not their_grown[k]}
     for k in set(_GROWN) - grown:
         mine_kw[k], their_kw[k] = mine_grown[k], their_grown[k]
-    # ... and widen its levels (UNet.widen_from): each as wide as the source's or wider.
+    # ... and widen its levels (UNet.widen_from: each as wide as the source's or wider), or
+    # narrow them (UNet.narrow_from: each as narrow or narrower, the important channels kept).
     mine_w = _pop_level_widths(module.hparams.get("model_name"), mine_kw)
     their_w = _pop_level_widths(src.hparams.get("model_name"), their_kw)
-    widened = mine_w != their_w
-    if widened and (
+    widened = narrowed = False
+    if mine_w != their_w and (
         mine_w is None or their_w is None or len(mine_w) != len(their_w)
     ):  # another model or depth: the comparison below names it
         mine_kw["widths"], their_kw["widths"] = mine_w, their_w
-    elif widened and any(a < b for a, b in zip(mine_w, their_w, strict=True)):
+    elif mine_w != their_w:
+        pairs = list(zip(mine_w, their_w, strict=True))
+        widened, narrowed = all(a >= b for a, b in pairs), all(a <= b for a, b in pairs)
+        if not (widened or narrowed):
+            raise ValueError(
+                f"train.init_from={path} has level widths {their_w}, this run {mine_w}: a "
+                "warm start widens every level or narrows every level, not both; go there in "
+                f"two warm starts (first model.kwargs.widths with every level ≤ {their_w})"
+            )
+    if narrowed and grown:
         raise ValueError(
-            f"train.init_from={path} has level widths {their_w}, this run {mine_w}: a warm "
-            "start may widen levels, not narrow them; give model.kwargs.widths with every "
-            f"level ≥ {their_w}, or train from scratch with train.init_from=null"
+            f"train.init_from={path}: narrow the levels and grow {' and '.join(sorted(grown))} "
+            "in two warm starts (first model.kwargs.widths, then the growth over that run)"
         )
     if widened and "head_hidden" in grown:
         raise ValueError(
@@ -332,6 +341,9 @@ def warm_start(module: Any, path: str | Path) -> None:
         module.model.grow_head_from(state.pop("head.weight"), state.pop("head.bias"))
     if widened:
         missing, unexpected = module.model.widen_from(state)
+    elif narrowed:  # every key mapped, or narrow_from raised
+        module.model.narrow_from(state)
+        missing, unexpected = [], []
     else:
         missing, unexpected = module.model.load_state_dict(state, strict=False)
     # the parameters a growth sets itself (the blocks' own init, grow_head_from)

@@ -310,6 +310,69 @@ class TestUNet(ModelContract):
         with pytest.raises(ValueError, match="depth \\+ 1 = 4 positive channel counts"):
             self.build(widths=[16, 32])
 
+    @pytest.mark.parametrize("up_mode", ["transpose", "bilinear"])
+    def test_narrowed_unet_keeps_the_channels_that_carry_something(self, up_mode):
+        # A wide net whose channels outside a random subset of each group carry nothing
+        # (zero BatchNorm scale and shift; zero upsampled weights): narrowing must find the
+        # subset by the importance scores alone and then compute the wide net exactly.
+        torch.manual_seed(0)
+        wide = self.build(widths=[16, 16, 48, 64], up_mode=up_mode).train()
+        x, _ = fixed_batch()
+        with torch.no_grad():
+            for _ in range(3):
+                wide(x)
+            for p in wide.parameters():
+                p.add_(0.1 * torch.randn_like(p))
+        want = [8, 16, 32, 64]  # self.build()'s widths
+        g = torch.Generator().manual_seed(1)
+        kept = {}
+
+        def subset(name: str, n_src: int, n: int) -> torch.Tensor:
+            kept[name] = torch.sort(torch.randperm(n_src, generator=g)[:n]).values
+            drop = torch.ones(n_src, dtype=torch.bool)
+            drop[kept[name]] = False
+            return drop
+
+        enc = [wide.stem, *(d[1] for d in wide.downs)]
+        with torch.no_grad():
+            for lvl, dc in enumerate(enc):
+                for part, bn in (("mid", dc[1]), ("out", dc[4])):
+                    drop = subset(f"enc{lvl}.{part}", wide.widths[lvl], want[lvl])
+                    bn.weight[drop], bn.bias[drop] = 0.0, 0.0
+            for k, up in enumerate(wide.ups):
+                lvl = wide.depth - 1 - k
+                n_src = wide.widths[lvl]
+                drop = subset(f"up{lvl}", n_src, want[lvl])
+                if up_mode == "transpose":
+                    up.up.weight[:, drop], up.up.bias[drop] = 0.0, 0.0
+                else:
+                    up.up[0].weight[drop], up.up[0].bias[drop] = 0.0, 0.0
+                up.conv[0].weight[:, :n_src][:, drop] = 0.0
+                for part, bn in (("mid", up.conv[1]), ("out", up.conv[4])):
+                    drop = subset(f"dec{lvl}.{part}", n_src, want[lvl])
+                    bn.weight[drop], bn.bias[drop] = 0.0, 0.0
+        narrow = self.build(up_mode=up_mode)
+        assert narrow.widths == want
+        found = narrow.narrow_from(wide.state_dict())
+        assert found == {name: idx.tolist() for name, idx in kept.items()}
+        for mode in (False, True):
+            narrow.train(mode), wide.train(mode)
+            with torch.no_grad():
+                torch.testing.assert_close(narrow(x), wide(x), rtol=0, atol=1e-5)
+
+    def test_narrow_from_refuses_a_narrower_source_and_grown_parts(self):
+        with pytest.raises(ValueError, match="narrow to widths ≤ the source's"):
+            self.build(widths=[16, 16, 32, 64]).narrow_from(self.build().state_dict())
+        with pytest.raises(ValueError, match="plain U-Net only"):
+            grown = self.build(context_dilations=[2])
+            grown.narrow_from(
+                self.build(widths=[16, 16, 32, 64], context_dilations=[2]).state_dict()
+            )
+        with pytest.raises(ValueError, match="another layout"):
+            self.build().narrow_from(
+                self.build(widths=[16, 16, 32, 64], up_mode="bilinear").state_dict()
+            )
+
     def test_mlp_head_grown_from_a_linear_head_predicts_the_same_and_trains(self):
         # [W, −W]·[ReLU(y); ReLU(−y)] = W·y: the grown head holds the trained linear one
         # exactly, its free hidden units start with zero output weights and then learn.

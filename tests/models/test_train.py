@@ -424,10 +424,12 @@ def test_warm_start_copies_the_weights_and_refuses_another_model(dataset_dir, tm
     assert not (tmp_path / "j").exists()
 
 
-def test_warm_start_widens_the_levels_and_refuses_to_narrow_them(dataset_dir, tmp_path):
+def test_warm_start_widens_or_narrows_the_levels_but_not_both(dataset_dir, tmp_path):
     """widths over a base_channels run: every source weight in the leading channels of the
     wide one, zero on its new input channels (lr 0 keeps them: UNet.widen_from); narrower
-    levels, or a widening together with an MLP head's growth, are refused before any output."""
+    levels keep the source's channels of largest BatchNorm scale (UNet.narrow_from). Wider
+    and narrower levels at once, or a widening together with an MLP head's growth, are
+    refused before any output."""
     from mlnav.models.lightning_module import HeuristicModule
     from mlnav.models.train import train
 
@@ -444,14 +446,35 @@ def test_warm_start_widens_the_levels_and_refuses_to_narrow_them(dataset_dir, tm
     w0, w1 = a["stem.3.weight"], b["stem.3.weight"]  # level 0: 4 → 8 channels
     assert w1.shape == (8, 8, 3, 3) and torch.equal(w1[:4, :4], w0) and not w1[:4, 4:].any()
     assert torch.equal(b["downs.1.1.0.weight"][:16, :8], a["downs.1.1.0.weight"])  # 8 → 20
+
+    thin = train(
+        train_cfg(
+            dataset_dir, tmp_path / "thin", "unet", *overrides, "model.kwargs.widths=[4,8,12]"
+        )
+    )
+    c = dict(HeuristicModule.load_from_checkpoint(thin["best_checkpoint"]).model.named_parameters())
+    assert a.keys() == c.keys() and thin["params"] < sum(p.numel() for p in a.values())
+    assert torch.equal(c["stem.3.weight"], a["stem.3.weight"])  # levels 0, 1 as they were
+    gamma = a["downs.1.1.4.weight"]  # the bottleneck's output BatchNorm: 16 → 12 channels
+    kept = torch.sort(torch.topk(gamma.abs(), 12).indices).values
+    assert torch.equal(c["downs.1.1.4.weight"], gamma[kept])
+    assert torch.equal(c["ups.0.up.weight"], a["ups.0.up.weight"][kept])  # it reads them
     for name, bad, match in [
-        ("narrower", "model.kwargs.widths=[4,8,12]", "may widen levels, not narrow them"),
+        ("mixed", "model.kwargs.widths=[8,8,12]", "widens every level or narrows every level"),
         ("mlp", "model.kwargs.head_hidden=16", "in two warm starts"),
+        ("thin-mlp", "model.kwargs.head_hidden=16", "narrow the levels and grow head_hidden"),
     ]:
         out = tmp_path / name
-        widen = [] if "widths" in bad else ["model.kwargs.widths=[8,8,20]"]
+        widths = {
+            "mlp": ["model.kwargs.widths=[8,8,20]"],
+            "thin-mlp": ["model.kwargs.widths=[4,8,12]"],
+        }
         with pytest.raises(ValueError, match=match):
-            train(train_cfg(dataset_dir, out, "unet", f"train.init_from={src}", bad, *widen))
+            train(
+                train_cfg(
+                    dataset_dir, out, "unet", f"train.init_from={src}", bad, *widths.get(name, [])
+                )
+            )
         assert not out.exists()
 
 

@@ -362,6 +362,106 @@ class UNet(DivisibleInputMixin, nn.Module):
         self.load_state_dict(new)
         return missing, unexpected
 
+    def narrow_from(self, state: Mapping[str, torch.Tensor]) -> dict[str, list[int]]:
+        """Load the ``state_dict`` of a wider U-Net of the same layout (each level as wide or
+        wider) by keeping, per group of channels, the source's most important ones: structured
+        pruning, not a function-preserving map, so a warm start fine-tunes after it.
+
+        Each level has five groups: the encoder's middle and output channels, the upsampled
+        channels, the decoder's middle and output channels. A group with a BatchNorm keeps the
+        channels of largest ``|γ|`` (its scale: a channel with γ ≈ 0 carries ≈ the constant
+        ReLU(β)), the upsampled one those whose weights in the decoder's first conv have the
+        largest norm; kept channels stay in the source's order. Every tensor is indexed by the
+        groups of its output and input channels, BatchNorm statistics included, so a source
+        whose dropped channels carry nothing (zero γ and β; zero upsampled weights) is computed
+        exactly. Only the plain U-Net: context blocks, an MLP head and the footprint correction
+        read level 0 in ways this does not map (ValueError). Returns the kept source indices
+        per group, e.g. ``{"enc0.out": [...], ...}``.
+        """
+        if len(self.context) or not isinstance(self.head_mlp, nn.Identity) or self.footprint:
+            raise ValueError(
+                "narrow_from maps the plain U-Net only: give context_dilations=[], "
+                "head_hidden=0, footprint_hidden=0 (grow those after narrowing, in a second "
+                "warm start)"
+            )
+        mine = self.state_dict()
+        missing = sorted(set(mine) - set(state))
+        unexpected = sorted(set(state) - set(mine))
+        if missing or unexpected:
+            raise ValueError(
+                f"cannot narrow from a U-Net of another layout: missing {missing[:4]}, "
+                f"unexpected {unexpected[:4]}"
+            )
+        enc = ["stem", *(f"downs.{i}.1" for i in range(self.depth))]  # level l's DoubleConv
+        dec = {self.depth - 1 - k: f"ups.{k}" for k in range(self.depth)}  # level → module
+        src_w = [int(state[f"{p}.3.weight"].shape[0]) for p in enc]
+        too_narrow = [
+            lvl for lvl, (a, b) in enumerate(zip(src_w, self.widths, strict=True)) if a < b
+        ]
+        if too_narrow:
+            raise ValueError(
+                f"cannot narrow levels {src_w} to {self.widths}: level(s) {too_narrow} are "
+                "wider here; narrow to widths ≤ the source's at every level (UNet.widen_from "
+                "grows them)"
+            )
+
+        def top(scores: torch.Tensor, n: int) -> torch.Tensor:
+            idx = torch.topk(scores.abs().float(), n).indices
+            return torch.sort(idx).values
+
+        transpose = isinstance(self.ups[0].up, nn.ConvTranspose2d)
+        up_key = "up" if transpose else "up.0"  # ConvTranspose2d, or the 1 × 1 conv
+        keep: dict[str, torch.Tensor] = {}
+        for lvl, p in enumerate(enc):
+            keep[f"enc{lvl}.mid"] = top(state[f"{p}.1.weight"], self.widths[lvl])
+            keep[f"enc{lvl}.out"] = top(state[f"{p}.4.weight"], self.widths[lvl])
+        for lvl, q in dec.items():
+            first = state[f"{q}.conv.0.weight"][:, : src_w[lvl]]  # its upsampled inputs
+            keep[f"up{lvl}"] = top(first.flatten(2).norm(dim=(0, 2)), self.widths[lvl])
+            keep[f"dec{lvl}.mid"] = top(state[f"{q}.conv.1.weight"], self.widths[lvl])
+            keep[f"dec{lvl}.out"] = top(state[f"{q}.conv.4.weight"], self.widths[lvl])
+
+        every = torch.arange(int(state["stem.0.weight"].shape[1]))  # the stem reads all inputs
+        plan: dict[str, tuple[torch.Tensor | None, torch.Tensor | None]] = {}  # key → (out, in)
+
+        def double_conv(prefix: str, inp: torch.Tensor, mid: str, out: str) -> None:
+            plan[f"{prefix}.0.weight"] = (keep[mid], inp)
+            plan[f"{prefix}.3.weight"] = (keep[out], keep[mid])
+            for bn, group in ((f"{prefix}.1", mid), (f"{prefix}.4", out)):
+                for field in ("weight", "bias", "running_mean", "running_var"):
+                    plan[f"{bn}.{field}"] = (keep[group], None)
+                plan[f"{bn}.num_batches_tracked"] = (None, None)
+
+        for lvl, p in enumerate(enc):
+            inp = every if lvl == 0 else keep[f"enc{lvl - 1}.out"]
+            double_conv(p, inp, f"enc{lvl}.mid", f"enc{lvl}.out")
+        for lvl, q in dec.items():
+            below = (
+                keep[f"enc{self.depth}.out"] if lvl == self.depth - 1 else keep[f"dec{lvl + 1}.out"]
+            )
+            # [upsampled, skip]: the skip's indices sit after the source's upsampled block
+            cat = torch.cat([keep[f"up{lvl}"], src_w[lvl] + keep[f"enc{lvl}.out"]])
+            double_conv(f"{q}.conv", cat, f"dec{lvl}.mid", f"dec{lvl}.out")
+            plan[f"{q}.{up_key}.bias"] = (keep[f"up{lvl}"], None)
+            # ConvTranspose2d weights are (in, out, k, k): listed as (out, in) all the same
+            plan[f"{q}.{up_key}.weight"] = (keep[f"up{lvl}"], below)
+        plan["head.weight"] = (None, keep["dec0.out"])
+        plan["head.bias"] = (None, None)
+        unplanned = sorted(set(mine) - set(plan))
+        if unplanned:  # a layer this map does not know: refuse rather than guess
+            raise ValueError(f"cannot narrow: no channel map for {unplanned[:4]}")
+        new = {}
+        for key, (out, inp) in plan.items():
+            t = state[key]
+            out_dim, in_dim = (1, 0) if transpose and key.endswith(".up.weight") else (0, 1)
+            if out is not None:
+                t = t.index_select(out_dim, out)
+            if inp is not None:
+                t = t.index_select(in_dim, inp)
+            new[key] = t.clone()
+        self.load_state_dict(new)
+        return {name: idx.tolist() for name, idx in keep.items()}
+
     def grow_head_from(self, weight: torch.Tensor, bias: torch.Tensor) -> None:
         """Set the MLP head (``head_hidden`` ≥ 2·``base_channels``) to compute exactly the
         linear 1 × 1 head ``weight`` (n, C, 1, 1), ``bias`` (n,) of a U-Net trained without
