@@ -4,9 +4,11 @@ name: unet
 kwargs:
   base_channels: 12  # at stride 2: 18 ms single-thread ORT at 320², 1.1 M params (4.5 MB)
   # Channels per level, finest first (depth + 1 of them), instead of base_channels · 2**level.
-  # ORT's x86 convs work on blocks of 16 channels, so [16, 32, 48, 96, 192] runs as fast as
-  # base_channels 12 ([12, 24, 48, 96, 192]) at 320², and 24 at the finest level ~1.7× slower
-  # (components/unet.py). train.init_from widens a trained U-Net exactly (UNet.widen_from).
+  # ORT's x86 convs work on blocks of 16 channels on AVX-512 (8 on AVX2), so on AVX-512
+  # [16, 32, 48, 96, 192] runs as fast as base_channels 12 ([12, 24, 48, 96, 192]) at 320², 24
+  # at the finest level ~1.7× slower; on AVX2 [8, 24, 48, 96, 192] is ~1.3× faster than 12
+  # (README, Benchmarks). train.init_from widens a trained U-Net exactly (UNet.widen_from)
+  # or narrows it to its most important channels, to be fine-tuned (UNet.narrow_from).
   widths: null
   depth: 4           # bottleneck stride 2**depth cells of the working grid (1.6 m at stride 2)
   up_mode: transpose # learned 2×2 upsampling as in the original; "bilinear" is ~1 ms faster
