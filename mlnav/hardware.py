@@ -51,10 +51,11 @@ def _first_processor(cpuinfo: str | Path) -> dict[str, str] | None:
 def cpu_flags(cpuinfo: str | Path = CPUINFO) -> set[str] | None:
     """The CPU's feature flags (x86 ``flags``, aarch64 ``Features``), or None where they
     cannot be read."""
-    fields = _first_processor(cpuinfo)
-    if fields is None:
-        return None
-    value = fields.get("flags", fields.get("Features"))
+    return _flags_of(_first_processor(cpuinfo))
+
+
+def _flags_of(fields: dict[str, str] | None) -> set[str] | None:
+    value = None if fields is None else fields.get("flags", fields.get("Features"))
     return None if value is None else set(value.split())
 
 
@@ -69,13 +70,17 @@ def vector_isa(flags: set[str] | None) -> str | None:
 def cpu_model(cpuinfo: str | Path = CPUINFO) -> str:
     """The CPU's model name (x86 ``model name``; aarch64 has none in cpuinfo), else what the
     platform module knows (the processor, or the machine type such as "aarch64")."""
-    fields = _first_processor(cpuinfo) or {}
-    name = fields.get("model name") or platform.processor() or platform.machine()
+    return _model_of(_first_processor(cpuinfo))
+
+
+def _model_of(fields: dict[str, str] | None) -> str:
+    name = (fields or {}).get("model name") or platform.processor() or platform.machine()
     return " ".join(name.split()) or "unknown CPU"
 
 
 def describe_cpu(cpuinfo: str | Path = CPUINFO) -> str:
-    """One phrase for a table header: "AMD EPYC, AVX2, 2 cpus"."""
-    isa = vector_isa(cpu_flags(cpuinfo))
-    parts = [cpu_model(cpuinfo), *([isa] if isa else []), f"{os.cpu_count()} cpus"]
+    """One phrase for a table header: "AMD EPYC, AVX2, 2 cpus" (``cpuinfo`` read once)."""
+    fields = _first_processor(cpuinfo)
+    isa = vector_isa(_flags_of(fields))
+    parts = [_model_of(fields), *([isa] if isa else []), f"{os.cpu_count()} cpus"]
     return ", ".join(parts)

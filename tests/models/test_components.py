@@ -181,6 +181,18 @@ class ModelContract:
         assert losses[-1] <= 0.1 * losses[0], losses[:: max(1, len(losses) // 10)]
 
 
+def off_init(model: nn.Module, x: torch.Tensor) -> nn.Module:
+    """``model`` in train mode with BatchNorm statistics from three passes over ``x`` and
+    every parameter moved off its initial value: nothing in a comparison trivially zero."""
+    model.train()
+    with torch.no_grad():
+        for _ in range(3):
+            model(x)
+        for p in model.parameters():
+            p.add_(0.1 * torch.randn_like(p))
+    return model
+
+
 class TestUNet(ModelContract):
     name = "unet"
     small_kwargs: ClassVar[dict[str, Any]] = {"base_channels": 8, "depth": 3}
@@ -282,13 +294,8 @@ class TestUNet(ModelContract):
         # comparison is trivially zero; the wide one equals it in both modes, and the zero
         # weights on its new input channels get a gradient (they can learn).
         torch.manual_seed(0)
-        narrow = self.build(**kwargs).train()  # widths [8, 16, 32, 64]
         x, y = fixed_batch()
-        with torch.no_grad():
-            for _ in range(3):
-                narrow(x)
-            for p in narrow.parameters():
-                p.add_(0.1 * torch.randn_like(p))
+        narrow = off_init(self.build(**kwargs), x)  # widths [8, 16, 32, 64]
         wide = self.build(widths=[16, 16, 48, 64], **kwargs)
         assert wide.widths == [16, 16, 48, 64]
         assert wide.widen_from(narrow.state_dict()) == ([], [])
@@ -316,13 +323,8 @@ class TestUNet(ModelContract):
         # (zero BatchNorm scale and shift; zero upsampled weights): narrowing must find the
         # subset by the importance scores alone and then compute the wide net exactly.
         torch.manual_seed(0)
-        wide = self.build(widths=[16, 16, 48, 64], up_mode=up_mode).train()
         x, _ = fixed_batch()
-        with torch.no_grad():
-            for _ in range(3):
-                wide(x)
-            for p in wide.parameters():
-                p.add_(0.1 * torch.randn_like(p))
+        wide = off_init(self.build(widths=[16, 16, 48, 64], up_mode=up_mode), x)
         want = [8, 16, 32, 64]  # self.build()'s widths
         g = torch.Generator().manual_seed(1)
         kept = {}

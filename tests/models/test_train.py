@@ -459,22 +459,19 @@ def test_warm_start_widens_or_narrows_the_levels_but_not_both(dataset_dir, tmp_p
     kept = torch.sort(torch.topk(gamma.abs(), 12).indices).values
     assert torch.equal(c["downs.1.1.4.weight"], gamma[kept])
     assert torch.equal(c["ups.0.up.weight"], a["ups.0.up.weight"][kept])  # it reads them
+    head = "model.kwargs.head_hidden=16"
     for name, bad, match in [
-        ("mixed", "model.kwargs.widths=[8,8,12]", "widens every level or narrows every level"),
-        ("mlp", "model.kwargs.head_hidden=16", "in two warm starts"),
-        ("thin-mlp", "model.kwargs.head_hidden=16", "narrow the levels and grow head_hidden"),
+        ("mixed", ["model.kwargs.widths=[8,8,12]"], "widens every level or narrows every level"),
+        ("mlp", [head, "model.kwargs.widths=[8,8,20]"], "in two warm starts"),
+        (
+            "thin-mlp",
+            [head, "model.kwargs.widths=[4,8,12]"],
+            "narrow the levels and grow head_hidden",
+        ),
     ]:
         out = tmp_path / name
-        widths = {
-            "mlp": ["model.kwargs.widths=[8,8,20]"],
-            "thin-mlp": ["model.kwargs.widths=[4,8,12]"],
-        }
         with pytest.raises(ValueError, match=match):
-            train(
-                train_cfg(
-                    dataset_dir, out, "unet", f"train.init_from={src}", bad, *widths.get(name, [])
-                )
-            )
+            train(train_cfg(dataset_dir, out, "unet", f"train.init_from={src}", *bad))
         assert not out.exists()
 
 
