@@ -19,6 +19,11 @@ kwargs:
   # and belly windows at 0.05 m/cell. At paper scale +4.4 points of validation accuracy in a
   # matched pilot, +4 ms ORT single-thread at 320². [] = none.
   morph_kernels: [11]
+  # How their min treats occluded cells: "measured" (measured cells only) or "ace" (ACE's own
+  # rules: bridged near seen terrain, else at most the hole depth below it; the min is then
+  # ACE's wheel minimum exactly, components/morph.py). pipelines.train fills the rules from
+  # the dataset; a warm start may switch the mode (no weight depends on it).
+  morph_occluded: measured
   # Residual dilated 3×3 blocks on the last decoder feature (working grid), one per entry:
   # dilation in working cells, 11 ≈ the wheel spacing at 0.1 m (components/unet.py:
   # ContextBlock). Each adds ~1.7 ms ORT single-thread at 320². A block grown over a trained

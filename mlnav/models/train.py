@@ -96,6 +96,8 @@ def train(cfg: Any) -> dict[str, Any]:
     if mcfg["name"] == "unet" and model_kwargs.get("footprint_hidden"):
         # where the dataset's rover puts its wheels, per heading, on this dataset's grid
         model_kwargs.update(footprint_kwargs(dm.ace))
+    if mcfg["name"] == "unet" and model_kwargs.get("morph_occluded") == "ace":
+        model_kwargs.update(occluded_rule_kwargs(dm.ace))
     module = HeuristicModule(
         model_name=mcfg["name"],
         model_kwargs=model_kwargs,
@@ -364,7 +366,9 @@ _GROWN = {
 }
 # Derived from the dataset a run trains on (footprint_kwargs), not chosen: a warm start keeps
 # this run's (the source's dataset may be another rover's; its weights still apply).
-_DERIVED = ("footprint_wheels", "footprint_window")
+_DERIVED = ("footprint_wheels", "footprint_window", "morph_bridges", "morph_hole_depth")
+# Fixed filters a warm start may switch: no weight depends on them.
+_FIXED_FEATURES = ("morph_occluded",)
 
 
 def footprint_kwargs(ace: Any) -> dict[str, Any]:
@@ -372,6 +376,15 @@ def footprint_kwargs(ace: Any) -> dict[str, Any]:
     wheels = [wheel.tolist() for wheel, _ in ace.heading_offsets]
     fp = ace.footprint
     return {"footprint_wheels": wheels, "footprint_window": 2 * fp.wheel_half + 1}
+
+
+def occluded_rule_kwargs(ace: Any) -> dict[str, Any]:
+    """The U-Net's ``morph_bridges`` and ``morph_hole_depth`` (``morph_occluded="ace"``): the
+    occluded-cell rules of the ACE that labelled a dataset."""
+    return {
+        "morph_bridges": [[int(r), float(s)] for r, s in ace.bridges],
+        "morph_hole_depth": float(ace.params.occluded_hole_depth),
+    }
 
 
 def _pop_level_widths(model_name: Any, kwargs: dict[str, Any]) -> list[int] | None:
@@ -390,9 +403,10 @@ def _pop_level_widths(model_name: Any, kwargs: dict[str, Any]) -> list[int] | No
 
 
 def _split_growth(hparams: Any) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(model_kwargs without the ``_GROWN`` keys, {key: its value, or None where unset})."""
+    """(model_kwargs without the ``_GROWN``, ``_DERIVED`` and ``_FIXED_FEATURES`` keys, {``_GROWN``
+    key: its value, or None where unset})."""
     kwargs = dict(hparams.get("model_kwargs") or {})
-    for k in _DERIVED:
+    for k in _DERIVED + _FIXED_FEATURES:
         kwargs.pop(k, None)
     grown = {k: kwargs.pop(k, None) or None for k in _GROWN}
     if grown["context_dilations"] is not None:

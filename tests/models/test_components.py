@@ -592,6 +592,59 @@ def test_morph_features_are_masked_window_statistics(seed, k, p_known):
     )
 
 
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    p_known=st.floats(0.3, 1.0),
+    p_occluded=st.floats(0.0, 1.0),
+)
+def test_morph_min_with_ace_rules_is_ace_wheel_minimum(seed, p_known, p_occluded):
+    """morph_occluded='ace': the min channel equals FilteredMap.wheel_min (bridged occluded
+    cells, the hole depth for the others, 0 where a window has no measured cell) on maps with
+    measured, occluded (under a ceiling) and unknown cells; the max and flag are unchanged."""
+    from mlnav.ace.ace import Ace, AceParams
+    from mlnav.ace.rover import load_rover
+    from mlnav.grid import CEILING_LAYER, Grid
+    from mlnav.models.components.morph import MorphFeatures
+    from mlnav.models.normalization import InputNormalization
+
+    ace = Ace(load_rover(), AceParams(), 0.05)
+    assert ace.bridges  # the rule under test exists at this resolution
+    rng = np.random.default_rng(seed)
+    shape = (28, 26)
+    known = rng.random(shape) < p_known
+    occluded = ~known & (rng.random(shape) < p_occluded)
+    height = np.where(known, rng.normal(0, 0.3, shape), np.nan).astype(np.float32)
+    ceiling = np.where(occluded, rng.normal(0.2, 0.3, shape), np.nan).astype(np.float32)
+    fm = ace.filtered(Grid(height, 0.05, layers={CEILING_LAYER: ceiling}))
+    x = torch.from_numpy(InputNormalization().apply(height, ceiling))[None]
+    k = 2 * ace.footprint.wheel_half + 1
+    rules = (ace.bridges, ace.params.occluded_hole_depth)
+    with torch.no_grad():
+        f = MorphFeatures([k], rules)(x)[0].numpy()
+        plain = MorphFeatures([k])(x)[0].numpy()
+    np.testing.assert_allclose(f[4], fm.wheel_min, atol=1e-6)
+    np.testing.assert_array_equal(f[[0, 1, 2, 3, 5]], plain[[0, 1, 2, 3, 5]])
+    if not occluded.any():
+        np.testing.assert_array_equal(f[4], plain[4])
+
+
+def test_unet_occluded_rules_need_their_values():
+    with pytest.raises(ValueError, match="unknown morph_occluded 'bridged'; valid: 'measured'"):
+        build_model("unet", base_channels=4, depth=2, morph_occluded="bridged")
+    with pytest.raises(ValueError, match="needs morph_bridges and morph_hole_depth"):
+        build_model("unet", base_channels=4, depth=2, morph_occluded="ace")
+    with pytest.raises(ValueError, match="rho ≥ 1 cell"):
+        build_model(
+            "unet",
+            base_channels=4,
+            depth=2,
+            morph_occluded="ace",
+            morph_bridges=[[0, 0.01]],
+            morph_hole_depth=0.1,
+        )
+
+
 @pytest.mark.parametrize("bad", [[4], [1], [11, 8]])
 def test_bad_morph_kernel_names_the_rule(bad):
     with pytest.raises(ValueError, match="odd and ≥ 3"):

@@ -227,6 +227,28 @@ def test_unet_with_morph_features_exports_with_parity(tmp_path):
     assert not [t.shape for t in tensors if t.shape[-2:] == (S, S)]
 
 
+def test_unet_with_ace_occluded_rules_exports_with_parity(tmp_path):
+    """morph_occluded='ace' (bridging over occluded cells, the hole depth): torch's numbers in
+    ONNX on crops with occluded cells under a ceiling, and no H × W constant in the file."""
+    from onnx import numpy_helper
+
+    torch.manual_seed(0)
+    rules = {"morph_bridges": [[1, 0.014], [2, 0.038]], "morph_hole_depth": 0.1}
+    model = build_model("unet", **SMALL_KWARGS["unet"], morph_occluded="ace", **rules).eval()
+    path = export_onnx(model, tmp_path / "a.onnx", input_size=S, metadata=meta("unet"))
+    h = heights(2, seed=3)
+    rng = np.random.default_rng(4)
+    ceiling = np.where(np.isnan(h) & (rng.random(h.shape) < 0.7), 0.3, np.nan)
+    x = meta("unet").normalization.apply(h, ceiling.astype(np.float32))
+    assert x[:, 2].any()  # occluded cells present
+    assert check_parity(model, path, x) <= TOL
+    graph = onnx.load(str(path)).graph
+    tensors = [numpy_helper.to_array(t) for t in graph.initializer] + [
+        numpy_helper.to_array(a.t) for n in graph.node for a in n.attribute if a.name == "value"
+    ]
+    assert not [t.shape for t in tensors if t.shape[-2:] == (S, S)]
+
+
 def test_unet_stem_and_context_blocks_export_with_parity(tmp_path):
     """Space-to-depth and the stem's first conv export as one strided Conv, the head's 1 × 1
     conv and depth-to-space as one ConvTranspose: no SpaceToDepth or DepthToSpace copy in the

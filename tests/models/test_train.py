@@ -424,6 +424,34 @@ def test_warm_start_copies_the_weights_and_refuses_another_model(dataset_dir, tm
     assert not (tmp_path / "j").exists()
 
 
+def test_warm_start_may_switch_the_morph_min_to_ace_rules(dataset_dir, tmp_path):
+    """morph_occluded='ace' over a 'measured' run: the weights are copied (no weight depends
+    on the filters), the rules come from the dataset's ACE, and the export reads them."""
+    from mlnav.data.datamodule import AceMapDataModule
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import train
+
+    first = tmp_path / "first"
+    train(train_cfg(dataset_dir, first))
+    src = first / "best.ckpt"
+    overrides = [f"train.init_from={src}", "train.max_epochs=1", "train.lr=0.0"]
+    m = train(
+        train_cfg(
+            dataset_dir, tmp_path / "ace", "unet", *overrides, "model.kwargs.morph_occluded=ace"
+        )
+    )
+    a = HeuristicModule.load_from_checkpoint(str(src))
+    b = HeuristicModule.load_from_checkpoint(m["best_checkpoint"])
+    pa, pb = dict(a.model.named_parameters()), dict(b.model.named_parameters())
+    assert pa.keys() == pb.keys() and all(torch.equal(pa[k], pb[k]) for k in pa)
+    ace = AceMapDataModule(dataset_dir).ace
+    kw = b.hparams["model_kwargs"]
+    assert kw["morph_occluded"] == "ace"
+    assert kw["morph_bridges"] == [[int(r), float(s)] for r, s in ace.bridges]  # none at 0.1 m
+    assert kw["morph_hole_depth"] == ace.params.occluded_hole_depth
+    assert b.model.morph.occluded_rules is not None and a.model.morph.occluded_rules is None
+
+
 def test_warm_start_widens_or_narrows_the_levels_but_not_both(dataset_dir, tmp_path):
     """widths over a base_channels run: every source weight in the leading channels of the
     wide one, zero on its new input channels (lr 0 keeps them: UNet.widen_from); narrower
@@ -905,6 +933,48 @@ def test_margin_cache_holds_the_margins_resumes_and_refuses_another_dataset(data
     with pytest.raises(ValueError, match="data.margin_cache is set but no margins are trained"):
         AceMapDataModule(dataset_dir, margin_cache=cache)
     assert mc.cache_file(cache, dm.train_set.shards[0]) == files[0]
+
+
+def test_footprint_feature_benchmark_reads_ace_at_its_own_poses(dataset_dir, tmp_path, monkeypatch):
+    """``bench_footprint_features.py``: the ``ace`` features of a pose are ACE's own wheel and
+    belly values at that pose (``Ace.wheel_height_bounds``), and the run scores every source."""
+    import json
+    import sys
+
+    from benchmarks import bench_footprint_features as bench
+    from mlnav.grid import CEILING_LAYER, Grid, heading_of_channel
+
+    dm = AceMapDataModule(dataset_dir, augment=False)
+    dm.setup("fit", progress=False)
+    ace = dm.ace
+    height, ceiling, _ = dm.val_set.read(0)
+    grid = Grid(height, dm.resolution, layers={CEILING_LAYER: ceiling})
+    fm = ace.filtered(grid)
+    maps = bench.source_maps("ace", fm, height)
+    rng = np.random.default_rng(0)
+    for k in (0, 3):
+        r0, r1, c0, c1 = ace.interior(k, *height.shape)
+        rows, cols = rng.integers(r0, r1, 50), rng.integers(c0, c1, 50)
+        wheel_off, belly_off = ace.heading_offsets[k]
+        f = bench.gather("ace", maps, rows, cols, wheel_off, belly_off)
+        x, y = grid.cell_to_world(rows, cols)
+        poses = np.stack([x, y, np.full(50, heading_of_channel(k))], axis=1)
+        z_lo, z_hi, belly, unknown = ace.wheel_height_bounds(grid, poses, fm)
+        lo, hi = (z_lo - ace.rover.wheel_radius).T, (z_hi - ace.rover.wheel_radius).T
+        ref = lo.mean(axis=1, keepdims=True)
+        want = np.concatenate([lo - ref, hi - ref, belly.T - ref], axis=1) / bench.SCALE_M
+        np.testing.assert_allclose(f[:, :-1], want, atol=1e-4)
+        np.testing.assert_array_equal(f[:, -1], unknown)
+    out = tmp_path / "features.json"
+    argv = ["bench_footprint_features.py", "--dataset", str(dataset_dir), "--json", str(out)]
+    argv += ["--train-crops", "3", "--val-crops", "2", "--per-heading", "200", "--hidden", "0"]
+    argv += ["--epochs", "1"]
+    monkeypatch.setattr(sys, "argv", argv)
+    bench.main()
+    figures = json.loads(out.read_text())
+    rows = [f"{s}, wheels{b}" for s in bench.SOURCES for b in ("", " + belly")]
+    assert set(figures) == {"machine", "poses_train", "poses_val", *rows}
+    assert all(0.0 <= figures[r]["hidden_0"] <= 1.0 for r in rows)
 
 
 def test_val_subset_benchmark_scores_blocks_and_spread_also_under_bf16(

@@ -13,6 +13,15 @@ of ``k`` cells: the max of channel 0 over measured and occluded cells (a ceiling
 terrain from above), the min over measured cells, and whether the window holds an unknown,
 unoccluded cell (ACE's unknown rule). Square windows approximate ACE's disks: the net learns
 the rest. No weights; separable max pools (1 × k then k × 1), which ONNX exports as MaxPool.
+
+**ACE's occluded-cell rules for the min** (``occluded_rules``, the U-Net's
+``morph_occluded="ace"``, session 17). By default the min reads measured cells only. ACE's
+wheel minimum (``FilteredMap``) also bounds the occluded cells under a wheel: one within a
+few cells of seen terrain is *bridged* (the seen cell's height minus the wheel's sag over the
+gap), any other is taken as at most ``hole_depth`` below the window's lowest seen cell. With
+the rules, the min is ACE's wheel minimum exactly (tested against ``FilteredMap``). In
+``benchmarks/bench_footprint_features.py`` per-pose classifiers on the exact wheel values
+scored 0.8 points higher with the rules than without.
 """
 
 from __future__ import annotations
@@ -27,11 +36,45 @@ import torch.nn.functional as F
 _EMPTY = 1.0e3
 
 
-def _max_filter(x: torch.Tensor, k: int) -> torch.Tensor:
-    """Max over a k × k window centred on each cell (k odd; off-map cells never win)."""
+def _max_filter(x: torch.Tensor, k: int, border: float = -_EMPTY) -> torch.Tensor:
+    """Max over a k × k window centred on each cell (k odd); off-map cells read ``border``
+    (by default they never win)."""
     p = k // 2
-    x = F.max_pool2d(F.pad(x, (p, p, 0, 0), value=-_EMPTY), (1, k), stride=1)
-    return F.max_pool2d(F.pad(x, (0, 0, p, p), value=-_EMPTY), (k, 1), stride=1)
+    x = F.max_pool2d(F.pad(x, (p, p, 0, 0), value=border), (1, k), stride=1)
+    return F.max_pool2d(F.pad(x, (0, 0, p, p), value=border), (k, 1), stride=1)
+
+
+def _disk_max(x: torch.Tensor, rho: int, border: float) -> torch.Tensor:
+    """Max over the cells within ``rho`` cells (Euclidean, centre included) of each cell, as
+    ACE's bridging erodes with ``disk_offsets(rho)``; off-map cells read ``border``."""
+    h, w = x.shape[-2:]
+    xp = F.pad(x, (rho, rho, rho, rho), value=border)
+    out = None
+    for dr in range(-rho, rho + 1):
+        for dc in range(-rho, rho + 1):
+            if dr * dr + dc * dc <= rho * rho:
+                tap = xp[..., rho + dr : rho + dr + h, rho + dc : rho + dc + w]
+                out = tap if out is None else torch.maximum(out, tap)
+    return out
+
+
+def check_occluded_rules(bridges: Sequence, hole_depth: float) -> tuple:
+    """``((rho, sag), ...), hole_depth`` of ACE's occluded-cell rules (``Ace.bridges``,
+    ``AceParams.occluded_hole_depth``), or a ValueError naming the problem."""
+    try:
+        pairs = tuple((int(r), float(s)) for r, s in bridges)
+        depth = float(hole_depth)
+    except (TypeError, ValueError) as e:
+        raise ValueError(
+            f"ACE's occluded-cell rules need bridges [[rho, sag], ...] and a hole depth (m): "
+            f"{e}; pipelines.train fills them from the dataset's ACE"
+        ) from e
+    if any(r < 1 or s < 0 for r, s in pairs) or depth < 0:
+        raise ValueError(
+            f"bridges need rho ≥ 1 cell and sag ≥ 0 m, the hole depth ≥ 0 m: got {list(pairs)}, "
+            f"{depth}"
+        )
+    return pairs, depth
 
 
 class MorphFeatures(nn.Module):
@@ -44,7 +87,11 @@ class MorphFeatures(nn.Module):
     zero padding; the labels there are masked).
     """
 
-    def __init__(self, kernels: Sequence[int]) -> None:
+    def __init__(
+        self, kernels: Sequence[int], occluded_rules: tuple[Sequence, float] | None = None
+    ) -> None:
+        """``occluded_rules``: ``(bridges, hole_depth)`` to apply ACE's occluded-cell rules
+        to the min (module docstring); None: the min of measured cells."""
         super().__init__()
         kernels = tuple(int(k) for k in kernels)
         bad = [k for k in kernels if k < 3 or k % 2 == 0]
@@ -54,6 +101,9 @@ class MorphFeatures(nn.Module):
                 "e.g. 11 for ACE's 0.25 m wheel window at 0.05 m/cell"
             )
         self.kernels = kernels
+        self.occluded_rules = (
+            None if occluded_rules is None else check_occluded_rules(*occluded_rules)
+        )
 
     @property
     def extra_channels(self) -> int:
@@ -69,13 +119,38 @@ class MorphFeatures(nn.Module):
         high = torch.where(bounded, value, empty)
         low = torch.where(known, -value, empty)  # min = -max(-v)
         hard_unknown = (~bounded).to(value.dtype)
+        if self.occluded_rules is not None:
+            low_bridged, far = self._occluded(low, known, occluded & ~known)
         out = [x]
         for k in self.kernels:
             top = _max_filter(high, k)
             bottom = -_max_filter(low, k)
+            if self.occluded_rules is not None:
+                hole = self.occluded_rules[1] * _max_filter(far, k, 0.0)
+                bridged_min = -_max_filter(low_bridged, k)
+                bottom = torch.where(
+                    bottom < _EMPTY / 2, torch.minimum(bridged_min, bottom - hole), bottom
+                )
             out += [
                 torch.where(top > -_EMPTY / 2, top, zero),
                 torch.where(bottom < _EMPTY / 2, bottom, zero),
                 _max_filter(hard_unknown, k),
             ]
         return torch.cat(out, dim=1)
+
+    def _occluded(
+        self, low: torch.Tensor, known: torch.Tensor, occluded: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """(−lower bound per cell with the occluded cells bridged where ACE bridges them,
+        far-occluded flag): ``FilteredMap``'s ``with_bridged`` and ``far``, negated for the max
+        filters. ``low`` is −height on measured cells and −_EMPTY elsewhere."""
+        # −(best lower bound) of bridged cells; a scalar start (a full_like fill would be
+        # folded into an H × W constant of the exported graph)
+        neg_bridged = low.new_tensor(_EMPTY)
+        for rho, sag in self.occluded_rules[0]:
+            near = _disk_max(low, rho, -_EMPTY)  # −(lowest measured cell within rho)
+            ok = occluded & (near > -_EMPTY / 2)
+            neg_bridged = torch.where(ok, torch.minimum(neg_bridged, near + sag), neg_bridged)
+        is_bridged = neg_bridged < _EMPTY / 2
+        far = (occluded & ~is_bridged).to(low.dtype)
+        return torch.where(is_bridged, neg_bridged, low), far

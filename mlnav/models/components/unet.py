@@ -121,6 +121,25 @@ def _is_decoder_input(name: str) -> bool:
     return len(parts) == 4 and parts[0] == "ups" and parts[2:] == ["conv", "0"]
 
 
+MORPH_OCCLUDED = ("measured", "ace")
+
+
+def _occluded_rules(mode: str, bridges: Sequence | None, hole_depth: float | None):
+    """MorphFeatures' ``occluded_rules`` for the U-Net's ``morph_occluded`` mode."""
+    if mode not in MORPH_OCCLUDED:
+        raise ValueError(
+            f"unknown morph_occluded {mode!r}; valid: {', '.join(map(repr, MORPH_OCCLUDED))}"
+        )
+    if mode == "measured":
+        return None
+    if bridges is None or hole_depth is None:
+        raise ValueError(
+            "morph_occluded='ace' needs morph_bridges and morph_hole_depth (ACE's occluded-cell "
+            "rules); pipelines.train fills them from the dataset's ACE"
+        )
+    return bridges, hole_depth
+
+
 class UNet(DivisibleInputMixin, nn.Module):
     """U-Net: (B, in_channels, H, W) → (B, out_channels, H, W) logits.
 
@@ -153,6 +172,13 @@ class UNet(DivisibleInputMixin, nn.Module):
             height added to the input before the stem (:class:`MorphFeatures`: ACE's own
             first stage, its wheel and belly window statistics); ``()`` = none. 11 cells:
             ACE's wheel and belly windows at 0.05 m/cell.
+        morph_occluded: how the min filters treat occluded cells: ``"measured"`` reads
+            measured cells only; ``"ace"`` applies ACE's occluded-cell rules (bridging, hole
+            depth), so the min is ACE's wheel minimum exactly. No weights depend on it, so a
+            warm start may switch it (``train.init_from``).
+        morph_bridges, morph_hole_depth: ACE's rules for ``"ace"`` (``Ace.bridges``: (rho
+            cells, sag m) pairs; ``AceParams.occluded_hole_depth``); ``pipelines.train`` fills
+            them from the dataset's ACE.
         context_dilations: one residual :class:`ContextBlock` per entry, in order, on the
             last decoder feature (working grid): dilations in working cells. ``()`` = none.
         widths: channels of each level, ``depth + 1`` of them, finest first; overrides
@@ -198,6 +224,9 @@ class UNet(DivisibleInputMixin, nn.Module):
         footprint_hidden: int = 0,
         footprint_wheels: Sequence | None = None,
         footprint_window: int = 11,
+        morph_occluded: str = "measured",
+        morph_bridges: Sequence | None = None,
+        morph_hole_depth: float | None = None,
     ) -> None:
         super().__init__()
         if depth < 1:
@@ -214,7 +243,9 @@ class UNet(DivisibleInputMixin, nn.Module):
         widths = level_widths(base_channels, depth, widths)
         self.widths = widths
         self.depth = depth
-        self.morph = MorphFeatures(morph_kernels)
+        self.morph = MorphFeatures(
+            morph_kernels, _occluded_rules(morph_occluded, morph_bridges, morph_hole_depth)
+        )
         self.stem = DoubleConv((in_channels + self.morph.extra_channels) * fold, widths[0])
         self.downs = nn.ModuleList(Down(widths[i], widths[i + 1]) for i in range(depth))
         self.ups = nn.ModuleList(
