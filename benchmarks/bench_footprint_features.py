@@ -23,6 +23,14 @@ Each source is scored with the wheels alone and with the belly windows too. Ever
 sees the same cells; ``--checkpoint`` also scores a trained network's calibrated decision on
 them. What it measures is how much of ACE's decision survives each way of reading the
 features, i.e. what accuracy a per-heading head on such features could reach at best.
+
+Measured (session 17, paper-scale dataset, ``--per-heading 3000 --hidden 16 64 --epochs 6
+--checkpoint models/unet_paper_s16n2/best.ckpt``: 1.15 M training poses, 0.38 M validation
+poses), hidden 16 / 64: ace wheels + belly 95.05 / 96.54 %, morph 94.31 / 95.70, coarse
+93.28 / 94.20; wheels alone at most 92.11 (ace), 91.37 (morph), 90.69 (coarse); the
+92.18 % U-Net on the same poses 91.54 %. With 6,000 poses per crop and heading (the
+default; 2.3 M poses) and ``--epochs 8`` ace wheels + belly reached 96.14 / 97.76 %, and
+98.86 % with 256 units.
 """
 
 from __future__ import annotations

@@ -20,8 +20,10 @@ wheel minimum (``FilteredMap``) also bounds the occluded cells under a wheel: on
 few cells of seen terrain is *bridged* (the seen cell's height minus the wheel's sag over the
 gap), any other is taken as at most ``hole_depth`` below the window's lowest seen cell. With
 the rules, the min is ACE's wheel minimum exactly (tested against ``FilteredMap``). In
-``benchmarks/bench_footprint_features.py`` per-pose classifiers on the exact wheel values
-scored 0.8 points higher with the rules than without.
+``benchmarks/bench_footprint_features.py`` per-pose classifiers on the exact wheel and belly
+values scored 0.7-0.8 points higher with the rules than with the measured-cells min, but a
+U-Net warm-started with them for one epoch scored as its control did (92.30 against 92.32 %,
+README session 17): a U-Net does not read the values at exact offsets.
 """
 
 from __future__ import annotations
