@@ -364,8 +364,9 @@ _GROWN = {
     "head_hidden": ("head.", "head_mlp."),
     "footprint_hidden": ("footprint.",),
 }
-# Derived from the dataset a run trains on (footprint_kwargs), not chosen: a warm start keeps
-# this run's (the source's dataset may be another rover's; its weights still apply).
+# Derived from the dataset a run trains on (footprint_kwargs, occluded_rule_kwargs), not
+# chosen: a warm start keeps this run's (the source's dataset may be another rover's; its
+# weights still apply).
 _DERIVED = ("footprint_wheels", "footprint_window", "morph_bridges", "morph_hole_depth")
 # Fixed filters a warm start may switch: no weight depends on them.
 _FIXED_FEATURES = ("morph_occluded",)

@@ -122,7 +122,7 @@ class MorphFeatures(nn.Module):
         low = torch.where(known, -value, empty)  # min = -max(-v)
         hard_unknown = (~bounded).to(value.dtype)
         if self.occluded_rules is not None:
-            low_bridged, far = self._occluded(low, known, occluded & ~known)
+            low_bridged, far = self._occluded(low, occluded & ~known)
         out = [x]
         for k in self.kernels:
             top = _max_filter(high, k)
@@ -141,7 +141,7 @@ class MorphFeatures(nn.Module):
         return torch.cat(out, dim=1)
 
     def _occluded(
-        self, low: torch.Tensor, known: torch.Tensor, occluded: torch.Tensor
+        self, low: torch.Tensor, occluded: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """(−lower bound per cell with the occluded cells bridged where ACE bridges them,
         far-occluded flag): ``FilteredMap``'s ``with_bridged`` and ``far``, negated for the max
