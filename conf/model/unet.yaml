@@ -41,3 +41,7 @@ kwargs:
   # 16 units: +0.15 points of paper-scale validation accuracy in a matched warm start, but
   # ~1.5x the ORT single-thread latency (+12 ms at 320²): over the 25 ms budget, so 0 here.
   footprint_hidden: 0
+  # The correction also reads each belly window's max at its offset per heading (ACE's
+  # clearance terrain). Per-pose classifiers on ACE's values gained most from these
+  # (benchmarks/bench_footprint_features.py: 90.7 -> 94.2 % on the working grid).
+  footprint_belly: false

@@ -298,6 +298,12 @@ def warm_start(module: Any, path: str | Path) -> None:
     mine_kw, mine_grown = _split_growth(module.hparams)
     their_kw, their_grown = _split_growth(src.hparams)
     grown = {k for k in _GROWN if mine_grown[k] and not their_grown[k]}
+    if "footprint_belly" in grown and "footprint_hidden" not in grown:
+        raise ValueError(
+            f"train.init_from={path} has a footprint correction without the belly windows: "
+            "footprint_belly grows only with the correction itself; warm-start from the run "
+            "before it (without footprint_hidden), or keep footprint_belly=false"
+        )
     for k in set(_GROWN) - grown:
         mine_kw[k], their_kw[k] = mine_grown[k], their_grown[k]
     # ... and widen its levels (UNet.widen_from: each as wide as the source's or wider), or
@@ -363,20 +369,33 @@ _GROWN = {
     "context_dilations": ("context.",),
     "head_hidden": ("head.", "head_mlp."),
     "footprint_hidden": ("footprint.",),
+    "footprint_belly": ("footprint.",),  # only together with footprint_hidden (warm_start)
 }
 # Derived from the dataset a run trains on (footprint_kwargs, occluded_rule_kwargs), not
 # chosen: a warm start keeps this run's (the source's dataset may be another rover's; its
 # weights still apply).
-_DERIVED = ("footprint_wheels", "footprint_window", "morph_bridges", "morph_hole_depth")
+_DERIVED = (
+    "footprint_wheels",
+    "footprint_window",
+    "footprint_belly_offsets",
+    "footprint_belly_window",
+    "morph_bridges",
+    "morph_hole_depth",
+)
 # Fixed filters a warm start may switch: no weight depends on them.
 _FIXED_FEATURES = ("morph_occluded",)
 
 
 def footprint_kwargs(ace: Any) -> dict[str, Any]:
-    """The U-Net's ``footprint_wheels`` and ``footprint_window`` for the ACE of a dataset."""
-    wheels = [wheel.tolist() for wheel, _ in ace.heading_offsets]
+    """The U-Net's ``footprint_wheels``, ``footprint_window`` and its belly counterparts for
+    the ACE of a dataset."""
     fp = ace.footprint
-    return {"footprint_wheels": wheels, "footprint_window": 2 * fp.wheel_half + 1}
+    return {
+        "footprint_wheels": [wheel.tolist() for wheel, _ in ace.heading_offsets],
+        "footprint_window": 2 * fp.wheel_half + 1,
+        "footprint_belly_offsets": [belly.tolist() for _, belly in ace.heading_offsets],
+        "footprint_belly_window": 2 * fp.belly_half + 1,
+    }
 
 
 def occluded_rule_kwargs(ace: Any) -> dict[str, Any]:

@@ -457,16 +457,30 @@ class TestFootprintCorrection:
         # On a coarser working grid the offsets are the fine ones rounded to working cells.
         coarse = FootprintCorrection(wheels, stride=2, feature_channels=3, hidden=4)
         assert coarse.offsets[5][2] == tuple(round(v / 2) for v in wheels[5][2])
+        # With belly windows: their max relative to the mean wheel minimum, after the 12.
+        belly = rng.integers(-7, 8, (8, 5, 2)).tolist()
+        mb = FootprintCorrection(wheels, stride=1, feature_channels=3, hidden=4, belly=belly)
+        fb = mb.features(torch.from_numpy(hi)[None, None], torch.from_numpy(lo)[None, None])
+        assert fb.shape == (8, 17, h, w)
+        np.testing.assert_allclose(fb[:, :12].numpy(), feats.numpy(), atol=1e-6)
+        for k in (1, 6):
+            ref = sum(at(lo, *o) for o in wheels[k]) / 6
+            want = np.stack([at(hi, *o) - ref for o in belly[k]])
+            np.testing.assert_allclose(fb[k, 12:].numpy(), want, atol=1e-5)
+        with pytest.raises(ValueError, match="same number"):
+            FootprintCorrection(wheels, 1, 3, 4, belly=belly[:7])
 
-    @pytest.mark.parametrize("s", [1, 2, 3])
-    def test_fused_evaluation_form_is_the_training_form(self, s):
+    @pytest.mark.parametrize(("s", "n_belly"), [(1, 0), (2, 0), (3, 0), (2, 5)])
+    def test_fused_evaluation_form_is_the_training_form(self, s, n_belly):
         # Every parameter and BatchNorm statistic random: the grouped convolutions of one
         # image compute the headings-as-batch form exactly (what training runs).
         from mlnav.models.components.footprint import FootprintCorrection
 
         torch.manual_seed(0)
-        wheels = np.random.default_rng(1).integers(-9, 10, (8, 6, 2)).tolist()
-        m = FootprintCorrection(wheels, s, feature_channels=5, hidden=7)
+        rng = np.random.default_rng(1)
+        wheels = rng.integers(-9, 10, (8, 6, 2)).tolist()
+        belly = rng.integers(-9, 10, (8, n_belly, 2)).tolist() if n_belly else None
+        m = FootprintCorrection(wheels, s, feature_channels=5, hidden=7, belly=belly)
         with torch.no_grad():
             for p in m.parameters():
                 p.normal_(0, 0.5)
@@ -512,6 +526,17 @@ class TestFootprintCorrection:
             build_model("unet", **kw, footprint_wheels=wheels, morph_kernels=[5])
         with pytest.raises(ValueError, match="needs resample='shuffle'"):
             build_model("unet", **kw, footprint_wheels=wheels, resample="average")
+        with pytest.raises(ValueError, match="footprint_belly needs footprint_belly_offsets"):
+            build_model("unet", **kw, footprint_wheels=wheels, footprint_belly=True)
+        with pytest.raises(ValueError, match="belly window is 9 cells"):
+            build_model(
+                "unet",
+                **kw,
+                footprint_wheels=wheels,
+                footprint_belly=True,
+                footprint_belly_offsets=[[[0, 0]]] * 8,
+                footprint_belly_window=9,
+            )
 
 
 @pytest.mark.parametrize("s", [2, 3])

@@ -273,16 +273,20 @@ def test_unet_stem_and_context_blocks_export_with_parity(tmp_path):
     assert ops.count("ConvTranspose") == SMALL_KWARGS["unet"]["depth"] + 1
 
 
-def test_unet_with_a_footprint_correction_exports_with_parity(tmp_path):
+@pytest.mark.parametrize("belly", [False, True])
+def test_unet_with_a_footprint_correction_exports_with_parity(tmp_path, belly):
     """The footprint correction (trained: its output off zero) exports in its fused form:
-    grouped convolutions of one image, no batch of headings."""
+    grouped convolutions of one image, no batch of headings; also reading the belly windows."""
     from mlnav.ace.ace import Ace
     from mlnav.ace.rover import load_rover
     from mlnav.models.train import footprint_kwargs
 
     torch.manual_seed(0)
     fp = footprint_kwargs(Ace(load_rover(), None, 0.05))
-    model = build_model("unet", **SMALL_KWARGS["unet"], footprint_hidden=6, **fp)
+    model = build_model(
+        "unet", **SMALL_KWARGS["unet"], footprint_hidden=6, footprint_belly=belly, **fp
+    )
+    assert model.footprint.n_belly == (20 if belly else 0)
     with torch.no_grad():
         model.footprint.out.weight.normal_(0, 0.5)
         model.footprint.out.bias.normal_(0, 0.5)

@@ -536,6 +536,36 @@ def test_warm_start_grows_an_mlp_head_that_holds_the_linear_one(dataset_dir, tmp
         train(train_cfg(dataset_dir, tmp_path / "narrow", "unet", *narrow))
 
 
+def test_warm_start_grows_a_footprint_correction_that_reads_the_belly(dataset_dir, tmp_path):
+    """footprint_belly with footprint_hidden over a plain run: the belly offsets come from the
+    dataset's rover, the source's weights are copied; the belly reading cannot be added to a
+    correction trained without it."""
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.train import footprint_kwargs, train
+
+    wanted = footprint_kwargs(AceMapDataModule(dataset_dir).ace)
+    window = f"model.kwargs.morph_kernels=[{wanted['footprint_window']}]"
+    src = train(train_cfg(dataset_dir, tmp_path / "plain", "unet", window))["best_checkpoint"]
+    fp = [window, "model.kwargs.footprint_hidden=5", "train.lr=0.0", "train.max_epochs=1"]
+    belly = "model.kwargs.footprint_belly=true"
+    grown = train(
+        train_cfg(dataset_dir, tmp_path / "b", "unet", f"train.init_from={src}", *fp, belly)
+    )
+    a = HeuristicModule.load_from_checkpoint(src)
+    b = HeuristicModule.load_from_checkpoint(grown["best_checkpoint"])
+    pa, pb = dict(a.model.named_parameters()), dict(b.model.named_parameters())
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
+    assert b.model.footprint.n_belly == len(wanted["footprint_belly_offsets"][0]) > 0
+    assert b.hparams.model_kwargs["footprint_belly_offsets"] == wanted["footprint_belly_offsets"]
+    wheels_only = train(
+        train_cfg(dataset_dir, tmp_path / "w", "unet", f"train.init_from={src}", *fp)
+    )
+    with pytest.raises(ValueError, match="footprint_belly grows only with the correction"):
+        init = f"train.init_from={wheels_only['best_checkpoint']}"
+        train(train_cfg(dataset_dir, tmp_path / "wb", "unet", init, *fp, belly))
+    assert not (tmp_path / "wb").exists()
+
+
 def test_warm_start_grows_a_footprint_correction_with_its_own_lr(dataset_dir, tmp_path):
     """footprint_hidden over a plain run: the source's weights, the dataset rover's wheel
     offsets filled in, the same predictions at the start (its output layer is zero); with

@@ -64,10 +64,28 @@ def check_wheel_offsets(wheels: Sequence) -> list[list[list[int]]]:
     return out
 
 
-def _difference_weights() -> torch.Tensor:
-    """(12, 12, 1, 1): the features of one heading as linear combinations of its gathered
-    (wheel, hi/lo) values, input channel ``2·wheel + (0 hi, 1 lo)``."""
-    weights = torch.zeros(N_FEATURES, 2 * N_WHEELS)
+def check_belly_offsets(belly: Sequence) -> tuple:
+    """(8, M, 2) integer belly-window cell offsets per heading channel, M ≥ 1 the same for
+    every heading, or a ValueError naming the fix."""
+    try:
+        out = tuple(tuple((int(dr), int(dc)) for dr, dc in heading) for heading in belly)
+    except (TypeError, ValueError) as e:
+        raise ValueError(
+            f"footprint_belly_offsets must be nested lists (8, M, 2) of ints: {e}"
+        ) from e
+    if len(out) != N_HEADINGS or len({len(h) for h in out}) != 1 or not out[0]:
+        raise ValueError(
+            "footprint_belly_offsets must give the same number (≥ 1) of (d_row, d_col) offsets "
+            "for each of 8 headings; pipelines.train fills them from the dataset's rover"
+        )
+    return out
+
+
+def _difference_weights(n_belly: int = 0) -> torch.Tensor:
+    """(12 + M, 12 + M, 1, 1): the features of one heading as linear combinations of its
+    gathered values: input channel ``2·wheel + (0 hi, 1 lo)``, then ``12 + j`` the max of belly
+    window j. Belly feature j is that max minus the mean of the six wheel minima."""
+    weights = torch.zeros(N_FEATURES + n_belly, 2 * N_WHEELS + n_belly)
 
     def hi(wheel: int) -> int:
         return 2 * wheel
@@ -91,6 +109,8 @@ def _difference_weights() -> torch.Tensor:
         {hi(0): 0.5, hi(3): 0.5, lo(2): -0.5, lo(5): -0.5},  # pitch
         {hi(2): 0.5, hi(5): 0.5, lo(0): -0.5, lo(3): -0.5},
     ]
+    for j in range(n_belly):
+        rows.append({2 * N_WHEELS + j: 1.0, **{lo(w): -1.0 / N_WHEELS for w in range(N_WHEELS)}})
     for i, row in enumerate(rows):
         for j, v in row.items():
             weights[i, j] = v
@@ -107,48 +127,68 @@ class FootprintCorrection(nn.Module):
     evaluation runs :meth:`_fused`, the same function as one image's grouped convolutions.
     """
 
-    def __init__(self, wheels: Sequence, stride: int, feature_channels: int, hidden: int) -> None:
+    def __init__(
+        self,
+        wheels: Sequence,
+        stride: int,
+        feature_channels: int,
+        hidden: int,
+        belly: Sequence | None = None,
+    ) -> None:
+        """``belly``: (8, M, 2) belly-window cell offsets per heading (``Ace.heading_offsets``)
+        to read the max at too (M more features per heading), or None."""
         super().__init__()
         if hidden < 1:
             raise ValueError(f"footprint_hidden must be ≥ 1 (0 = no correction), got {hidden}")
         fine = check_wheel_offsets(wheels)
+        fine_belly = check_belly_offsets(belly) if belly is not None else ((),) * N_HEADINGS
+
+        def working(heading: Sequence) -> tuple:
+            return tuple((round(dr / stride), round(dc / stride)) for dr, dc in heading)
+
         # Offsets on the working grid (python ints: slices, not tensors, in the graph).
-        self.offsets = tuple(
-            tuple((round(dr / stride), round(dc / stride)) for dr, dc in heading)
-            for heading in fine
+        self.offsets = tuple(working(heading) for heading in fine)
+        self.belly_offsets = tuple(working(heading) for heading in fine_belly)
+        self.n_belly = len(self.belly_offsets[0])
+        self.pad = max(
+            abs(v)
+            for offsets in (self.offsets, self.belly_offsets)
+            for heading in offsets
+            for w in heading
+            for v in w
         )
-        self.pad = max(abs(v) for heading in self.offsets for w in heading for v in w)
         self.stride = stride
-        self.norm = nn.BatchNorm2d(N_FEATURES)  # shared by the headings, like the MLP
-        self.mix = nn.Conv2d(N_FEATURES, hidden, 1, bias=False)
+        n_features = N_FEATURES + self.n_belly
+        self.norm = nn.BatchNorm2d(n_features)  # shared by the headings, like the MLP
+        self.mix = nn.Conv2d(n_features, hidden, 1, bias=False)
         self.context = nn.Conv2d(feature_channels, hidden, 1)
         self.out = nn.Conv2d(hidden, stride * stride, 1)  # one logit per cell of the s × s
-        self.register_buffer("_combine", _difference_weights(), persistent=False)
+        self.register_buffer("_combine", _difference_weights(self.n_belly), persistent=False)
         nn.init.zeros_(self.out.weight)
         nn.init.zeros_(self.out.bias)
 
     def gather(self, hi: torch.Tensor, lo: torch.Tensor) -> torch.Tensor:
-        """(B, 1, h, w) each → (B, 8·6·2, h, w): per heading, per wheel, (hi, lo) at the wheel
-        (0 where the wheel is off the map; the labels there are masked or fail anyway).
+        """(B, 1, h, w) each → (B, 8·(12 + M), h, w): per heading, per wheel, (hi, lo) at the
+        wheel, then hi at each of its M belly windows (0 off the map; the labels there are
+        masked or fail anyway).
 
         One slice per wheel and heading of the stacked maps: ~50 graph nodes where one per
         feature would be ~300 (ONNX Runtime spends tens of µs a node on these small maps)."""
         h, w = hi.shape[-2:]
         p = self.pad
         both = nn.functional.pad(torch.cat([hi, lo], dim=1), (p, p, p, p))
-        taps = [
-            both[:, :, p + dr : p + dr + h, p + dc : p + dc + w]
-            for heading in self.offsets
-            for dr, dc in heading
-        ]
+        taps = []
+        for wheels, bellies in zip(self.offsets, self.belly_offsets, strict=True):
+            taps += [both[:, :, p + dr : p + dr + h, p + dc : p + dc + w] for dr, dc in wheels]
+            taps += [both[:, :1, p + dr : p + dr + h, p + dc : p + dc + w] for dr, dc in bellies]
         return torch.cat(taps, dim=1)
 
     def features(self, hi: torch.Tensor, lo: torch.Tensor) -> torch.Tensor:
-        """(B, 1, h, w) each → (B·8, 12, h, w), heading-major: the differences of the module
+        """(B, 1, h, w) each → (B·8, 12 + M, h, w), heading-major: the differences of the module
         docstring, as a fixed 1 × 1 convolution (``_combine``) of the gathered values."""
         g = self.gather(hi, lo)
         b, _, h, w = g.shape
-        g = g.view(b * N_HEADINGS, 2 * N_WHEELS, h, w)
+        g = g.view(b * N_HEADINGS, 2 * N_WHEELS + self.n_belly, h, w)
         return nn.functional.conv2d(g, self._combine.to(g.dtype))
 
     def forward(self, hi: torch.Tensor, lo: torch.Tensor, y: torch.Tensor) -> torch.Tensor:
@@ -179,8 +219,8 @@ class FootprintCorrection(nn.Module):
         bn, k, s = self.norm, N_HEADINGS, self.stride
         scale = bn.weight / torch.sqrt(bn.running_var + bn.eps)
         shift = bn.bias - bn.running_mean * scale
-        mix = self.mix.weight[:, :, 0, 0]  # (hidden, 12 features)
-        weight = (mix * scale) @ self._combine[:, :, 0, 0]  # (hidden, 12 gathered values)
+        mix = self.mix.weight[:, :, 0, 0]  # (hidden, 12 + M features)
+        weight = (mix * scale) @ self._combine[:, :, 0, 0]  # (hidden, 12 + M gathered values)
         bias = mix @ shift + self.context.bias
         g = self.gather(hi, lo)
         z = nn.functional.conv2d(g, weight.repeat(k, 1)[:, :, None, None], bias.repeat(k), groups=k)

@@ -206,6 +206,12 @@ class UNet(DivisibleInputMixin, nn.Module):
             rover when ``footprint_hidden`` > 0.
         footprint_window: the wheel window (cells, ACE's ``2·wheel_half + 1``) whose max and
             min the correction reads.
+        footprint_belly: the correction also reads the max of each belly window (ACE's
+            clearance terrain) at its offset per heading, relative to the mean wheel minimum
+            (session 17: per-pose classifiers gained most from these).
+        footprint_belly_offsets, footprint_belly_window: (8, M, 2) belly-window cell offsets
+            per heading and the window's size (cells; it must be ``footprint_window``, whose
+            max is read); ``pipelines.train`` fills them from the dataset's rover.
     """
 
     def __init__(
@@ -224,6 +230,9 @@ class UNet(DivisibleInputMixin, nn.Module):
         footprint_hidden: int = 0,
         footprint_wheels: Sequence | None = None,
         footprint_window: int = 11,
+        footprint_belly: bool = False,
+        footprint_belly_offsets: Sequence | None = None,
+        footprint_belly_window: int = 11,
         morph_occluded: str = "measured",
         morph_bridges: Sequence | None = None,
         morph_hole_depth: float | None = None,
@@ -261,12 +270,32 @@ class UNet(DivisibleInputMixin, nn.Module):
         self.head = nn.Conv2d(head_hidden or widths[0], out_channels * fold, kernel_size=1)
         self.footprint: FootprintCorrection | None = None
         if footprint_hidden:
+            belly = None
+            if footprint_belly:
+                if footprint_belly_offsets is None:
+                    raise ValueError(
+                        "footprint_belly needs footprint_belly_offsets (the rover's belly-window "
+                        "cell offsets per heading); pipelines.train fills them from the dataset"
+                    )
+                if int(footprint_belly_window) != int(footprint_window):
+                    raise ValueError(
+                        f"footprint_belly reads the max of the {footprint_window}-cell wheel "
+                        f"window, but this rover's belly window is {footprint_belly_window} "
+                        "cells; add it to morph_kernels and a correction that reads it"
+                    )
+                belly = footprint_belly_offsets
             self.footprint = self._footprint(
-                footprint_hidden, footprint_wheels, footprint_window, out_channels, resample
+                footprint_hidden, footprint_wheels, footprint_window, out_channels, resample, belly
             )
 
     def _footprint(
-        self, hidden: int, wheels: Sequence | None, window: int, out_channels: int, resample: str
+        self,
+        hidden: int,
+        wheels: Sequence | None,
+        window: int,
+        out_channels: int,
+        resample: str,
+        belly: Sequence | None = None,
     ) -> FootprintCorrection:
         if wheels is None:
             raise ValueError(
@@ -287,7 +316,9 @@ class UNet(DivisibleInputMixin, nn.Module):
                 "each cell's logit through the shuffled head's depth-to-space"
             )
         self.footprint_morph_channel = 3 + 3 * self.morph.kernels.index(int(window))
-        return FootprintCorrection(wheels, self.input_stride, self.head.in_channels, hidden)
+        return FootprintCorrection(
+            wheels, self.input_stride, self.head.in_channels, hidden, belly=belly
+        )
 
     @property
     def required_divisor(self) -> int:
