@@ -47,16 +47,24 @@ N_HEADINGS = 8
 N_WHEELS = 6
 
 
-def check_wheel_offsets(wheels: Sequence) -> list[list[list[int]]]:
+def _heading_offsets(offsets: Sequence, name: str) -> list[list[tuple[int, int]]]:
+    """Nested (heading, n, 2) sequence → per heading, its (d_row, d_col) int pairs; a
+    ValueError naming ``name`` if it is not such nesting of ints (the callers check counts)."""
+    try:
+        out = [[(int(dr), int(dc)) for dr, dc in heading] for heading in offsets]
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name} must be nested lists (8, n, 2) of ints: {e}") from e
+    return out
+
+
+def check_wheel_offsets(wheels: Sequence) -> list[list[tuple[int, int]]]:
     """(8, 6, 2) integer (d_row, d_col) cell offsets of the wheels from the rover's cell, per
     heading channel, ``WHEEL_NAMES`` order (``Footprint.cell_offsets``)."""
     try:
-        out = [[[int(v) for v in wheel] for wheel in heading] for heading in wheels]
-    except TypeError as e:
-        raise ValueError(f"footprint_wheels must be nested lists (8, 6, 2) of ints: {e}") from e
-    if len(out) != N_HEADINGS or any(
-        len(h) != N_WHEELS or any(len(w) != 2 for w in h) for h in out
-    ):
+        out = _heading_offsets(wheels, "footprint_wheels")
+    except ValueError:
+        out = []
+    if len(out) != N_HEADINGS or any(len(h) != N_WHEELS for h in out):
         raise ValueError(
             "footprint_wheels must give (d_row, d_col) of 6 wheels for each of 8 headings; "
             "pipelines.train fills it from the dataset's rover when footprint_hidden > 0"
@@ -64,15 +72,10 @@ def check_wheel_offsets(wheels: Sequence) -> list[list[list[int]]]:
     return out
 
 
-def check_belly_offsets(belly: Sequence) -> tuple:
+def check_belly_offsets(belly: Sequence) -> list[list[tuple[int, int]]]:
     """(8, M, 2) integer belly-window cell offsets per heading channel, M ≥ 1 the same for
     every heading, or a ValueError naming the fix."""
-    try:
-        out = tuple(tuple((int(dr), int(dc)) for dr, dc in heading) for heading in belly)
-    except (TypeError, ValueError) as e:
-        raise ValueError(
-            f"footprint_belly_offsets must be nested lists (8, M, 2) of ints: {e}"
-        ) from e
+    out = _heading_offsets(belly, "footprint_belly_offsets")
     if len(out) != N_HEADINGS or len({len(h) for h in out}) != 1 or not out[0]:
         raise ValueError(
             "footprint_belly_offsets must give the same number (≥ 1) of (d_row, d_col) offsets "
