@@ -49,14 +49,14 @@ def _max_filter(x: torch.Tensor, k: int, border: float = -_EMPTY) -> torch.Tenso
 def _disk_max(x: torch.Tensor, rho: int, border: float) -> torch.Tensor:
     """Max over the cells within ``rho`` cells (Euclidean, centre included) of each cell, as
     ACE's bridging erodes with ``disk_offsets(rho)``; off-map cells read ``border``."""
+    from mlnav.ace.ace import disk_offsets
+
     h, w = x.shape[-2:]
     xp = F.pad(x, (rho, rho, rho, rho), value=border)
     out = None
-    for dr in range(-rho, rho + 1):
-        for dc in range(-rho, rho + 1):
-            if dr * dr + dc * dc <= rho * rho:
-                tap = xp[..., rho + dr : rho + dr + h, rho + dc : rho + dc + w]
-                out = tap if out is None else torch.maximum(out, tap)
+    for dr, dc in disk_offsets(rho).tolist():
+        tap = xp[..., rho + dr : rho + dr + h, rho + dc : rho + dc + w]
+        out = tap if out is None else torch.maximum(out, tap)
     return out
 
 
