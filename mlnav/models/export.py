@@ -50,6 +50,9 @@ EXPORTERS = ("auto", "dynamo", "legacy")
 INPUT_NAME = "x"  # (1, 3, S, S) normalized height or ceiling, known and occluded masks
 OUTPUT_NAME = "logits"  # (1, 8, S, S)
 PARITY_TOL = 1e-4  # max |logit difference| accepted between torch and onnxruntime
+# A refined U-Net's poses within this of its band's edge are not compared (ORT's logits differ
+# from torch's by ~3e-5, and such a pose may be decided on either side).
+PARITY_EDGE_EPS = 1e-3
 REQUIRED_HPARAMS = ("model_name", "model_kwargs", "normalization", "resolution", "crop_size",
                     "dataset_hash")  # fmt: skip
 
@@ -302,7 +305,10 @@ def check_parity(
     ``inputs``: (N, 3, S, S) or (3, S, S) float32 network inputs (already normalized). Runs
     the file one sample at a time through the same session setup as the planner's
     (:class:`OnnxHeuristic` options, ``threads`` intra-op threads). A NaN/inf anywhere in
-    either output returns inf, so the check cannot pass by accident.
+    either output returns inf, so the check cannot pass by accident. A model with a
+    ``parity_exclusions(x, eps)`` method (a refined U-Net) names poses whose output may jump
+    between two valid values under float differences; they are skipped
+    (``PARITY_EDGE_EPS`` of the torch logit deciding them).
     """
     x = np.asarray(inputs, dtype=np.float32)
     if x.ndim == 3:
@@ -314,13 +320,18 @@ def check_parity(
     worst = 0.0
     with _eval_mode(model), torch.no_grad():
         for sample in x:
-            ref = model(torch.from_numpy(sample[None]).to(_device(model))).float().cpu().numpy()
+            xt = torch.from_numpy(sample[None]).to(_device(model))
+            ref = model(xt).float().cpu().numpy()
             (got,) = session.run([name_out], {name_in: sample[None]})
             if got.shape != ref.shape:
                 raise ValueError(f"ONNX output shape {got.shape} differs from torch's {ref.shape}")
             diff = np.abs(got.astype(np.float64) - ref.astype(np.float64))
             if not np.all(np.isfinite(diff)):
                 return float("inf")
+            exclusions = getattr(model, "parity_exclusions", None)
+            skip = None if exclusions is None else exclusions(xt, PARITY_EDGE_EPS)
+            if skip is not None:
+                diff[skip.cpu().numpy()] = 0.0
             worst = max(worst, float(diff.max()))
     return worst
 

@@ -1038,3 +1038,66 @@ def test_val_subset_benchmark_scores_blocks_and_spread_also_under_bf16(
     picks = spread_indices(len(dm.val_set), 3)
     want = pixel_accuracy(module, DataLoader(Subset(dm.val_set, picks), batch_size=1))
     assert figures["spread_acc"] == pytest.approx(want)
+
+
+def refine_cfg(checkpoint, dataset_dir, out_dir, *extra):
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(
+            "refine",
+            overrides=[
+                f"checkpoint={checkpoint}",
+                f"dataset_dir={dataset_dir}",
+                f"out_dir={out_dir}",
+                "train_crops=6",
+                "epochs=3",
+                "hidden=8",
+                "threads=1",
+                *extra,
+            ],
+        )
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def test_refine_fits_a_refiner_that_exports_and_scores_the_whole_split(dataset_dir, tmp_path):
+    """pipelines.refine on a trained U-Net: tau holds `fraction` of the interior poses of the
+    training crops; the checkpoint rebuilds the U-Net (its weights unchanged) with the
+    refiner, changes only the band's logits, scores as metrics.json says, exports with
+    parity and loads in the planner; a refined checkpoint or a missing one is refused."""
+    from mlnav.models.export import export_checkpoint, load_model_from_checkpoint
+    from mlnav.models.lightning_module import HeuristicModule
+    from mlnav.models.refine import refine
+    from mlnav.models.train import pixel_accuracy, train
+    from mlnav.planner.heuristic_onnx import OnnxHeuristic
+
+    train(train_cfg(dataset_dir, tmp_path / "unet", "unet", "train.max_epochs=1"))
+    src = tmp_path / "unet" / "best.ckpt"
+    m = refine(refine_cfg(src, dataset_dir, tmp_path / "refined", "fraction=0.3"))
+    assert m["refine_fit_poses"] > 0 and 0 < m["refine_tau"]
+    assert (tmp_path / "refined" / "metrics.json").is_file()
+    base = HeuristicModule.load_from_checkpoint(str(src), map_location="cpu").eval()
+    refined = HeuristicModule.load_from_checkpoint(m["best_checkpoint"], map_location="cpu").eval()
+    for k, v in base.state_dict().items():
+        assert torch.equal(refined.state_dict()[k], v), k
+    dm = AceMapDataModule(dataset_dir, batch_size=2, augment=False)
+    dm.setup("fit", progress=False)
+    # tau: the 0.3 quantile of |z − center| over the training crops' interior poses
+    ref = refined.model.refiner
+    dist = []
+    with torch.no_grad():
+        for i in range(len(dm.train_set)):
+            z = base(dm.train_set[i][0][None])
+            dist.append((z - ref.center).abs()[ref.interior(z).expand_as(z)].numpy())
+            band = ref.in_band(z)
+            out = refined(dm.train_set[i][0][None])
+            assert torch.equal(out[~band], z[~band])
+    assert m["refine_tau"] == pytest.approx(np.quantile(np.concatenate(dist), 0.3), rel=1e-6)
+    assert m["val_acc_pixel"] == pytest.approx(pixel_accuracy(refined, dm.whole_val_dataloader()))
+    report = export_checkpoint(m["best_checkpoint"], tmp_path / "r.onnx", dataset_dir=dataset_dir)
+    assert report.parity_random <= 1e-4 and report.parity_dataset <= 1e-4
+    model, _ = load_model_from_checkpoint(m["best_checkpoint"])
+    assert model.refiner is not None
+    assert OnnxHeuristic(tmp_path / "r.onnx", threads=1).metadata.model == "unet"
+    with pytest.raises(ValueError, match="already refined"):
+        refine(refine_cfg(m["best_checkpoint"], dataset_dir, tmp_path / "again"))
+    with pytest.raises(FileNotFoundError, match="train a U-Net"):
+        refine(refine_cfg(tmp_path / "none.ckpt", dataset_dir, tmp_path / "none"))

@@ -12,7 +12,7 @@ output (B, out_channels, H, W) float32 logits, no activation.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import torch
 import torch.nn as nn
@@ -20,6 +20,7 @@ import torch.nn as nn
 from mlnav.models.components.footprint import FootprintCorrection
 from mlnav.models.components.input_size import DivisibleInputMixin
 from mlnav.models.components.morph import MorphFeatures
+from mlnav.models.components.pose_refiner import build_refiner
 from mlnav.models.components.shuffle import conv_depth_to_space, space_to_depth_conv
 
 UpMode = Literal["transpose", "bilinear"]
@@ -212,6 +213,10 @@ class UNet(DivisibleInputMixin, nn.Module):
         footprint_belly_offsets, footprint_belly_window: (8, M, 2) belly-window cell offsets
             per heading and the window's size (cells; it must be ``footprint_window``, whose
             max is read); ``pipelines.train`` fills them from the dataset's rover.
+        refine: the arguments of a :class:`~mlnav.models.components.pose_refiner.PoseRefiner`
+            (None = none): a per-pose MLP on ACE's values at exact offsets that decides the
+            poses whose logit lies near the decision. ``pipelines.refine`` fits it on a trained
+            U-Net and writes this mapping; ``pipelines.train`` does not train it.
     """
 
     def __init__(
@@ -236,6 +241,7 @@ class UNet(DivisibleInputMixin, nn.Module):
         morph_occluded: str = "measured",
         morph_bridges: Sequence | None = None,
         morph_hole_depth: float | None = None,
+        refine: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
         if depth < 1:
@@ -268,6 +274,8 @@ class UNet(DivisibleInputMixin, nn.Module):
             else nn.Identity()
         )
         self.head = nn.Conv2d(head_hidden or widths[0], out_channels * fold, kernel_size=1)
+        # fitted by pipelines.refine on a trained U-Net, not by pipelines.train
+        self.refiner = build_refiner(refine)
         self.footprint: FootprintCorrection | None = None
         if footprint_hidden:
             belly = None
@@ -325,8 +333,18 @@ class UNet(DivisibleInputMixin, nn.Module):
         return 2**self.depth * self.input_stride
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """(B, in_channels, H, W) float32 → (B, out_channels, H, W) logits."""
-        return self.logits_and_features(x)[0]
+        """(B, in_channels, H, W) float32 → (B, out_channels, H, W) logits; with ``refine``,
+        the :class:`PoseRefiner`'s logits on the poses it decides."""
+        logits = self.logits_and_features(x)[0]
+        return logits if self.refiner is None else self.refiner(x, logits)
+
+    def parity_exclusions(self, x: torch.Tensor, eps: float) -> torch.Tensor | None:
+        """Poses an export parity check must skip (bool, like the output), or None: with a
+        refiner, those within ``eps`` of its band's edge, where torch and ONNX Runtime may
+        decide them on different sides (:class:`PoseRefiner`)."""
+        if self.refiner is None:
+            return None
+        return self.refiner.near_edge(self.logits_and_features(x)[0], eps)
 
     def logits_and_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(the logits, :meth:`features`) of one forward pass: a training-only second head

@@ -1,0 +1,31 @@
+# python -m pipelines.refine checkpoint=models/unet/best.ckpt out_dir=models/unet_refined
+#   dataset_dir=data/dataset [fraction=0.2 hidden=32 ...]
+# Fits a PoseRefiner (mlnav/models/components/pose_refiner.py) on a trained U-Net: a per-pose
+# MLP on ACE's own first-stage values at the heading's exact wheel and belly offsets, run on
+# the poses whose U-Net logit lies near the decision. Writes out_dir/best.ckpt (the U-Net and
+# the refiner, read by pipelines.export and pipelines.compare as any checkpoint) and
+# out_dir/metrics.json (the whole validation split).
+checkpoint: ???          # best.ckpt of `python -m pipelines.train model=unet`
+out_dir: ???
+dataset_dir: data/dataset   # the network's own dataset (its hash is checked)
+# Share of the interior poses of the training crops the MLP decides: sets tau, the band of
+# logits around the decision. Session 18, paper scale (8 validation crops): 10 % of the poses
+# hold 35 % of the U-Net's errors, 20 % hold 54 %; the cost of a cycle grows with it.
+fraction: 0.2
+hidden: 32               # units of each hidden layer of the MLP
+layers: 2
+train_crops: 96          # training crops spread over the split: tau and the fitted poses
+max_poses_per_crop: 40000
+epochs: 6
+fit_batch: 4096
+lr: 3.0e-3
+batch_size: 8            # crops per batch of the final validation
+limit_val: null          # validation pairs scored (null: the whole split)
+threads: 2
+seed: 0
+
+hydra:
+  run:
+    dir: outputs/refine/${now:%Y-%m-%d_%H-%M-%S}
+  job:
+    chdir: false

@@ -1,0 +1,188 @@
+"""PoseRefiner: ACE's filtered values at exact offsets, the band of poses it decides, ONNX."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from mlnav.models.components.pose_refiner import (
+    FEATURE_SCALE,
+    PoseRefiner,
+    build_refiner,
+    refiner_geometry,
+)
+
+
+@pytest.fixture(autouse=True, scope="module")
+def one_torch_thread():
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def default_ace():
+    from mlnav.ace.ace import Ace, AceParams
+    from mlnav.ace.rover import load_rover
+
+    return Ace(load_rover(), AceParams(), 0.05)
+
+
+def random_map(rng, shape, p_known, p_occluded):
+    known = rng.random(shape) < p_known
+    occluded = ~known & (rng.random(shape) < p_occluded)
+    height = np.where(known, rng.normal(0, 0.15, shape), np.nan).astype(np.float32)
+    ceiling = np.where(occluded, rng.normal(0.1, 0.2, shape), np.nan).astype(np.float32)
+    return height, ceiling
+
+
+@settings(max_examples=12, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    p_known=st.floats(0.6, 1.0),
+    p_occluded=st.floats(0.0, 1.0),
+)
+def test_refiner_features_are_ace_values_at_the_exact_offsets(seed, p_known, p_occluded):
+    """Per interior pose: the wheel minima and maxima and the belly maxima of ACE's own
+    FilteredMap at the heading's wheel and belly cell offsets, relative to the mean wheel
+    minimum, the unknown flag of any window, and the U-Net's logit minus the centre: a plain
+    per-pose loop over FilteredMap, on maps with measured, occluded and unknown cells."""
+    from mlnav.grid import CEILING_LAYER, Grid
+    from mlnav.models.normalization import InputNormalization
+
+    ace = default_ace()
+    rng = np.random.default_rng(seed)
+    size = 96
+    height, ceiling = random_map(rng, (size, size), p_known, p_occluded)
+    fm = ace.filtered(Grid(height, 0.05, layers={CEILING_LAYER: ceiling}))
+    x = torch.from_numpy(InputNormalization().apply(height, ceiling))[None]
+    refiner = PoseRefiner(**refiner_geometry(ace), tau=1.0, center=0.7)
+    z = torch.from_numpy(rng.normal(0, 2, (1, 8, size, size)).astype(np.float32))
+    inside = refiner.interior(z).expand_as(z).reshape(-1)
+    idx = torch.nonzero(inside).reshape(-1)
+    idx = idx[torch.from_numpy(rng.choice(len(idx), 200, replace=False))]
+    with torch.no_grad():
+        got = refiner.pose_features(x, z, idx).numpy()
+    for row, i in zip(got, idx.tolist(), strict=True):
+        k, r, c = np.unravel_index(i, (8, size, size))
+        r0, r1, c0, c1 = ace.interior(k, size, size)
+        assert r0 <= r < r1 and c0 <= c < c1
+        wheels, bellies = ace.heading_offsets[k]
+        wr, wc = r + wheels[:, 0], c + wheels[:, 1]
+        br, bc = r + bellies[:, 0], c + bellies[:, 1]
+        lo = fm.wheel_min[wr, wc]
+        ref = lo.mean()
+        want = np.concatenate(
+            [
+                (lo - ref) * FEATURE_SCALE,
+                (fm.wheel_max[wr, wc] - ref) * FEATURE_SCALE,
+                (fm.belly_max[br, bc] - ref) * FEATURE_SCALE,
+                [float(fm.wheel_unknown[wr, wc].any() or fm.belly_unknown[br, bc].any())],
+                [float(z[0, k, r, c]) - 0.7],
+            ]
+        )
+        np.testing.assert_allclose(row, want, atol=2e-5)
+
+
+def small_geometry(seed=0) -> dict:
+    """A made-up rover for a 64² crop: 6 wheels and 4 belly windows within 7 cells, drawn per
+    heading (any offsets are valid), 3- and 5-cell windows."""
+    rng = np.random.default_rng(seed)
+    return {
+        "wheel_offsets": rng.integers(-7, 8, (8, 6, 2)).tolist(),
+        "belly_offsets": rng.integers(-4, 5, (8, 4, 2)).tolist(),
+        "wheel_window": 3,
+        "belly_window": 5,
+        "bridges": [[1, 0.01]],
+        "hole_depth": 0.1,
+        "hidden": 6,
+    }
+
+
+def small_refiner(tau=0.5, center=0.3, seed=0) -> PoseRefiner:
+    torch.manual_seed(seed)
+    refiner = PoseRefiner(**small_geometry(seed), tau=tau, center=center).eval()
+    with torch.no_grad():
+        refiner.feature_mean.uniform_(-0.2, 0.2)
+        refiner.feature_std.uniform_(0.5, 2.0)
+    return refiner
+
+
+def small_input(seed=1, size=64):
+    from mlnav.models.normalization import InputNormalization
+
+    height, ceiling = random_map(np.random.default_rng(seed), (size, size), 0.85, 0.5)
+    return torch.from_numpy(InputNormalization().apply(height, ceiling))[None]
+
+
+def test_refiner_decides_the_band_and_keeps_every_other_logit():
+    """Inside the band (|z − center| < tau, interior): the MLP's logit for that pose's
+    features; everywhere else the U-Net's logit, bit for bit."""
+    refiner = small_refiner()
+    x = small_input()
+    z = torch.randn(1, 8, 64, 64) * 1.5
+    with torch.no_grad():
+        out = refiner(x, z)
+        band = refiner.in_band(z)
+        idx = torch.nonzero(band.reshape(-1)).reshape(-1)
+        want = refiner.decide(refiner.pose_features(x, z, idx))
+    assert 0 < band.sum() < band.numel() / 2
+    assert torch.equal(out[~band], z[~band])
+    torch.testing.assert_close(out.reshape(-1)[idx], want)
+    # the margin rows/cols: 7 cells plus the window's half (2 for the 5-cell belly) at most
+    assert not band[..., :2, :].any() and not band[..., -2:, :].any()
+
+
+def test_refined_unet_exports_with_parity_also_when_no_pose_is_decided(tmp_path):
+    """A U-Net with a refiner exports (NonZero, Gather, ScatterElements) and ONNX Runtime
+    gives torch's logits within 1e-4, with poses decided and with none (a band far from every
+    logit); the file has no H × W constant."""
+    import onnx
+    from onnx import numpy_helper
+
+    from mlnav.models.export import check_parity, export_onnx
+    from mlnav.models.factory import build_model
+    from mlnav.models.normalization import InputNormalization
+    from mlnav.planner.heuristic_onnx import HEADING_CONVENTION, HeuristicMetadata
+
+    meta = HeuristicMetadata(
+        resolution=0.05,
+        crop_size=64,
+        model="unet",
+        normalization=InputNormalization(),
+        dataset_hash="test",
+        code_version="test",
+        heading_convention=HEADING_CONVENTION,
+    )
+    geometry = small_geometry()
+    x = torch.cat([small_input(seed) for seed in range(3)]).numpy()
+    for center, decided in ((0.0, True), (1e4, False)):
+        torch.manual_seed(0)
+        model = build_model(
+            "unet", base_channels=4, depth=2, refine={**geometry, "tau": 0.4, "center": center}
+        ).eval()
+        with torch.no_grad():
+            base = model.logits_and_features(torch.from_numpy(x))[0]
+            n_band = int(model.refiner.in_band(base).sum())
+        assert (n_band > 0) == decided
+        path = export_onnx(model, tmp_path / f"r{center}.onnx", input_size=64, metadata=meta)
+        assert check_parity(model, path, x) <= 1e-4
+    graph = onnx.load(str(path)).graph
+    ops = {n.op_type for n in graph.node}
+    assert {"NonZero", "ScatterElements"} <= ops
+    tensors = [numpy_helper.to_array(t) for t in graph.initializer]
+    assert not [t.shape for t in tensors if t.shape[-2:] == (64, 64)]
+
+
+def test_bad_refiner_config_is_refused_with_the_fix():
+    geometry = refiner_geometry(default_ace())
+    with pytest.raises(ValueError, match="tau > 0"):
+        PoseRefiner(**geometry, tau=0.0)
+    with pytest.raises(ValueError, match="6 .* wheel offsets for each of 8 headings"):
+        PoseRefiner(**{**geometry, "wheel_offsets": geometry["wheel_offsets"][:7]}, tau=1.0)
+    with pytest.raises(ValueError, match="pipelines.refine writes this mapping"):
+        build_refiner({"tau": 1.0})
+    assert build_refiner(None) is None
