@@ -13,6 +13,10 @@ some overhead: the shares, not the sums, are the figure to read). ``--onnx FILE`
 times exported files instead, through the planner's loader at the file's own crop size: the
 artifact a planner would deploy, measured on the machine it runs on (rows named by the file;
 no torch column; only the architectures named by ``--models``, if given, beside them).
+``--dataset DIR`` times the files on ``--val-crops`` validation crops of that dataset (heights
+and ceilings, spread over the split, taken in turn) in place of one random crop: a refined
+U-Net's cost (``model.kwargs.refine``) grows with the share of poses it decides, which
+depends on the terrain.
 """
 
 from __future__ import annotations
@@ -144,18 +148,31 @@ def bench_model(
     }
 
 
-def bench_file(path: Path, runs: int) -> dict:
+def val_crops(dataset: Path, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``n`` (height, ceiling) validation crops spread over ``dataset``'s split."""
+    from mlnav.data.datamodule import AceMapDataModule, spread_indices
+
+    dm = AceMapDataModule(dataset, augment=False)
+    dm.setup("fit", progress=False)
+    return [dm.val_set.read(i)[:2] for i in spread_indices(len(dm.val_set), n)]
+
+
+def bench_file(path: Path, runs: int, crops: list | None = None) -> dict:
     """``bench_model``'s figures for an exported file: ORT at 1 and 2 threads through the
-    planner's loader, on a random crop of the file's own size. No torch model lies beside it:
-    its torch, parity and params figures are None."""
+    planner's loader, on a random crop of the file's own size, or taking ``crops`` ((height,
+    ceiling) pairs) in turn. No torch model lies beside it: its torch, parity and params
+    figures are None."""
+    from itertools import cycle
+
     from mlnav.planner.heuristic_onnx import OnnxHeuristic
 
     size = OnnxHeuristic(path, threads=1).metadata.crop_size
-    height = random_crop(size)
+    inputs = crops or [(random_crop(size), None)]
     ort_ms = {}
     for threads in (1, 2):
         heuristic = OnnxHeuristic(path, threads=threads)
-        ort_ms[threads] = latencies_ms(lambda h=heuristic: h.predict_logits(height), runs)
+        turn = cycle(inputs)
+        ort_ms[threads] = latencies_ms(lambda h=heuristic, t=turn: h.predict_logits(*next(t)), runs)
     return {
         "ops": [],
         "ort1": ort_ms[1],
@@ -192,6 +209,10 @@ def main() -> None:
     ap.add_argument(
         "--profile", action="store_true", help="also print ORT's kernel time per operator type"
     )
+    ap.add_argument(
+        "--dataset", type=Path, default=None, help="time --onnx files on its validation crops"
+    )
+    ap.add_argument("--val-crops", type=int, default=16, help="crops of --dataset (default 16)")
     args = ap.parse_args()
     if args.runs < 20:
         ap.error("--runs must be ≥ 20 for a meaningful p95")
@@ -201,6 +222,10 @@ def main() -> None:
     missing = [str(p) for p in args.onnx if not p.is_file()]
     if missing:
         ap.error(f"--onnx {missing[0]}: no such file; export one with pipelines.export")
+    if args.dataset is not None and not (args.dataset / "val").is_dir():
+        ap.error(f"--dataset {args.dataset}: no val/ split; make one with pipelines.make_dataset")
+    if args.dataset is not None and args.val_crops < 1:
+        ap.error("--val-crops must be ≥ 1")
     from omegaconf import OmegaConf
 
     # The dotlist parser of the configs: values typed as in a Hydra override (16 → int).
@@ -214,7 +239,8 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         results = [(n, bench_model(n, args.runs, work, overrides, args.profile)) for n in names]
-        results += [(p.stem, bench_file(p, args.runs)) for p in args.onnx]
+        crops = None if args.dataset is None else val_crops(args.dataset, args.val_crops)
+        results += [(p.stem, bench_file(p, args.runs, crops)) for p in args.onnx]
     for name, r in results:
         med = {k: float(np.median(r[k])) for k in ("ort1", "ort2")}
         p95 = {k: float(np.percentile(r[k], 95)) for k in ("ort1", "ort2")}

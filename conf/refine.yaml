@@ -20,7 +20,7 @@ epochs: 6
 fit_batch: 4096
 lr: 3.0e-3
 batch_size: 8            # crops per batch of the final validation
-limit_val: null          # validation pairs scored (null: the whole split)
+val_subset: null         # score only this many validation pairs, spread over the split (null: all)
 threads: 2
 seed: 0
 

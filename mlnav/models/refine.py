@@ -65,7 +65,7 @@ def refine(cfg: Any) -> dict[str, Any]:
         num_workers=0,
         augment=False,
         normalization=InputNormalization.from_json(hp["normalization"]),
-        limit_val=cfg.get("limit_val"),
+        val_subset=cfg.get("val_subset"),
     )
     dm.setup("fit", progress=False)
     if dm.dataset_hash != hp.get("dataset_hash"):
@@ -113,7 +113,7 @@ def refine(cfg: Any) -> dict[str, Any]:
             cap = int(cfg["max_poses_per_crop"])
             if len(idx) > cap:
                 idx = idx[torch.from_numpy(np.sort(rng.choice(len(idx), cap, replace=False)))]
-            feats.append(refiner.pose_features(x[None], z, idx))
+            feats.append(refiner.pose_features(x[None], idx))
             labels.append(y.reshape(-1)[idx])
     features, target = torch.cat(feats), torch.cat(labels).float()
     del crops
@@ -146,7 +146,8 @@ def refine(cfg: Any) -> dict[str, Any]:
         enable_progress_bar=True,
         default_root_dir=out,
     )
-    val = trainer.validate(module, dataloaders=dm.whole_val_dataloader(), verbose=False)[0]
+    val_loader = dm.val_dataloader()  # the whole split, or val_subset pairs spread over it
+    val = trainer.validate(module, dataloaders=val_loader, verbose=False)[0]
     train_acc = _train_accuracy(module, dm)
     out.mkdir(parents=True, exist_ok=True)
     ckpt = out / "best.ckpt"
@@ -173,6 +174,7 @@ def refine(cfg: Any) -> dict[str, Any]:
         "refine_fit_poses": n_poses,
         "refine_fit_fail_share": float(target.mean()),
         "refine_fit_acc": fit["accuracy"],
+        "val_pairs": len(val_loader.dataset),
         "refined_from": str(src.resolve()),
         "train_seconds": time.perf_counter() - t0,
         "threads": torch.get_num_threads(),

@@ -48,8 +48,8 @@ def random_map(rng, shape, p_known, p_occluded):
 def test_refiner_features_are_ace_values_at_the_exact_offsets(seed, p_known, p_occluded):
     """Per interior pose: the wheel minima and maxima and the belly maxima of ACE's own
     FilteredMap at the heading's wheel and belly cell offsets, relative to the mean wheel
-    minimum, the unknown flag of any window, and the U-Net's logit minus the centre: a plain
-    per-pose loop over FilteredMap, on maps with measured, occluded and unknown cells."""
+    minimum, and the unknown flag of any window: a plain per-pose loop over FilteredMap, on
+    maps with measured, occluded and unknown cells."""
     from mlnav.grid import CEILING_LAYER, Grid
     from mlnav.models.normalization import InputNormalization
 
@@ -65,7 +65,7 @@ def test_refiner_features_are_ace_values_at_the_exact_offsets(seed, p_known, p_o
     idx = torch.nonzero(inside).reshape(-1)
     idx = idx[torch.from_numpy(rng.choice(len(idx), 200, replace=False))]
     with torch.no_grad():
-        got = refiner.pose_features(x, z, idx).numpy()
+        got = refiner.pose_features(x, idx).numpy()
     for row, i in zip(got, idx.tolist(), strict=True):
         k, r, c = np.unravel_index(i, (8, size, size))
         r0, r1, c0, c1 = ace.interior(k, size, size)
@@ -81,7 +81,6 @@ def test_refiner_features_are_ace_values_at_the_exact_offsets(seed, p_known, p_o
                 (fm.wheel_max[wr, wc] - ref) * FEATURE_SCALE,
                 (fm.belly_max[br, bc] - ref) * FEATURE_SCALE,
                 [float(fm.wheel_unknown[wr, wc].any() or fm.belly_unknown[br, bc].any())],
-                [float(z[0, k, r, c]) - 0.7],
             ]
         )
         np.testing.assert_allclose(row, want, atol=2e-5)
@@ -128,7 +127,7 @@ def test_refiner_decides_the_band_and_keeps_every_other_logit():
         out = refiner(x, z)
         band = refiner.in_band(z)
         idx = torch.nonzero(band.reshape(-1)).reshape(-1)
-        want = refiner.decide(refiner.pose_features(x, z, idx))
+        want = refiner.decide(refiner.pose_features(x, idx))
     assert 0 < band.sum() < band.numel() / 2
     assert torch.equal(out[~band], z[~band])
     torch.testing.assert_close(out.reshape(-1)[idx], want)

@@ -17,8 +17,12 @@ fifth of the poses at the paper's default), and replaces the logit there:
 2. **Read** (no weights): ACE's ``FilteredMap`` layers computed from the network input with
    max pools (:class:`AceWindowFilters`, exact: tested against ``FilteredMap``), gathered at
    the pose's 6 wheel and M belly offsets: wheel minima, wheel maxima and belly maxima
-   relative to the mean wheel minimum (ACE is blind to a vertical shift), whether any window
-   holds a cell ACE cannot bound, and the U-Net's own logit.
+   relative to the mean wheel minimum (ACE is blind to a vertical shift; summed wheel by
+   wheel in a fixed order, so torch and ONNX Runtime round it alike and read the same
+   features: the MLP's steep thresholds magnified ReduceMean's rounding to 2e-4), and whether any
+   window holds a cell ACE cannot bound. Not the U-Net's logit: the MLP's gain on it would
+   multiply the U-Net's float error between torch and ONNX Runtime (~3e-5) past the export's
+   parity tolerance (1.5e-3 in a trial), for about 0.1 point of accuracy (session 18).
 3. **Decide**: an MLP shared by the 8 headings (the features are in the rover's body frame)
    gives those poses' logits, on the U-Net's scale; every other pose keeps the U-Net's.
 
@@ -49,6 +53,11 @@ from mlnav.models.components.morph import MorphFeatures, _max_filter
 N_HEADINGS = 8
 N_WHEELS = 6
 FEATURE_SCALE = 10.0  # relative heights enter the MLP in 0.1 m units
+# The MLP's calibrated logit is clipped to ±this: P(fail) within 1e-13 of 0 or 1 either way,
+# and float32 keeps ~1e-6 of absolute precision there (on random-noise crops, far from its
+# training data, an unclipped MLP gave logits near 700, whose float32 rounding alone, 6e-5,
+# nearly spends the export's 1e-4 parity tolerance).
+LOGIT_BOUND = 30.0
 
 
 def refiner_geometry(ace: Any) -> dict[str, Any]:
@@ -175,7 +184,7 @@ class PoseRefiner(nn.Module):
         self.register_buffer("margins", torch.tensor([lo, hi, left, right]))  # (4, 8) cells
         self.pad = max(int(self.margins.max()), 1)
         self.n_belly = len(bellies[0])
-        self.n_features = 2 * N_WHEELS + self.n_belly + 2  # lo, hi, belly, unknown, z
+        self.n_features = 2 * N_WHEELS + self.n_belly + 1  # lo, hi, belly, unknown
         self.register_buffer("feature_mean", torch.zeros(self.n_features))
         self.register_buffer("feature_std", torch.ones(self.n_features))
         mlp: list[nn.Module] = []
@@ -213,35 +222,41 @@ class PoseRefiner(nn.Module):
         rows, cols = self._interior_rows_cols(z)
         return ((((z - self.center).abs() - self.tau).abs() < eps) & rows) & cols
 
-    def pose_features(self, x: torch.Tensor, z: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    def pose_features(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
         """(N, n_features) of the poses at flat indices ``idx`` into (B, 8, H, W): wheel
         minima (6), wheel maxima (6), belly maxima (M) relative to the mean wheel minimum, in
-        1 / FEATURE_SCALE m; the unknown flag; the U-Net's logit minus ``center``."""
+        1 / FEATURE_SCALE m; the unknown flag."""
         b, _, h, w = x.shape
         p = self.pad
         hp, wp = h + 2 * p, w + 2 * p
         maps = self.filters(x)  # (B, 5, H, W)
         maps = F.pad(maps, (p, p, p, p), value=1.0)  # off-map: unknown (never read: interior)
-        flat = maps.transpose(0, 1).reshape(5, b * hp * wp)
+        # Channels last, one row per cell: a pose's taps are row gathers (ONNX Gather on axis
+        # 0; tensor indexing exported as GatherND ran ~10× slower in ONNX Runtime).
+        cells = maps.permute(0, 2, 3, 1).reshape(b * hp * wp, 5)
+        wheel_rows, belly_rows = cells[:, [0, 1, 3]], cells[:, [2, 4]]
         k = torch.div(idx, h * w, rounding_mode="floor") % N_HEADINGS
         bi = torch.div(idx, N_HEADINGS * h * w, rounding_mode="floor")
-        r = torch.div(idx, w, rounding_mode="floor") % h
-        c = idx % w
-        base = (bi * hp + r + p) * wp + c + p
-        wheel_at = base[:, None] + self.wheel_dr[k] * wp + self.wheel_dc[k]  # (N, 6)
-        belly_at = base[:, None] + self.belly_dr[k] * wp + self.belly_dc[k]  # (N, M)
-        lo, hi, belly = flat[0][wheel_at], flat[1][wheel_at], flat[2][belly_at]
-        ref = lo.mean(dim=1, keepdim=True)
-        unk = torch.maximum(flat[3][wheel_at].amax(dim=1), flat[4][belly_at].amax(dim=1))
-        rel = torch.cat([lo - ref, hi - ref, belly - ref], dim=1) * FEATURE_SCALE
-        zc = z.reshape(-1)[idx] - self.center
-        return torch.cat([rel, unk[:, None], zc[:, None]], dim=1)
+        rc = idx % (h * w)
+        r, c = torch.div(rc, w, rounding_mode="floor"), rc % w
+        base = ((bi * hp + r + p) * wp + c + p)[:, None]
+        wheel_steps = self.wheel_dr * wp + self.wheel_dc  # (8, 6) flat offsets per heading
+        belly_steps = self.belly_dr * wp + self.belly_dc  # (8, M)
+        wheel_at = (base + wheel_steps.index_select(0, k)).reshape(-1)
+        belly_at = (base + belly_steps.index_select(0, k)).reshape(-1)
+        wheel = wheel_rows.index_select(0, wheel_at).view(-1, N_WHEELS, 3)
+        belly = belly_rows.index_select(0, belly_at).view(-1, self.n_belly, 2)
+        lo, hi = wheel[..., 0], wheel[..., 1]
+        ref = sum(lo[:, i : i + 1] for i in range(N_WHEELS)) / N_WHEELS  # fixed order
+        unk = torch.maximum(wheel[..., 2].amax(dim=1), belly[..., 1].amax(dim=1))
+        rel = torch.cat([lo - ref, hi - ref, belly[..., 0] - ref], dim=1) * FEATURE_SCALE
+        return torch.cat([rel, unk[:, None]], dim=1)
 
     def decide(self, features: torch.Tensor) -> torch.Tensor:
         """(N, n_features) → (N,) logits on the U-Net's scale (calibrated P > 0.5 at
         ``center``)."""
         out = self.mlp((features - self.feature_mean) / self.feature_std)
-        return out[:, 0] + self.center
+        return out[:, 0].clamp(-LOGIT_BOUND, LOGIT_BOUND) + self.center
 
     def selected(self, z: torch.Tensor) -> torch.Tensor:
         """(N,) flat indices into (B, 8, H, W) of the poses the MLP decides."""
@@ -249,7 +264,7 @@ class PoseRefiner(nn.Module):
 
     def forward(self, x: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         idx = self.selected(z)
-        decided = self.decide(self.pose_features(x, z, idx))
+        decided = self.decide(self.pose_features(x, idx))
         return z.reshape(-1).scatter(0, idx, decided).view_as(z)
 
 
