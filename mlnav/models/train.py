@@ -48,6 +48,11 @@ def train(cfg: Any) -> dict[str, Any]:
         mcfg["name"], tcfg.get("margin_weight", 0.0), tcfg.get("margin_scale", 0.25)
     )
     lr_schedule = check_lr_schedule(tcfg.get("lr_schedule", "epoch"))
+    if (mcfg.get("kwargs") or {}).get("refine"):
+        raise ValueError(
+            "model.kwargs.refine is not trained here: train the U-Net without it, then fit "
+            "the refiner on its best.ckpt with `python -m pipelines.refine checkpoint=...`"
+        )
     out = Path(cfg["out_dir"])
     if tcfg["accelerator"] == "cpu":
         torch.set_num_threads(int(tcfg["threads"]))

@@ -1101,3 +1101,5 @@ def test_refine_fits_a_refiner_that_exports_and_scores_the_whole_split(dataset_d
         refine(refine_cfg(m["best_checkpoint"], dataset_dir, tmp_path / "again"))
     with pytest.raises(FileNotFoundError, match="train a U-Net"):
         refine(refine_cfg(tmp_path / "none.ckpt", dataset_dir, tmp_path / "none"))
+    with pytest.raises(ValueError, match="fit the refiner on its best.ckpt"):
+        train(train_cfg(dataset_dir, tmp_path / "no", "unet", "+model.kwargs.refine.tau=1"))

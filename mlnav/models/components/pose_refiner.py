@@ -235,13 +235,17 @@ class PoseRefiner(nn.Module):
         # 0; tensor indexing exported as GatherND ran ~10× slower in ONNX Runtime).
         cells = maps.permute(0, 2, 3, 1).reshape(b * hp * wp, 5)
         wheel_rows, belly_rows = cells[:, [0, 1, 3]], cells[:, [2, 4]]
+        # int32 index arithmetic (half int64's memory traffic; 8 crops of 320² padded hold
+        # ~1.2 M cells, far below 2³¹)
+        idx = idx.to(torch.int32)
         k = torch.div(idx, h * w, rounding_mode="floor") % N_HEADINGS
         bi = torch.div(idx, N_HEADINGS * h * w, rounding_mode="floor")
         rc = idx % (h * w)
         r, c = torch.div(rc, w, rounding_mode="floor"), rc % w
         base = ((bi * hp + r + p) * wp + c + p)[:, None]
-        wheel_steps = self.wheel_dr * wp + self.wheel_dc  # (8, 6) flat offsets per heading
-        belly_steps = self.belly_dr * wp + self.belly_dc  # (8, M)
+        # (8, 6) and (8, M) flat offsets per heading
+        wheel_steps = (self.wheel_dr * wp + self.wheel_dc).to(torch.int32)
+        belly_steps = (self.belly_dr * wp + self.belly_dc).to(torch.int32)
         wheel_at = (base + wheel_steps.index_select(0, k)).reshape(-1)
         belly_at = (base + belly_steps.index_select(0, k)).reshape(-1)
         wheel = wheel_rows.index_select(0, wheel_at).view(-1, N_WHEELS, 3)
