@@ -76,7 +76,8 @@ def refiner_geometry(ace: Any) -> dict[str, Any]:
 
 class AceWindowFilters(nn.Module):
     """(B, 3, H, W) network input → (B, 5, H, W): ACE's ``FilteredMap`` layers wheel_min,
-    wheel_max, belly_max (metres), wheel_unknown and belly_unknown (0/1), exactly, at every
+    wheel_max, wheel_unknown (0/1), belly_max (metres), belly_unknown (0/1) in this order (the
+    wheel taps read the first three, the belly taps the last two), exactly, at every
     cell whose windows lie on the map (tested against ``FilteredMap``).
 
     The maxima read channel 0 as it is: the height, the ceiling on an occluded cell, 0 on
@@ -113,7 +114,7 @@ class AceWindowFilters(nn.Module):
             belly_unknown = _max_filter((~bounded).to(x.dtype), kb)
         s = self.height_scale
         wheel_unknown = torch.maximum(hard_unknown, no_known)
-        return torch.cat([lo * s, hi * s, belly * s, wheel_unknown, belly_unknown], dim=1)
+        return torch.cat([lo * s, hi * s, wheel_unknown, belly * s, belly_unknown], dim=1)
 
 
 class PoseRefiner(nn.Module):
@@ -233,19 +234,17 @@ class PoseRefiner(nn.Module):
         maps = F.pad(maps, (p, p, p, p), value=1.0)  # off-map: unknown (never read: interior)
         # Channels last, one row per cell: a pose's taps are row gathers (ONNX Gather on axis
         # 0; tensor indexing exported as GatherND ran ~10× slower in ONNX Runtime).
-        cells = maps.permute(0, 2, 3, 1).reshape(b * hp * wp, 5)
-        wheel_rows, belly_rows = cells[:, [0, 1, 3]], cells[:, [2, 4]]
-        # int32 index arithmetic (half int64's memory traffic; 8 crops of 320² padded hold
-        # ~1.2 M cells, far below 2³¹)
-        idx = idx.to(torch.int32)
+        wheel_rows = maps[:, :3].permute(0, 2, 3, 1).reshape(b * hp * wp, 3)
+        belly_rows = maps[:, 3:].permute(0, 2, 3, 1).reshape(b * hp * wp, 2)
+        # int64 indices: ONNX Gather's own (int32 arithmetic was cast back, costing a pass)
         k = torch.div(idx, h * w, rounding_mode="floor") % N_HEADINGS
         bi = torch.div(idx, N_HEADINGS * h * w, rounding_mode="floor")
         rc = idx % (h * w)
         r, c = torch.div(rc, w, rounding_mode="floor"), rc % w
         base = ((bi * hp + r + p) * wp + c + p)[:, None]
         # (8, 6) and (8, M) flat offsets per heading
-        wheel_steps = (self.wheel_dr * wp + self.wheel_dc).to(torch.int32)
-        belly_steps = (self.belly_dr * wp + self.belly_dc).to(torch.int32)
+        wheel_steps = self.wheel_dr * wp + self.wheel_dc
+        belly_steps = self.belly_dr * wp + self.belly_dc
         wheel_at = (base + wheel_steps.index_select(0, k)).reshape(-1)
         belly_at = (base + belly_steps.index_select(0, k)).reshape(-1)
         wheel = wheel_rows.index_select(0, wheel_at).view(-1, N_WHEELS, 3)
