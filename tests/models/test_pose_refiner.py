@@ -185,3 +185,28 @@ def test_bad_refiner_config_is_refused_with_the_fix():
     with pytest.raises(ValueError, match="pipelines.refine writes this mapping"):
         build_refiner({"tau": 1.0})
     assert build_refiner(None) is None
+
+
+def test_band_benchmark_counts_the_errors_nearest_the_decision():
+    """bench_refiner_band: 128 poses, the 3 wrong ones nearest the decision (|z| 0.01-0.03);
+    a 10 % band (13 poses) holds all 3 errors and is right on 10 of its 13 poses, a 1 % band
+    (1 pose) holds 1 of 3 and is right on none."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+    from benchmarks.bench_refiner_band import band_shares
+
+    d = torch.arange(1, 129, dtype=torch.float32).view(1, 8, 4, 4) / 100  # |z| 0.01 .. 1.28
+    z = torch.where(d <= 0.03, d, -d)  # fail predicted on the 3 nearest; the labels all pass
+
+    class Net:
+        decision_logit = 0.0
+
+        def __call__(self, x):
+            return z
+
+    ds = [(torch.zeros(3, 4, 4), torch.zeros(8, 4, 4))]
+    out = band_shares(Net(), ds, [0], [0.1, 0.01], lambda z: torch.ones_like(z, dtype=bool))
+    assert out[0.1] == (pytest.approx(1.0), pytest.approx(10 / 13))
+    assert out[0.01] == (pytest.approx(1 / 3), pytest.approx(0.0))

@@ -5,11 +5,12 @@ Why. ACE decides a pose from a few order statistics of its wheel and belly windo
 at the heading's wheel and belly cell offsets (``mlnav/ace/ace.py``). A per-pose MLP on those
 values predicts ACE's label far better than the U-Net does (96.5 % against 91.5 % on the same
 poses, ``benchmarks/bench_footprint_features.py``, README), but over the whole map it would
-read 33 values × 8 headings × 102,400 cells per 320² crop, ~10× the 25 ms budget on a CPU core
-(a prototype: 286 ms single-thread ONNX Runtime). The U-Net's errors, though, sit where it is
-unsure: 75 % of them lie within 10 % of an ACE limit, and its logit there is near the decision.
+read 33 values × 8 headings × 102,400 cells per 320² crop, 27 M values, far over the 25 ms
+budget on a CPU core. The U-Net's errors, though, sit where it is unsure: 75 % of them lie
+within 10 % of an ACE limit, and its logit there is near the decision (half of them among
+the 10 % of poses nearest it: ``benchmarks/bench_refiner_band.py``).
 So the MLP runs only on the poses whose U-Net logit lies within ``tau`` of the decision (a
-fifth of the poses at the paper's default), and replaces the logit there:
+fifth of the poses at the paper's default), and decides them itself:
 
 1. **Select** (no weights): the interior poses (every window on the map) with
    |z − center| < tau, z the U-Net logit and ``center`` its decision logit (calibrated P(fail)
