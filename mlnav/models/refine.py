@@ -102,6 +102,7 @@ def refine(cfg: Any) -> dict[str, Any]:
     if not 0 < fraction < 1:
         raise ValueError(f"fraction must lie in (0, 1), got {fraction}")
     tau = float(np.quantile(np.concatenate(distances), fraction))
+    torch.manual_seed(int(cfg["seed"]))  # the MLP's initial weights: a seed repeats a fit
     refiner = PoseRefiner(**{**refiner_args, "tau": tau})
 
     # 2. The poses it selects, with their features and labels.

@@ -1062,7 +1062,8 @@ def test_refine_fits_a_refiner_that_exports_and_scores_the_whole_split(dataset_d
     """pipelines.refine on a trained U-Net: tau holds `fraction` of the interior poses of the
     training crops; the checkpoint rebuilds the U-Net (its weights unchanged) with the
     refiner, changes only the band's logits, scores as metrics.json says, exports with
-    parity and loads in the planner; a refined checkpoint or a missing one is refused."""
+    parity and loads in the planner; a second fit with the same seed is the same; a refined
+    checkpoint or a missing one is refused."""
     from mlnav.models.export import export_checkpoint, load_model_from_checkpoint
     from mlnav.models.lightning_module import HeuristicModule
     from mlnav.models.refine import refine
@@ -1097,6 +1098,11 @@ def test_refine_fits_a_refiner_that_exports_and_scores_the_whole_split(dataset_d
     model, _ = load_model_from_checkpoint(m["best_checkpoint"])
     assert model.refiner is not None
     assert OnnxHeuristic(tmp_path / "r.onnx", threads=1).metadata.model == "unet"
+    again = refine(refine_cfg(src, dataset_dir, tmp_path / "again", "fraction=0.3"))
+    assert again["val_acc_pixel"] == m["val_acc_pixel"]  # seeded: the same fit
+    twin = torch.load(again["best_checkpoint"], map_location="cpu", weights_only=False)
+    for k, v in refined.state_dict().items():
+        assert torch.equal(twin["state_dict"][k], v), k
     with pytest.raises(ValueError, match="already refined"):
         refine(refine_cfg(m["best_checkpoint"], dataset_dir, tmp_path / "again"))
     with pytest.raises(FileNotFoundError, match="train a U-Net"):
