@@ -157,24 +157,26 @@ def val_crops(dataset: Path, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
     return [dm.val_set.read(i)[:2] for i in spread_indices(len(dm.val_set), n)]
 
 
-def bench_file(path: Path, runs: int, crops: list | None = None) -> dict:
+def bench_file(path: Path, runs: int, crops: list | None = None, profile: bool = False) -> dict:
     """``bench_model``'s figures for an exported file: ORT at 1 and 2 threads through the
     planner's loader, on a random crop of the file's own size, or taking ``crops`` ((height,
-    ceiling) pairs) in turn. No torch model lies beside it: its torch, parity and params
-    figures are None."""
+    ceiling) pairs) in turn; ``profile``: ORT's per-operator times on the first of them. No
+    torch model lies beside it: its torch, parity and params figures are None."""
     from itertools import cycle
 
     from mlnav.planner.heuristic_onnx import OnnxHeuristic
 
-    size = OnnxHeuristic(path, threads=1).metadata.crop_size
+    metadata = OnnxHeuristic(path, threads=1).metadata
+    size = metadata.crop_size
     inputs = crops or [(random_crop(size), None)]
     ort_ms = {}
     for threads in (1, 2):
         heuristic = OnnxHeuristic(path, threads=threads)
         turn = cycle(inputs)
         ort_ms[threads] = latencies_ms(lambda h=heuristic, t=turn: h.predict_logits(*next(t)), runs)
+    first = metadata.normalization.apply(*inputs[0])[None]
     return {
-        "ops": [],
+        "ops": op_profile(path, first, runs) if profile else [],
         "ort1": ort_ms[1],
         "ort2": ort_ms[2],
         "torch1": None,
@@ -240,7 +242,7 @@ def main() -> None:
         work = Path(tmp)
         results = [(n, bench_model(n, args.runs, work, overrides, args.profile)) for n in names]
         crops = None if args.dataset is None else val_crops(args.dataset, args.val_crops)
-        results += [(p.stem, bench_file(p, args.runs, crops)) for p in args.onnx]
+        results += [(p.stem, bench_file(p, args.runs, crops, args.profile)) for p in args.onnx]
     for name, r in results:
         med = {k: float(np.median(r[k])) for k in ("ort1", "ort2")}
         p95 = {k: float(np.percentile(r[k], 95)) for k in ("ort1", "ort2")}
