@@ -1058,7 +1058,9 @@ def refine_cfg(checkpoint, dataset_dir, out_dir, *extra):
     return OmegaConf.to_container(cfg, resolve=True)
 
 
-def test_refine_fits_a_refiner_that_exports_and_scores_the_whole_split(dataset_dir, tmp_path):
+def test_refine_fits_a_refiner_that_exports_and_scores_the_whole_split(
+    dataset_dir, tmp_path, monkeypatch, capsys
+):
     """pipelines.refine on a trained U-Net: tau holds `fraction` of the interior poses of the
     training crops; the checkpoint rebuilds the U-Net (its weights unchanged) with the
     refiner, changes only the band's logits, scores as metrics.json says, exports with
@@ -1098,6 +1100,19 @@ def test_refine_fits_a_refiner_that_exports_and_scores_the_whole_split(dataset_d
     model, _ = load_model_from_checkpoint(m["best_checkpoint"])
     assert model.refiner is not None
     assert OnnxHeuristic(tmp_path / "r.onnx", threads=1).metadata.model == "unet"
+    # its latency on the dataset's validation crops, with ORT's per-operator profile
+    import sys
+
+    from benchmarks import bench_heuristic
+
+    argv = ["bench_heuristic.py", "--onnx", str(tmp_path / "r.onnx"), "--dataset",
+            str(dataset_dir), "--val-crops", "2", "--runs", "20", "--profile",
+            "--json", str(tmp_path / "b.json")]  # fmt: skip
+    monkeypatch.setattr(sys, "argv", argv)
+    bench_heuristic.main()
+    figures = json.loads((tmp_path / "b.json").read_text())
+    assert figures["r_ort1_ms"] > 0 and figures["r_crop_size"] == dm.crop_size
+    assert "NonZero" in capsys.readouterr().out  # the refiner's ops in the profile
     again = refine(refine_cfg(src, dataset_dir, tmp_path / "again", "fraction=0.3"))
     assert again["val_acc_pixel"] == m["val_acc_pixel"]  # seeded: the same fit
     twin = torch.load(again["best_checkpoint"], map_location="cpu", weights_only=False)
