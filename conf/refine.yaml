@@ -11,7 +11,7 @@ dataset_dir: data/dataset   # the network's own dataset (its hash is checked)
 # Share of the interior poses of the training crops the MLP decides: sets tau, the band of
 # logits around the decision. Paper scale, session 18: 5 / 10 / 20 / 30 % hold 27 / 49 / 76 /
 # 90 % of unet_paper_s17_measured's errors (benchmarks/bench_refiner_band.py) and gave 93.95 /
-# 95.68 / 97.5 / 98.37 % validation accuracy on 160 spread pairs (the U-Net alone: 91.84), at
+# 95.68 / 97.60 / 98.37 % validation accuracy on 160 spread pairs (the U-Net alone: 91.84), at
 # ~1.8 / 2.2 / 3.6 / 4.8x the U-Net's single-thread latency (README, Session 18). 0.2: the
 # accuracy target with a margin; lower it where latency matters more.
 fraction: 0.2
