@@ -234,7 +234,7 @@ class PoseRefiner(nn.Module):
         maps = self.filters(x)  # (B, 5, H, W)
         maps = F.pad(maps, (p, p, p, p), value=1.0)  # off-map: unknown (never read: interior)
         # Channels last, one row per cell: a pose's taps are row gathers (ONNX Gather on axis
-        # 0; tensor indexing exported as GatherND ran ~4× slower in ONNX Runtime).
+        # 0; tensor indexing exported as GatherND was several times slower in ORT).
         wheel_rows = maps[:, :3].permute(0, 2, 3, 1).reshape(b * hp * wp, 3)
         belly_rows = maps[:, 3:].permute(0, 2, 3, 1).reshape(b * hp * wp, 2)
         # int64 indices: ONNX Gather's own (int32 arithmetic was cast back, costing a pass)
