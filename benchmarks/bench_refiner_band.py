@@ -31,19 +31,28 @@ from benchmarks.common import (  # noqa: E402
 )
 
 
-def band_shares(network, ds, indices, shares, interior) -> dict[float, tuple[float, float]]:
-    """Per band share: (share of the wrong interior poses inside the band, the network's
-    accuracy inside it), over the crops ``indices`` of ``ds``; ``interior(z)`` is the
-    refiner's interior mask."""
+def interior_mask(ace, size: int) -> np.ndarray:
+    """(8, size, size) bool: the poses whose ACE windows all lie on the crop (``Ace.interior``),
+    the ones a refiner may decide."""
+    mask = np.zeros((8, size, size), bool)
+    for k in range(8):
+        r0, r1, c0, c1 = ace.interior(k, size, size)
+        mask[k, r0:r1, c0:c1] = True
+    return mask
+
+
+def band_shares(network, ds, indices, shares, inside) -> dict[float, tuple[float, float]]:
+    """Per band share: (share of the wrong poses of the ``inside`` mask (8, H, W) that lie in
+    the band, the network's accuracy in it), over the crops ``indices`` of ``ds``."""
     import torch
 
     center = network.decision_logit
+    inside = torch.from_numpy(np.asarray(inside, bool))
     dist, wrong = [], []
     with torch.no_grad():
         for i in indices:
             x, y = ds[i][:2]
             z = network(x[None])
-            inside = interior(z).expand_as(z)[0]
             dist.append((z[0] - center).abs()[inside].numpy())
             wrong.append(((z[0] > center) != (y > 0.5))[inside].numpy())
     d, w = np.concatenate(dist), np.concatenate(wrong)
@@ -69,12 +78,11 @@ def main() -> None:
         ap.error("--shares must lie in (0, 1)")
 
     from mlnav.data.datamodule import spread_indices
-    from mlnav.models.components.pose_refiner import PoseRefiner, refiner_geometry
 
     network, dm = load_checkpoint(ap, args)
-    probe = PoseRefiner(**refiner_geometry(dm.ace), tau=1.0)
     picks = spread_indices(len(dm.val_set), args.val_crops)
-    result = band_shares(network, dm.val_set, picks, args.shares, probe.interior)
+    inside = interior_mask(dm.ace, dm.crop_size)
+    result = band_shares(network, dm.val_set, picks, args.shares, inside)
     rows = [
         [f"{100 * q:.0f} %", f"{100 * h:.1f}", f"{100 * a:.2f}"] for q, (h, a) in result.items()
     ]

@@ -196,6 +196,24 @@ class Footprint:
         return np.stack([r, c], axis=-1)
 
 
+def window_margins(
+    wheel_off: np.ndarray, belly_off: np.ndarray, wheel_half: int, belly_half: int
+) -> tuple[int, int, int, int]:
+    """(top, bottom, left, right): how many cells each window of a pose with these (K, 2)
+    wheel and belly (d_row, d_col) offsets reaches beyond the pose's cell on each side (0 at
+    least), i.e. the map margin where some window would leave the map."""
+    wheel_off, belly_off = np.asarray(wheel_off), np.asarray(belly_off)
+
+    def reach(axis: int, sign: int) -> int:
+        return max(
+            int((wheel_half + sign * wheel_off[:, axis]).max()),
+            int((belly_half + sign * belly_off[:, axis]).max()),
+            0,
+        )
+
+    return reach(0, -1), reach(0, 1), reach(1, -1), reach(1, 1)
+
+
 def disk_offsets(radius_cells: int) -> np.ndarray:
     """(K, 2) integer (dr, dc) with dr² + dc² ≤ radius², centre included."""
     r = np.arange(-radius_cells, radius_cells + 1)
@@ -574,12 +592,11 @@ class Ace:
         """(r_lo, r_hi, c_lo, c_hi): the cells whose heading-k windows all lie on a map of
         ``rows × cols`` cells; every other pose at heading k fails as off-map."""
         wheel_off, belly_off = self.heading_offsets[k]
-        hw, hb = self.footprint.wheel_half, self.footprint.belly_half
-        r_lo = max(int((hw - wheel_off[:, 0]).max()), int((hb - belly_off[:, 0]).max()), 0)
-        c_lo = max(int((hw - wheel_off[:, 1]).max()), int((hb - belly_off[:, 1]).max()), 0)
-        r_hi = rows - max(int((wheel_off[:, 0] + hw).max()), int((belly_off[:, 0] + hb).max()), 0)
-        c_hi = cols - max(int((wheel_off[:, 1] + hw).max()), int((belly_off[:, 1] + hb).max()), 0)
-        return r_lo, r_hi, c_lo, c_hi
+        fp = self.footprint
+        top, bottom, left, right = window_margins(
+            wheel_off, belly_off, fp.wheel_half, fp.belly_half
+        )
+        return top, rows - bottom, left, cols - right
 
     def map(
         self, grid: Grid, headings: range | list[int] | None = None, bounds: bool = True

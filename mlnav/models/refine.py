@@ -19,6 +19,7 @@ Only the U-Net takes a refiner (it needs the U-Net's input and logits at full re
 
 from __future__ import annotations
 
+import io
 import math
 import os
 import time
@@ -37,10 +38,11 @@ def refine(cfg: Any) -> dict[str, Any]:
 
     from mlnav.data.datamodule import AceMapDataModule, spread_indices
     from mlnav.data.schema import write_json_atomic
+    from mlnav.io import write_atomic
     from mlnav.models.components.pose_refiner import PoseRefiner, refiner_geometry
     from mlnav.models.lightning_module import HeuristicModule
     from mlnav.models.normalization import InputNormalization
-    from mlnav.models.train import _train_accuracy
+    from mlnav.models.train import final_figures
 
     cfg = as_dict(cfg, "refine")
     src, out = Path(str(cfg["checkpoint"])), Path(str(cfg["out_dir"]))
@@ -49,6 +51,9 @@ def refine(cfg: Any) -> dict[str, Any]:
             f"no checkpoint at {src}; train a U-Net with `python -m pipelines.train model=unet` "
             "and pass checkpoint=<out_dir>/best.ckpt"
         )
+    fraction = float(cfg["fraction"])
+    if not 0 < fraction < 1:
+        raise ValueError(f"fraction must lie in (0, 1), got {fraction}")
     torch.set_num_threads(int(cfg["threads"]))
     base = HeuristicModule.load_from_checkpoint(str(src), map_location="cpu").eval()
     hp = dict(base.hparams)
@@ -67,25 +72,25 @@ def refine(cfg: Any) -> dict[str, Any]:
         normalization=InputNormalization.from_json(hp["normalization"]),
         val_subset=cfg.get("val_subset"),
     )
-    dm.setup("fit", progress=False)
     if dm.dataset_hash != hp.get("dataset_hash"):
         raise ValueError(
             f"{src} was trained on dataset {hp.get('dataset_hash')}, {cfg['dataset_dir']} is "
             f"{dm.dataset_hash}: fit the refiner on the network's own dataset"
         )
+    dm.setup("fit", progress=False)
     t0 = time.perf_counter()
     center = base.decision_logit
     geometry = refiner_geometry(dm.ace)
     picks = spread_indices(len(dm.train_set), int(cfg["train_crops"]))
     refiner_args = {
         **geometry,
-        "tau": 1.0,  # replaced below, once the band's width is known
         "center": center,
         "hidden": int(cfg["hidden"]),
         "layers": int(cfg["layers"]),
         "height_scale": float(dm.normalization.height_scale),
     }
-    probe = PoseRefiner(**refiner_args)
+    torch.manual_seed(int(cfg["seed"]))  # the MLP's initial weights: a seed repeats a fit
+    refiner = PoseRefiner(**refiner_args, tau=1.0)  # its band is set below, from the crops
 
     def logits(x: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
@@ -96,22 +101,17 @@ def refine(cfg: Any) -> dict[str, Any]:
     for i in tqdm(picks, desc="refine: U-Net on training crops", unit="crop"):
         x, y = dm.train_set[i][:2]
         z = logits(x)
-        distances.append((z - center).abs()[probe.interior(z).expand_as(z)].numpy())
+        distances.append((z - center).abs()[refiner.interior(z).expand_as(z)].numpy())
         crops.append((x, y, z))
-    fraction = float(cfg["fraction"])
-    if not 0 < fraction < 1:
-        raise ValueError(f"fraction must lie in (0, 1), got {fraction}")
-    tau = float(np.quantile(np.concatenate(distances), fraction))
-    torch.manual_seed(int(cfg["seed"]))  # the MLP's initial weights: a seed repeats a fit
-    refiner = PoseRefiner(**{**refiner_args, "tau": tau})
+    refiner.tau = tau = float(np.quantile(np.concatenate(distances), fraction))
 
     # 2. The poses it selects, with their features and labels.
     rng = np.random.default_rng(int(cfg["seed"]))
+    cap = int(cfg["max_poses_per_crop"])
     feats, labels = [], []
     with torch.no_grad():
         for x, y, z in crops:
             idx = refiner.selected(z)
-            cap = int(cfg["max_poses_per_crop"])
             if len(idx) > cap:
                 idx = idx[torch.from_numpy(np.sort(rng.choice(len(idx), cap, replace=False)))]
             feats.append(refiner.pose_features(x[None], idx))
@@ -134,25 +134,13 @@ def refine(cfg: Any) -> dict[str, Any]:
     module = HeuristicModule(
         **{**hp, "model_kwargs": {**kwargs, "refine": {**refiner_args, "tau": tau}}}
     )
-    state = {k: v for k, v in base.state_dict().items()}
+    state = dict(base.state_dict())
     state.update({f"model.refiner.{k}": v for k, v in refiner.state_dict().items()})
     module.load_state_dict(state, strict=True)
     module.eval()
-    trainer = L.Trainer(
-        accelerator="cpu",
-        devices=1,
-        precision="32-true",
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=True,
-        default_root_dir=out,
-    )
     val_loader = dm.val_dataloader()  # the whole split, or val_subset pairs spread over it
-    val = trainer.validate(module, dataloaders=val_loader, verbose=False)[0]
-    train_acc = _train_accuracy(module, dm)
-    out.mkdir(parents=True, exist_ok=True)
-    ckpt = out / "best.ckpt"
-    tmp = ckpt.with_suffix(".ckpt.tmp")
+    val, train_acc = final_figures(module, dm, val_loader, out)
+    buffer = io.BytesIO()
     torch.save(
         {
             "state_dict": module.state_dict(),
@@ -160,16 +148,16 @@ def refine(cfg: Any) -> dict[str, Any]:
             "pytorch-lightning_version": L.__version__,
             "refined_from": str(src.resolve()),
         },
-        tmp,
+        buffer,
     )
-    os.replace(tmp, ckpt)
+    ckpt = write_atomic(out / "best.ckpt", buffer.getvalue())
     n_poses = int(len(target))
     metrics = {
         "model": "unet",
         "model_kwargs": module.hparams.model_kwargs,
         "params": sum(p.numel() for p in module.model.parameters()),
         "train_acc": train_acc,
-        **{k: float(v) for k, v in val.items()},
+        **val,
         "refine_tau": tau,
         "refine_fraction": fraction,
         "refine_fit_poses": n_poses,

@@ -180,20 +180,16 @@ def train(cfg: Any) -> dict[str, Any]:
     if tcfg.get("compile"):
         compile_network(best.model)
     # The final figures see the whole validation split, whatever limit_val_batches let the
-    # per-epoch validations see (5 min per epoch at paper scale on this 2-core CPU), in
-    # float32 whatever the training precision: the exported ONNX model runs in float32.
-    final = L.Trainer(
+    # per-epoch validations see (5 min per epoch at paper scale on this 2-core CPU).
+    val, train_acc = final_figures(
+        best,
+        dm,
+        dm.whole_val_dataloader(),
+        out,
         accelerator=tcfg["accelerator"],
         devices=tcfg["devices"],
-        precision="32-true",
         deterministic=bool(tcfg["deterministic"]),
-        logger=False,
-        enable_checkpointing=False,
-        enable_progress_bar=True,
-        default_root_dir=out,
     )
-    val = final.validate(best, dataloaders=dm.whole_val_dataloader(), verbose=False)[0]
-    train_acc = _train_accuracy(best, dm)
     metrics = {
         "model": mcfg["name"],
         "model_kwargs": mcfg.get("kwargs") or {},
@@ -482,6 +478,33 @@ def pixel_accuracy(module, loader) -> float:
             right += int((pred == y.bool())[m].sum())
             total += int(m.sum())
     return right / max(total, 1)
+
+
+def final_figures(
+    module,
+    dm,
+    val_loader,
+    out: Path,
+    accelerator: str = "cpu",
+    devices: Any = 1,
+    deterministic: bool = False,
+) -> tuple[dict[str, float], float]:
+    """(validation metrics over ``val_loader``, training pixel accuracy) of a finished
+    network, in float32 whatever it trained in: the exported ONNX model runs in float32."""
+    import lightning as L
+
+    final = L.Trainer(
+        accelerator=accelerator,
+        devices=devices,
+        precision="32-true",
+        deterministic=deterministic,
+        logger=False,
+        enable_checkpointing=False,
+        enable_progress_bar=True,
+        default_root_dir=out,
+    )
+    val = final.validate(module, dataloaders=val_loader, verbose=False)[0]
+    return {k: float(v) for k, v in val.items()}, _train_accuracy(module, dm)
 
 
 def _train_accuracy(module, dm, n_samples: int = 256) -> float:

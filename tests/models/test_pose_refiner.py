@@ -207,6 +207,6 @@ def test_band_benchmark_counts_the_errors_nearest_the_decision():
             return z
 
     ds = [(torch.zeros(3, 4, 4), torch.zeros(8, 4, 4))]
-    out = band_shares(Net(), ds, [0], [0.1, 0.01], lambda z: torch.ones_like(z, dtype=bool))
+    out = band_shares(Net(), ds, [0], [0.1, 0.01], np.ones((8, 4, 4), bool))
     assert out[0.1] == (pytest.approx(1.0), pytest.approx(10 / 13))
     assert out[0.01] == (pytest.approx(1 / 3), pytest.approx(0.0))

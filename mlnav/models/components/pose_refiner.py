@@ -48,6 +48,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from mlnav.ace.ace import window_margins
 from mlnav.models.components.footprint import _heading_offsets
 from mlnav.models.components.morph import MorphFeatures, _max_filter
 
@@ -165,25 +166,13 @@ class PoseRefiner(nn.Module):
         self.register_buffer("wheel_dc", torch.tensor([[d[1] for d in h] for h in wheels]))
         self.register_buffer("belly_dr", torch.tensor([[d[0] for d in h] for h in bellies]))
         self.register_buffer("belly_dc", torch.tensor([[d[1] for d in h] for h in bellies]))
-        hw, hb = int(wheel_window) // 2, int(belly_window) // 2
-        # Per heading the interior (ace.interior): the cells whose windows all lie on the map.
-        lo = [
-            max(max(hw - a for a in aw), max(hb - a for a in ab), 0)
-            for aw, ab in zip(self.wheel_dr.tolist(), self.belly_dr.tolist(), strict=True)
+        # Per heading the interior (Ace.interior): the cells whose windows all lie on the map.
+        margins = [
+            window_margins(w, b, int(wheel_window) // 2, int(belly_window) // 2)
+            for w, b in zip(wheels, bellies, strict=True)
         ]
-        left = [
-            max(max(hw - a for a in aw), max(hb - a for a in ab), 0)
-            for aw, ab in zip(self.wheel_dc.tolist(), self.belly_dc.tolist(), strict=True)
-        ]
-        hi = [
-            max(max(a + hw for a in aw), max(a + hb for a in ab), 0)
-            for aw, ab in zip(self.wheel_dr.tolist(), self.belly_dr.tolist(), strict=True)
-        ]
-        right = [
-            max(max(a + hw for a in aw), max(a + hb for a in ab), 0)
-            for aw, ab in zip(self.wheel_dc.tolist(), self.belly_dc.tolist(), strict=True)
-        ]
-        self.register_buffer("margins", torch.tensor([lo, hi, left, right]))  # (4, 8) cells
+        # (4, 8) cells: top, bottom, left, right per heading
+        self.register_buffer("margins", torch.tensor(margins).T.contiguous())
         self.pad = max(int(self.margins.max()), 1)
         self.n_belly = len(bellies[0])
         self.n_features = 2 * N_WHEELS + self.n_belly + 1  # lo, hi, belly, unknown
