@@ -78,6 +78,25 @@ stages:
             x: epoch
             y: val_acc_pixel
 
+  # The trained U-Net with a pose refiner (conf/refine.yaml): ACE's own first-stage values at
+  # the exact wheel and belly offsets, through a per-pose MLP, on the poses the U-Net is least
+  # sure of. Table II's "U-Net + refiner" row; deploy_model: unet_refined deploys it.
+  refine:
+    cmd: >-
+      python -m pipelines.refine checkpoint=models/unet/best.ckpt out_dir=models/unet_refined
+      dataset_dir=data/dataset
+    deps:
+      - models/unet/best.ckpt
+      - data/dataset
+      - pipelines/refine.py
+      - mlnav/models
+      - conf/refine.yaml
+    outs:
+      - models/unet_refined/best.ckpt
+    metrics:
+      - models/unet_refined/metrics.json:
+          cache: false
+
   compare:
     cmd: python -m pipelines.compare models_dir=models dataset_dir=data/dataset report_dir=reports
     deps:
@@ -86,6 +105,7 @@ stages:
       - conf/compare.yaml
       - data/dataset
       - models/unet/best.ckpt
+      - models/unet_refined/best.ckpt
       - models/segnet/best.ckpt
       - models/deeplabv3plus/best.ckpt
       - models/pspnet/best.ckpt

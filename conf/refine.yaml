@@ -15,6 +15,11 @@ dataset_dir: data/dataset   # the network's own dataset (its hash is checked)
 # ~1.8 / 2.2 / 3.6 / 4.8x the U-Net's single-thread latency (README, Session 18). 0.2: the
 # accuracy target with a margin; lower it where latency matters more.
 fraction: 0.2
+# Decide at most this many poses per crop, the band's nearest the decision (null: the whole
+# band). The band's size follows the terrain (from a handful of poses to a third of them on a
+# rock field), and with it the refiner's cost; a cap bounds the slowest planning cycles for
+# the accuracy of the hardest crops. The fit and the validation below apply it too.
+max_poses: null
 hidden: 32               # units of each hidden layer of the MLP
 layers: 2
 train_crops: 96          # training crops spread over the split: tau and the fitted poses

@@ -56,6 +56,10 @@ train:
   # clipped to ±1. Costs ACE with its bounds per training sample (~0.1 s per paper crop).
   margin_weight: 0.0
   margin_scale: 0.25
+  # Train a U-Net for a pose refiner (pipelines.refine): the loss leaves out the poses whose
+  # logit lies within this of the decision logit (the refiner decides those), so the net's
+  # capacity goes to the poses it decides itself. A refined net's refine_tau; 0 = off.
+  defer_tau: 0.0
   patience: 6             # early stopping on val_loss
   accelerator: cpu        # gpu for paper scale: train.accelerator=gpu
   devices: 1

@@ -2,8 +2,11 @@
 
 For every ``models/<name>/metrics.json`` trained on the same dataset: parameters, ONNX size,
 train/val pixel accuracy, balanced accuracy, AUROC, F1 of the fail class, median ONNX Runtime
-latency on one thread at the deployment size, training time. Pictures: validation curves of
-every model, and predictions beside labels on validation samples.
+latency on one thread at the deployment size, training time. A U-Net refined by
+``pipelines.refine`` is a row of its own ("U-Net + refiner"). Latency is measured on the
+dataset's validation crops taken in turn, not on noise: a refined net's cost grows with the
+share of poses it decides, which depends on the terrain. Pictures: validation curves of every
+model, and predictions beside labels on validation samples.
 
 Run after a multirun (:class:`CompareCallback` does it) or alone:
 ``python -m pipelines.compare``.
@@ -27,6 +30,7 @@ PAPER_TABLE_II = {
     "deeplabv3plus": {"size_mb": 190, "val_acc": 82.8},
     "pspnet": {"size_mb": 280, "val_acc": 85.2},
 }
+LATENCY_CROPS = 8  # validation crops the latency is measured on, in turn
 MODEL_ORDER = ("unet", "segnet", "deeplabv3plus", "pspnet")
 DISPLAY = {"unet": "U-Net", "segnet": "SegNet", "deeplabv3plus": "DeepLabV3+", "pspnet": "PSPNet"}
 
@@ -42,36 +46,63 @@ def collect_runs(models_dir: str | Path, dataset_hash: str | None = None) -> lis
             if dataset_hash is None or m.get("dataset_hash") == dataset_hash:
                 runs.append({**m, "dir": str(d)})
     order = {n: i for i, n in enumerate(MODEL_ORDER)}
-    return sorted(runs, key=lambda r: order.get(r["model"], 99))
+    return sorted(runs, key=lambda r: (order.get(r["model"], 99), is_refined(r), r["dir"]))
+
+
+def is_refined(run: dict[str, Any]) -> bool:
+    """Whether the run is a U-Net with a pose refiner (``pipelines.refine``)."""
+    return bool((run.get("model_kwargs") or {}).get("refine"))
+
+
+def run_label(run: dict[str, Any]) -> str:
+    """The run's name in tables and pictures: the model's, "+ refiner" for a refined U-Net."""
+    name = DISPLAY.get(run["model"], run["model"])
+    return f"{name} + refiner" if is_refined(run) else name
+
+
+def latency_crops(
+    dataset_dir: str | Path, n: int = LATENCY_CROPS
+) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``n`` (height, ceiling) validation crops spread over the dataset's split (all of them
+    if it holds fewer)."""
+    from mlnav.data.datamodule import AceMapDataModule, spread_indices
+
+    dm = AceMapDataModule(dataset_dir, augment=False)
+    dm.setup("validate", progress=False)
+    return [dm.val_set.read(i)[:2] for i in spread_indices(len(dm.val_set), n)]
 
 
 def ort_latency_ms(
-    onnx_path: Path, crop: int, threads: int = 1, runs: int = 20
+    onnx_path: Path, crops: list[tuple[np.ndarray, np.ndarray]], threads: int = 1, runs: int = 24
 ) -> tuple[float, float]:
-    """(median, p95) ms of one inference through the planner-side loader."""
+    """(median, p95) ms of one inference through the planner-side loader, on ``crops``
+    ((height, ceiling) pairs) taken in turn."""
     from mlnav.planner.heuristic_onnx import OnnxHeuristic
 
     h = OnnxHeuristic(onnx_path, threads=threads)
-    x = np.random.default_rng(0).normal(0, 0.3, (crop, crop)).astype(np.float32)
-    for _ in range(3):
-        h.predict_logits(x)
+    for height, ceiling in crops[:3]:
+        h.predict_logits(height, ceiling)
     times = []
-    for _ in range(runs):
+    for i in range(runs):
+        height, ceiling = crops[i % len(crops)]
         t0 = time.perf_counter()
-        h.predict_logits(x)
+        h.predict_logits(height, ceiling)
         times.append((time.perf_counter() - t0) * 1e3)
     return float(np.median(times)), float(np.percentile(times, 95))
 
 
-def measure_deployment(run: dict[str, Any], workdir: Path) -> dict[str, float]:
-    """Export the run's best checkpoint to ONNX in ``workdir``: size and ORT latency."""
+def measure_deployment(
+    run: dict[str, Any], workdir: Path, crops: list[tuple[np.ndarray, np.ndarray]]
+) -> dict[str, float]:
+    """Export the run's best checkpoint to ONNX in ``workdir``: size and ORT latency on
+    ``crops``."""
     from mlnav.models.export import export_onnx, load_model_from_checkpoint
 
     model, meta = load_model_from_checkpoint(run["best_checkpoint"])
     path = export_onnx(
-        model, workdir / f"{run['model']}.onnx", input_size=meta.crop_size, metadata=meta
+        model, workdir / f"{Path(run['dir']).name}.onnx", input_size=meta.crop_size, metadata=meta
     )
-    med, p95 = ort_latency_ms(path, meta.crop_size)
+    med, p95 = ort_latency_ms(path, crops)
     return {"onnx_mb": path.stat().st_size / 1e6, "ort1_ms": med, "ort1_p95_ms": p95}
 
 
@@ -80,11 +111,11 @@ def table_rows(
 ) -> list[dict[str, Any]]:
     rows = []
     for r in runs:
-        paper = PAPER_TABLE_II.get(r["model"], {})
-        d = deploy.get(r["model"], {})
+        paper = {} if is_refined(r) else PAPER_TABLE_II.get(r["model"], {})
+        d = deploy.get(r["dir"], {})
         rows.append(
             {
-                "model": DISPLAY.get(r["model"], r["model"]),
+                "model": run_label(r),
                 "params": r["params"],
                 "onnx_mb": d.get("onnx_mb", float("nan")),
                 "train_acc": 100 * r["train_acc"],
@@ -94,13 +125,17 @@ def table_rows(
                 "val_f1_fail": r["val_f1_fail"],
                 "ort1_ms": d.get("ort1_ms", float("nan")),
                 "train_minutes": r["train_seconds"] / 60,
-                "epochs": r["epochs"],
-                "device": r["device"],
+                "epochs": r.get("epochs"),
+                "device": r.get("device", "cpu"),
                 "paper_size_mb": paper.get("size_mb"),
                 "paper_val_acc": paper.get("val_acc"),
             }
         )
     return rows
+
+
+def _or_dash(value: Any) -> str:
+    return "–" if value is None else str(value)
 
 
 def format_markdown(rows: list[dict[str, Any]], note: str) -> str:
@@ -112,9 +147,10 @@ def format_markdown(rows: list[dict[str, Any]], note: str) -> str:
     )
     out.write("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n")
     for r in rows:
+        size, acc = _or_dash(r["paper_size_mb"]), _or_dash(r["paper_val_acc"])
         out.write(
-            f"| {r['model']} | {r['params']:,} | {r['onnx_mb']:.1f} / {r['paper_size_mb']} "
-            f"| {r['train_acc']:.1f} | {r['val_acc']:.1f} / {r['paper_val_acc']} "
+            f"| {r['model']} | {r['params']:,} | {r['onnx_mb']:.1f} / {size} "
+            f"| {r['train_acc']:.1f} | {r['val_acc']:.1f} / {acc} "
             f"| {r['val_balanced_acc']:.1f} | {r['val_auroc']:.3f} | {r['val_f1_fail']:.3f} "
             f"| {r['ort1_ms']:.1f} | {r['train_minutes']:.1f} |\n"
         )
@@ -146,9 +182,7 @@ def plot_curves(runs: list[dict[str, Any]], path: Path) -> Path:
         for ax, key in zip(axes, ("train_loss_epoch", "val_loss", "val_balanced_acc"), strict=True):
             pts = [(int(x["epoch"]), float(x[key])) for x in rows if x.get(key)]
             if pts:
-                ax.plot(
-                    *zip(*pts, strict=True), marker="o", label=DISPLAY.get(r["model"], r["model"])
-                )
+                ax.plot(*zip(*pts, strict=True), marker="o", label=run_label(r))
     for ax, title in zip(
         axes, ("train loss", "validation loss", "validation balanced accuracy"), strict=True
     ):
@@ -204,7 +238,7 @@ def plot_predictions(
                     vmin=0,
                     vmax=1,
                 )
-                row[2 + c].set_title(f"{DISPLAY.get(r['model'], r['model'])} P(fail)", fontsize=8)
+                row[2 + c].set_title(f"{run_label(r)} P(fail)", fontsize=8)
             for ax in row:
                 ax.set_xticks([])
                 ax.set_yticks([])
@@ -228,8 +262,9 @@ def compare_models(models_dir: str | Path, dataset_dir: str | Path, report_dir: 
         )
     report_dir = Path(report_dir)
     report_dir.mkdir(parents=True, exist_ok=True)
+    crops = latency_crops(dataset_dir)
     with tempfile.TemporaryDirectory() as tmp:
-        deploy = {r["model"]: measure_deployment(r, Path(tmp)) for r in runs}
+        deploy = {r["dir"]: measure_deployment(r, Path(tmp), crops) for r in runs}
     rows = table_rows(runs, deploy)
     keys = list(rows[0])
     tmp_csv = report_dir / "models.csv.tmp"
@@ -244,8 +279,10 @@ def compare_models(models_dir: str | Path, dataset_dir: str | Path, report_dir: 
         f"Measured on {describe_cpu()}; pixel accuracies inside "
         "the footprint mask (cells whose ACE windows lie in the crop), of the calibrated "
         "P(fail) > 0.5; balanced accuracy and F1 at the balanced decision (raw logit > 0); "
-        "ORT latency = median of "
-        "20 single-thread runs at the deployment size through mlnav.planner.heuristic_onnx. "
+        "ORT latency = median of 24 single-thread runs at the deployment size through "
+        f"mlnav.planner.heuristic_onnx, on {len(crops)} validation crops taken in turn (a "
+        "refiner's cost depends on the terrain); a refiner is fitted, not trained: its train "
+        "time is the fit's. "
         "Paper sizes are TensorFlow models; ours are ONNX fp32."
     )
     md = report_dir / "models.md"

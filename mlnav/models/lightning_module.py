@@ -250,9 +250,11 @@ class HeuristicModule(L.LightningModule):
         margin_scale: float = 0.25,
         lr_schedule: str = "epoch",
         lr_scales: dict[str, float] | None = None,
+        defer_tau: float = 0.0,
     ):
         super().__init__()
         check_lr_schedule(lr_schedule)
+        check_defer_tau(defer_tau)
         self.save_hyperparameters()
         kwargs = dict(model_kwargs or {})
         if model_name == "unet":
@@ -307,8 +309,17 @@ class HeuristicModule(L.LightningModule):
         # float32 logits for the loss and the metrics, also under bf16 autocast
         # (train.precision=bf16-mixed), where the network's output is bfloat16
         logits = logits.float()
+        if self.hparams.get("defer_tau", 0.0) > 0:
+            mask = mask & self.outside_defer_band(logits)
         loss = masked_loss(logits, y, mask, self.hparams.loss, self.hparams.pos_weight)
         return loss, logits, margin_loss
+
+    def outside_defer_band(self, logits: torch.Tensor) -> torch.Tensor:
+        """Bool, the poses whose logit lies ``defer_tau`` or more from the decision logit:
+        the ones the loss reads when training a U-Net for a pose refiner (train.defer_tau).
+        The band is read from the detached logits: no gradient moves a pose across its edge
+        for the loss's sake."""
+        return (logits.detach() - self.decision_logit).abs() >= self.hparams.defer_tau
 
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         y, mask = batch[1], batch[2]
@@ -373,6 +384,20 @@ class HeuristicModule(L.LightningModule):
 
 
 LR_SCHEDULES = ("epoch", "step")
+
+
+def check_defer_tau(value: Any) -> float:
+    """``train.defer_tau`` as a float ≥ 0, or a ValueError naming the fix."""
+    try:
+        tau = float(value)
+    except (TypeError, ValueError):
+        tau = float("nan")
+    if not tau >= 0 or math.isinf(tau):
+        raise ValueError(
+            f"train.defer_tau={value!r} must be a finite number ≥ 0: the half-width in logits of "
+            "the band a pose refiner decides (0 = off; pipelines.refine prints its refine_tau)"
+        )
+    return tau
 
 
 def check_lr_scales(model: nn.Module, scales: dict[str, float] | None) -> None:

@@ -54,6 +54,14 @@ def refine(cfg: Any) -> dict[str, Any]:
     fraction = float(cfg["fraction"])
     if not 0 < fraction < 1:
         raise ValueError(f"fraction must lie in (0, 1), got {fraction}")
+    max_poses = cfg.get("max_poses")
+    if max_poses is not None and (
+        isinstance(max_poses, bool) or not isinstance(max_poses, int) or max_poses < 1
+    ):
+        raise ValueError(
+            f"max_poses must be a whole number ≥ 1 (poses decided per crop at most) or null "
+            f"(no cap), got {max_poses!r}"
+        )
     torch.set_num_threads(int(cfg["threads"]))
     base = HeuristicModule.load_from_checkpoint(str(src), map_location="cpu").eval()
     hp = dict(base.hparams)
@@ -88,6 +96,7 @@ def refine(cfg: Any) -> dict[str, Any]:
         "hidden": int(cfg["hidden"]),
         "layers": int(cfg["layers"]),
         "height_scale": float(dm.normalization.height_scale),
+        "max_poses": max_poses,
     }
     torch.manual_seed(int(cfg["seed"]))  # the MLP's initial weights: a seed repeats a fit
     refiner = PoseRefiner(**refiner_args, tau=1.0)  # its band is set below, from the crops
@@ -165,7 +174,9 @@ def refine(cfg: Any) -> dict[str, Any]:
         "refine_fit_acc": fit["accuracy"],
         "val_pairs": len(val_loader.dataset),
         "refined_from": str(src.resolve()),
-        "train_seconds": time.perf_counter() - t0,
+        "train_seconds": time.perf_counter() - t0,  # the fit's, with its validation
+        "epochs": int(cfg["epochs"]),  # of the MLP's fit
+        "device": "cpu",
         "threads": torch.get_num_threads(),
         "best_checkpoint": str(ckpt.resolve()),
         "pos_weight": float(hp["pos_weight"]),
@@ -211,7 +222,7 @@ def fit_refiner_mlp(
             opt.step()
             sched.step()
             bar.update()
-            bar.set_postfix(loss=f"{float(loss):.4f}", refresh=False)
+            bar.set_postfix(loss=f"{float(loss.detach()):.4f}", refresh=False)
     bar.close()
     refiner.eval()
     with torch.no_grad():

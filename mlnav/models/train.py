@@ -35,6 +35,7 @@ def train(cfg: Any) -> dict[str, Any]:
     from mlnav.models.lightning_module import (
         HeuristicModule,
         WholeCropBatchNorm,
+        check_defer_tau,
         check_lr_schedule,
         check_margin_config,
     )
@@ -48,6 +49,7 @@ def train(cfg: Any) -> dict[str, Any]:
         mcfg["name"], tcfg.get("margin_weight", 0.0), tcfg.get("margin_scale", 0.25)
     )
     lr_schedule = check_lr_schedule(tcfg.get("lr_schedule", "epoch"))
+    defer_tau = check_defer_tau(tcfg.get("defer_tau", 0.0))
     if (mcfg.get("kwargs") or {}).get("refine"):
         raise ValueError(
             "model.kwargs.refine is not trained here: train the U-Net without it, then fit "
@@ -120,6 +122,7 @@ def train(cfg: Any) -> dict[str, Any]:
         margin_scale=margin_scale,
         lr_schedule=lr_schedule,
         lr_scales={str(k): float(v) for k, v in (tcfg.get("lr_scales") or {}).items()},
+        defer_tau=defer_tau,
     )
     if init_from:
         # Before any output: a checkpoint that does not fit this model is refused with the

@@ -135,6 +135,42 @@ def test_refiner_decides_the_band_and_keeps_every_other_logit():
     assert not band[..., :2, :].any() and not band[..., -2:, :].any()
 
 
+@pytest.mark.parametrize("cap", [1, 40, 10**6])
+def test_a_capped_refiner_decides_the_bands_nearest_poses_crop_by_crop(cap):
+    """max_poses: per crop, the min(cap, band) poses of the band nearest the decision are
+    decided, the rest of the band keeps the U-Net's logits; an uncapped twin decides the same
+    values on them; the cap's edge is part of near_edge."""
+    refiner = small_refiner()
+    capped = small_refiner()
+    capped.max_poses = cap
+    x = torch.cat([small_input(1), small_input(2)])
+    z = torch.randn(2, 8, 64, 64) * 1.5
+    with torch.no_grad():
+        band = refiner.in_band(z)
+        full, out = refiner(x, z), capped(x, z)
+    d = (z - refiner.center).abs()
+    for b in range(2):
+        n = int(band[b].sum())
+        assert n > 40  # the band holds more than the middle cap
+        kept = torch.zeros_like(band[b])
+        order = torch.argsort(d[b][band[b]])[: min(cap, n)]
+        kept.view(-1)[torch.nonzero(band[b].reshape(-1)).reshape(-1)[order]] = True
+        torch.testing.assert_close(out[b][kept], full[b][kept], rtol=1e-5, atol=1e-5)
+        assert torch.equal(out[b][~kept], z[b][~kept])
+    with torch.no_grad():
+        idx = capped.selected(z)
+        edge = capped.near_edge(z, 1e-9)
+    assert len(idx) == sum(min(cap, int(band[b].sum())) for b in range(2))
+    if cap < int(band[0].sum()):  # the cap-th nearest pose lies on the cap's edge
+        nearest = torch.sort(d[0][band[0]]).values[cap - 1]
+        assert bool(edge[0][band[0] & (d[0] == nearest)].all())
+
+
+def test_bad_max_poses_is_refused():
+    with pytest.raises(ValueError, match="max_poses must be a whole number ≥ 1"):
+        PoseRefiner(**small_geometry(), tau=0.5, max_poses=0)
+
+
 def test_refined_unet_exports_with_parity_also_when_no_pose_is_decided(tmp_path):
     """A U-Net with a refiner exports (NonZero, Gather, ScatterElements) and ONNX Runtime
     gives torch's logits within 1e-4, with poses decided and with none (a band far from every
@@ -158,17 +194,19 @@ def test_refined_unet_exports_with_parity_also_when_no_pose_is_decided(tmp_path)
     )
     geometry = small_geometry()
     x = torch.cat([small_input(seed) for seed in range(3)]).numpy()
-    for center, decided in ((0.0, True), (1e4, False)):
+    for center, decided, cap in ((0.0, True, None), (0.0, True, 50), (1e4, False, 50)):
         torch.manual_seed(0)
-        model = build_model(
-            "unet", base_channels=4, depth=2, refine={**geometry, "tau": 0.4, "center": center}
-        ).eval()
+        refine = {**geometry, "tau": 0.4, "center": center, "max_poses": cap}
+        model = build_model("unet", base_channels=4, depth=2, refine=refine).eval()
         with torch.no_grad():
             base = model.logits_and_features(torch.from_numpy(x))[0]
             n_band = int(model.refiner.in_band(base).sum())
         assert (n_band > 0) == decided
-        path = export_onnx(model, tmp_path / f"r{center}.onnx", input_size=64, metadata=meta)
+        path = export_onnx(model, tmp_path / f"r{center}_{cap}.onnx", input_size=64, metadata=meta)
         assert check_parity(model, path, x) <= 1e-4
+        if cap is not None and decided:
+            assert n_band > 3 * cap  # three crops, each capped
+            assert "TopK" in {n.op_type for n in onnx.load(str(path)).graph.node}
     graph = onnx.load(str(path)).graph
     ops = {n.op_type for n in graph.node}
     assert {"NonZero", "ScatterElements"} <= ops

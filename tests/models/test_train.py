@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 from pathlib import Path
 
@@ -934,6 +935,51 @@ def test_bad_margin_config_is_refused_with_the_fix(dataset_dir, tmp_path, model,
     assert not (tmp_path / "bad_margin").exists()
 
 
+def test_defer_tau_leaves_the_refiners_band_out_of_the_loss(dataset_dir, tmp_path):
+    """train.defer_tau: the loss is the masked loss over the poses at least tau from the
+    decision logit; labels inside the band do not change it, labels outside do; a run with
+    it trains and its checkpoint keeps the setting."""
+    from mlnav.models.lightning_module import HeuristicModule, masked_loss
+    from mlnav.models.train import train
+
+    dm = AceMapDataModule(dataset_dir, batch_size=2, augment=False)
+    dm.setup("fit", progress=False)
+    x, y, mask = next(iter(dm.train_dataloader()))[:3]
+    torch.manual_seed(0)
+    plain = HeuristicModule("unet", {"base_channels": 4, "depth": 2}, pos_weight=2.0).eval()
+    with torch.no_grad():
+        z = plain(x)
+    tau = float((z - plain.decision_logit).abs()[mask].median())  # half the masked poses
+    deferring = HeuristicModule(
+        "unet", {"base_channels": 4, "depth": 2}, pos_weight=2.0, defer_tau=tau
+    ).eval()
+    deferring.load_state_dict(plain.state_dict())
+    band = (z - plain.decision_logit).abs() < tau
+    assert 0 < int((band & mask).sum()) < int(mask.sum())
+    with torch.no_grad():
+        loss = deferring._loss((x, y, mask))[0]
+        want = masked_loss(z, y, mask & ~band, "bce", 2.0)
+        assert float(loss) == pytest.approx(float(want), rel=1e-6)
+        assert float(loss) != pytest.approx(float(plain._loss((x, y, mask))[0]), rel=1e-3)
+        flipped_in = torch.where(band, 1 - y, y)  # labels inside the band: no change
+        assert float(deferring._loss((x, flipped_in, mask))[0]) == pytest.approx(float(loss))
+        flipped_out = torch.where(band, y, 1 - y)
+        assert float(deferring._loss((x, flipped_out, mask))[0]) > float(loss)
+    m = train(train_cfg(dataset_dir, tmp_path / "d", "unet", "train.max_epochs=1",
+                        f"train.defer_tau={tau}"))  # fmt: skip
+    ckpt = torch.load(m["best_checkpoint"], map_location="cpu", weights_only=False)
+    assert ckpt["hyper_parameters"]["defer_tau"] == pytest.approx(tau)
+
+
+@pytest.mark.parametrize("value", ["-0.5", "inf", "wide"])
+def test_bad_defer_tau_is_refused_with_the_fix(dataset_dir, tmp_path, value):
+    from mlnav.models.train import train
+
+    with pytest.raises(ValueError, match="train.defer_tau=.* must be a finite number ≥ 0"):
+        train(train_cfg(dataset_dir, tmp_path / "bad_defer", "unet", f"train.defer_tau={value}"))
+    assert not (tmp_path / "bad_defer").exists()
+
+
 def test_margin_cache_holds_the_margins_resumes_and_refuses_another_dataset(dataset_dir, tmp_path):
     from mlnav.data import margin_cache as mc
 
@@ -1113,6 +1159,30 @@ def test_refine_fits_a_refiner_that_exports_and_scores_the_whole_split(
     figures = json.loads((tmp_path / "b.json").read_text())
     assert figures["r_ort1_ms"] > 0 and figures["r_crop_size"] == dm.crop_size
     assert "NonZero" in capsys.readouterr().out  # the refiner's ops in the profile
+    # its cost per decided pose: the refined file against its U-Net alone, crop by crop
+    from benchmarks import bench_refiner_cost
+
+    argv = ["bench_refiner_cost.py", "--checkpoint", m["best_checkpoint"], "--dataset",
+            str(dataset_dir), "--val-crops", "2", "--runs", "1",
+            "--json", str(tmp_path / "c.json")]  # fmt: skip
+    monkeypatch.setattr(sys, "argv", argv)
+    bench_refiner_cost.main()
+    cost = json.loads((tmp_path / "c.json").read_text())
+    with torch.no_grad():
+        want = [int(ref.in_band(base(dm.val_set[i][0][None])).sum()) for i in range(2)]
+    assert cost["poses"] == want and max(want) > 0 and cost["unet_median_ms"] > 0
+    assert "µs × poses decided" in capsys.readouterr().out
+    # Table II: the refined U-Net is a row of its own beside its source, each its own export
+    from mlnav.models.compare import compare_models
+
+    md = compare_models(tmp_path, dataset_dir, tmp_path / "reports").read_text()
+    assert "| U-Net |" in md and "| U-Net + refiner |" in md and "on 2 validation crops" in md
+    rows = {r["model"]: r for r in csv.DictReader((tmp_path / "reports" / "models.csv").open())}
+    assert float(rows["U-Net + refiner"]["val_acc"]) == pytest.approx(100 * m["val_acc_pixel"])
+    assert (
+        float(rows["U-Net"]["val_acc"]) < 100.0 and rows["U-Net + refiner"]["paper_val_acc"] == ""
+    )
+    assert float(rows["U-Net + refiner"]["params"]) > float(rows["U-Net"]["params"])
     again = refine(refine_cfg(src, dataset_dir, tmp_path / "again", "fraction=0.3"))
     assert again["val_acc_pixel"] == m["val_acc_pixel"]  # seeded: the same fit
     twin = torch.load(again["best_checkpoint"], map_location="cpu", weights_only=False)

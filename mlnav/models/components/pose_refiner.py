@@ -123,7 +123,9 @@ class PoseRefiner(nn.Module):
     """(input x (B, 3, H, W), U-Net logits z (B, 8, H, W)) → refined logits (B, 8, H, W).
 
     ``tau``: half-width of the selected band of logits around ``center`` (> 0); ``hidden`` ×
-    ``layers``: the MLP. The geometry keys are :func:`refiner_geometry`'s.
+    ``layers``: the MLP; ``max_poses``: decide at most this many poses per crop, the band's
+    nearest the decision (None: the whole band), which bounds the refiner's cost on the
+    hardest terrain. The geometry keys are :func:`refiner_geometry`'s.
     ``feature_mean`` / ``feature_std`` (buffers) standardize the features; the fit sets them.
     """
 
@@ -140,6 +142,7 @@ class PoseRefiner(nn.Module):
         hidden: int = 32,
         layers: int = 2,
         height_scale: float = 1.0,
+        max_poses: int | None = None,
     ) -> None:
         super().__init__()
         wheels = _heading_offsets(wheel_offsets, "refine.wheel_offsets")
@@ -158,7 +161,13 @@ class PoseRefiner(nn.Module):
             raise ValueError(f"refine needs tau > 0 (the band of logits it decides), got {tau}")
         if hidden < 1 or layers < 1:
             raise ValueError(f"refine needs hidden ≥ 1 and layers ≥ 1, got {hidden}, {layers}")
+        if max_poses is not None and not (isinstance(max_poses, int) and max_poses >= 1):
+            raise ValueError(
+                f"refine.max_poses must be a whole number ≥ 1 (poses decided per crop at most) "
+                f"or null (no cap), got {max_poses!r}"
+            )
         self.tau, self.center = float(tau), float(center)
+        self.max_poses = max_poses
         self.filters = AceWindowFilters(
             wheel_window, belly_window, bridges, hole_depth, height_scale
         )
@@ -211,7 +220,14 @@ class PoseRefiner(nn.Module):
         """(B, 8, H, W) bool: the interior poses whose logit lies within ``eps`` of the band's
         edge, where a float difference in ``z`` may move them across it."""
         rows, cols = self._interior_rows_cols(z)
-        return ((((z - self.center).abs() - self.tau).abs() < eps) & rows) & cols
+        d = (z - self.center).abs()
+        edge = (((d - self.tau).abs() < eps) & rows) & cols
+        if self.max_poses is not None:  # and the cap's edge, crop by crop
+            band = self.in_band(z)
+            for b in range(z.shape[0]):
+                cap = self._capped(z[b : b + 1], band[b : b + 1])[2]
+                edge[b] |= band[b] & ((d[b] - cap).abs() < eps)
+        return edge
 
     def pose_features(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
         """(N, n_features) of the poses at flat indices ``idx`` into (B, 8, H, W): wheel
@@ -252,8 +268,32 @@ class PoseRefiner(nn.Module):
         return out[:, 0].clamp(-LOGIT_BOUND, LOGIT_BOUND) + self.center
 
     def selected(self, z: torch.Tensor) -> torch.Tensor:
-        """(N,) flat indices into (B, 8, H, W) of the poses the MLP decides."""
-        return torch.nonzero(self.in_band(z).reshape(-1)).reshape(-1)
+        """(N,) flat indices into (B, 8, H, W) of the poses the MLP decides: the band, or with
+        ``max_poses`` at most that many per crop, those nearest the decision."""
+        if self.max_poses is None:
+            return torch.nonzero(self.in_band(z).reshape(-1)).reshape(-1)
+        band = self.in_band(z)
+        n = band[0].numel()
+        parts = []
+        for b in range(z.shape[0]):  # the cap is per crop (one at deployment: one pass)
+            idx, dist, cap = self._capped(z[b : b + 1], band[b : b + 1])
+            kept = idx.index_select(0, torch.nonzero(dist <= cap).reshape(-1))
+            parts.append(kept if b == 0 else kept + b * n)
+        return parts[0] if len(parts) == 1 else torch.cat(parts)
+
+    def _capped(
+        self, z: torch.Tensor, band: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """For one crop (1, 8, H, W): its band's flat indices, their |z − center|, and the
+        distance of the ``max_poses``-th nearest (inf when the band holds fewer). TopK of a
+        fixed k over the band's distances padded with k infinities: a shape the export can
+        fix whatever the band's size."""
+        idx = torch.nonzero(band.reshape(-1)).reshape(-1)
+        dist = (z.reshape(-1) - self.center).abs().index_select(0, idx)
+        k = int(self.max_poses)
+        padded = torch.cat([dist, torch.full((k,), float("inf"), dtype=dist.dtype)])
+        cap = torch.topk(padded, k, largest=False, sorted=False).values.amax()
+        return idx, dist, cap
 
     def forward(self, x: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         idx = self.selected(z)
