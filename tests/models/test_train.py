@@ -1192,5 +1192,8 @@ def test_refine_fits_a_refiner_that_exports_and_scores_the_whole_split(
         refine(refine_cfg(m["best_checkpoint"], dataset_dir, tmp_path / "again"))
     with pytest.raises(FileNotFoundError, match="train a U-Net"):
         refine(refine_cfg(tmp_path / "none.ckpt", dataset_dir, tmp_path / "none"))
+    with pytest.raises(ValueError, match="max_poses must be a whole number ≥ 1"):
+        refine(refine_cfg(src, dataset_dir, tmp_path / "capped", "max_poses=0"))
+    assert not (tmp_path / "capped").exists()
     with pytest.raises(ValueError, match="fit the refiner on its best.ckpt"):
         train(train_cfg(dataset_dir, tmp_path / "no", "unet", "+model.kwargs.refine.tau=1"))

@@ -161,7 +161,8 @@ class PoseRefiner(nn.Module):
             raise ValueError(f"refine needs tau > 0 (the band of logits it decides), got {tau}")
         if hidden < 1 or layers < 1:
             raise ValueError(f"refine needs hidden ≥ 1 and layers ≥ 1, got {hidden}, {layers}")
-        if max_poses is not None and not (isinstance(max_poses, int) and max_poses >= 1):
+        whole = isinstance(max_poses, int) and not isinstance(max_poses, bool)
+        if max_poses is not None and not (whole and max_poses >= 1):
             raise ValueError(
                 f"refine.max_poses must be a whole number ≥ 1 (poses decided per crop at most) "
                 f"or null (no cap), got {max_poses!r}"
@@ -218,7 +219,8 @@ class PoseRefiner(nn.Module):
 
     def near_edge(self, z: torch.Tensor, eps: float) -> torch.Tensor:
         """(B, 8, H, W) bool: the interior poses whose logit lies within ``eps`` of the band's
-        edge, where a float difference in ``z`` may move them across it."""
+        edge, or with ``max_poses`` of the cap's, where a float difference in ``z`` may move
+        them across it."""
         rows, cols = self._interior_rows_cols(z)
         d = (z - self.center).abs()
         edge = (((d - self.tau).abs() < eps) & rows) & cols
@@ -285,7 +287,8 @@ class PoseRefiner(nn.Module):
         self, z: torch.Tensor, band: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """For one crop (1, 8, H, W): its band's flat indices, their |z − center|, and the
-        distance of the ``max_poses``-th nearest (inf when the band holds fewer). TopK of a
+        distance of the ``max_poses``-th nearest (inf when the band holds fewer; poses tied
+        at it are all kept, a float coincidence). TopK of a
         fixed k over the band's distances padded with k infinities: a shape the export can
         fix whatever the band's size."""
         idx = torch.nonzero(band.reshape(-1)).reshape(-1)
