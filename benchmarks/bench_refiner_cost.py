@@ -28,7 +28,6 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks.common import (  # noqa: E402
     add_checkpoint_args,
     load_checkpoint,
-    machine,
     parser,
     print_table,
     write_json,
@@ -46,7 +45,7 @@ def decided_poses(unet, x) -> int:
             z = unet(x)
         finally:
             unet.refiner = refiner
-    return int(refiner.in_band(z).sum())
+    return len(refiner.selected(z))  # the band, or its nearest max_poses
 
 
 def cost_fit(poses: np.ndarray, extra_ms: np.ndarray) -> tuple[float, float]:
@@ -110,8 +109,7 @@ def main() -> None:
         for i, (p, b, r) in enumerate(zip(poses, best[0], best[1], strict=True))
     ]
     print_table(
-        f"{args.checkpoint}: ORT 1 thread at {meta.crop_size}², best of {args.runs} per crop "
-        f"({machine()})",
+        f"{args.checkpoint}: ORT 1 thread at {meta.crop_size}², best of {args.runs} per crop",
         ["crop", "poses decided", "% of poses", "U-Net ms", "refined ms", "refiner ms"],
         rows,
     )
