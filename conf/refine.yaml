@@ -18,7 +18,9 @@ fraction: 0.2
 # Decide at most this many poses per crop, the band's nearest the decision (null: the whole
 # band). The band's size follows the terrain (from a handful of poses to a third of them on a
 # rock field), and with it the refiner's cost; a cap bounds the slowest planning cycles for
-# the accuracy of the hardest crops. The fit and the validation below apply it too.
+# the accuracy of the hardest crops. The fit and the validation below apply it too. Paper
+# scale, session 19: 60000 at fraction 0.2 cut the slowest crop from 285 to 92 ms and the
+# accuracy on 160 pairs from 97.60 to 94.62 % (the errors crowd into the hard crops).
 max_poses: null
 hidden: 32               # units of each hidden layer of the MLP
 layers: 2

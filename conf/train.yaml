@@ -58,7 +58,9 @@ train:
   margin_scale: 0.25
   # Train a U-Net for a pose refiner (pipelines.refine): the loss leaves out the poses whose
   # logit lies within this of the decision logit (the refiner decides those), so the net's
-  # capacity goes to the poses it decides itself. A refined net's refine_tau; 0 = off.
+  # capacity goes to the poses it decides itself. A refined net's refine_tau; 0 = off. In a
+  # matched one-epoch warm start at paper scale it moved no error into the band and refined
+  # as its control did (README, session 19).
   defer_tau: 0.0
   patience: 6             # early stopping on val_loss
   accelerator: cpu        # gpu for paper scale: train.accelerator=gpu
