@@ -148,15 +148,6 @@ def bench_model(
     }
 
 
-def val_crops(dataset: Path, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``n`` (height, ceiling) validation crops spread over ``dataset``'s split."""
-    from mlnav.data.datamodule import AceMapDataModule, spread_indices
-
-    dm = AceMapDataModule(dataset, augment=False)
-    dm.setup("fit", progress=False)
-    return [dm.val_set.read(i)[:2] for i in spread_indices(len(dm.val_set), n)]
-
-
 def bench_file(path: Path, runs: int, crops: list | None = None, profile: bool = False) -> dict:
     """``bench_model``'s figures for an exported file: ORT at 1 and 2 threads through the
     planner's loader, on a random crop of the file's own size, or taking ``crops`` ((height,
@@ -230,6 +221,8 @@ def main() -> None:
         ap.error("--val-crops must be ≥ 1")
     from omegaconf import OmegaConf
 
+    from mlnav.data.datamodule import spread_val_crops
+
     # The dotlist parser of the configs: values typed as in a Hydra override (16 → int).
     overrides = OmegaConf.to_container(OmegaConf.from_dotlist(args.set))
     import torch
@@ -241,7 +234,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         results = [(n, bench_model(n, args.runs, work, overrides, args.profile)) for n in names]
-        crops = None if args.dataset is None else val_crops(args.dataset, args.val_crops)
+        crops = None if args.dataset is None else spread_val_crops(args.dataset, args.val_crops)
         results += [(p.stem, bench_file(p, args.runs, crops, args.profile)) for p in args.onnx]
     for name, r in results:
         med = {k: float(np.median(r[k])) for k in ("ort1", "ort2")}

@@ -25,27 +25,17 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-from benchmarks.common import (  # noqa: E402
-    add_checkpoint_args,
-    load_checkpoint,
-    parser,
-    print_table,
-    write_json,
-)
+from benchmarks.common import add_checkpoint_args, parser, print_table, write_json  # noqa: E402
 
 
 def decided_poses(unet, x) -> int:
-    """Poses the U-Net's refiner decides on the network input ``x`` (1, 3, H, W)."""
+    """Poses the U-Net's refiner decides on the network input ``x`` (1, 3, H, W): the band
+    of its own logits, or the band's nearest ``max_poses``."""
     import torch
 
-    refiner = unet.refiner
     with torch.no_grad():
-        unet.refiner = None  # the U-Net's own logits, which select the band
-        try:
-            z = unet(x)
-        finally:
-            unet.refiner = refiner
-    return len(refiner.selected(z))  # the band, or its nearest max_poses
+        z = unet.logits_and_features(x)[0]  # the U-Net's logits, before the refiner
+    return len(unet.refiner.selected(z))
 
 
 def cost_fit(poses: np.ndarray, extra_ms: np.ndarray) -> tuple[float, float]:
@@ -66,17 +56,19 @@ def main() -> None:
     if args.val_crops < 2 or args.runs < 1:
         ap.error("--val-crops must be ≥ 2 (a line needs two points) and --runs ≥ 1")
 
+    if not args.checkpoint.is_file():
+        ap.error(f"--checkpoint {args.checkpoint}: no such file; fit one with pipelines.refine")
     import torch
 
-    from mlnav.data.datamodule import spread_indices
+    from mlnav.data.datamodule import spread_val_crops
     from mlnav.models.export import export_onnx, load_model_from_checkpoint
     from mlnav.planner.heuristic_onnx import OnnxHeuristic
 
-    _, dm = load_checkpoint(ap, args)
+    torch.set_num_threads(1)
     unet, meta = load_model_from_checkpoint(args.checkpoint)
     if getattr(unet, "refiner", None) is None:
         ap.error(f"--checkpoint {args.checkpoint}: no pose refiner; fit one with pipelines.refine")
-    crops = [dm.val_set.read(i)[:2] for i in spread_indices(len(dm.val_set), args.val_crops)]
+    crops = spread_val_crops(args.dataset, args.val_crops)
     poses = np.array(
         [decided_poses(unet, torch.from_numpy(meta.normalization.apply(*c)[None])) for c in crops]
     )

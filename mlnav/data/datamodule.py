@@ -372,3 +372,11 @@ class AceMapDataModule(L.LightningDataModule):
         """Every validation pair, in order: the final figures (``metrics.json``)."""
         assert self.val_set is not None
         return self._loader(self.val_set, shuffle=False)
+
+
+def spread_val_crops(dataset_dir: str | Path, n: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """``n`` (height, ceiling) validation crops of the dataset, spread over its split (all of
+    them if it holds fewer): what latency is timed on where the cost depends on the terrain."""
+    dm = AceMapDataModule(dataset_dir, augment=False)
+    dm.setup("validate", progress=False)
+    return [dm.val_set.read(i)[:2] for i in spread_indices(len(dm.val_set), n)]

@@ -60,18 +60,6 @@ def run_label(run: dict[str, Any]) -> str:
     return f"{name} + refiner" if is_refined(run) else name
 
 
-def latency_crops(
-    dataset_dir: str | Path, n: int = LATENCY_CROPS
-) -> list[tuple[np.ndarray, np.ndarray]]:
-    """``n`` (height, ceiling) validation crops spread over the dataset's split (all of them
-    if it holds fewer)."""
-    from mlnav.data.datamodule import AceMapDataModule, spread_indices
-
-    dm = AceMapDataModule(dataset_dir, augment=False)
-    dm.setup("validate", progress=False)
-    return [dm.val_set.read(i)[:2] for i in spread_indices(len(dm.val_set), n)]
-
-
 def ort_latency_ms(
     onnx_path: Path, crops: list[tuple[np.ndarray, np.ndarray]], threads: int = 1, runs: int = 24
 ) -> tuple[float, float]:
@@ -262,7 +250,9 @@ def compare_models(models_dir: str | Path, dataset_dir: str | Path, report_dir: 
         )
     report_dir = Path(report_dir)
     report_dir.mkdir(parents=True, exist_ok=True)
-    crops = latency_crops(dataset_dir)
+    from mlnav.data.datamodule import spread_val_crops
+
+    crops = spread_val_crops(dataset_dir, LATENCY_CROPS)
     with tempfile.TemporaryDirectory() as tmp:
         deploy = {r["dir"]: measure_deployment(r, Path(tmp), crops) for r in runs}
     rows = table_rows(runs, deploy)

@@ -39,7 +39,11 @@ def refine(cfg: Any) -> dict[str, Any]:
     from mlnav.data.datamodule import AceMapDataModule, spread_indices
     from mlnav.data.schema import write_json_atomic
     from mlnav.io import write_atomic
-    from mlnav.models.components.pose_refiner import PoseRefiner, refiner_geometry
+    from mlnav.models.components.pose_refiner import (
+        PoseRefiner,
+        check_max_poses,
+        refiner_geometry,
+    )
     from mlnav.models.lightning_module import HeuristicModule
     from mlnav.models.normalization import InputNormalization
     from mlnav.models.train import final_figures
@@ -54,14 +58,7 @@ def refine(cfg: Any) -> dict[str, Any]:
     fraction = float(cfg["fraction"])
     if not 0 < fraction < 1:
         raise ValueError(f"fraction must lie in (0, 1), got {fraction}")
-    max_poses = cfg.get("max_poses")
-    if max_poses is not None and (
-        isinstance(max_poses, bool) or not isinstance(max_poses, int) or max_poses < 1
-    ):
-        raise ValueError(
-            f"max_poses must be a whole number ≥ 1 (poses decided per crop at most) or null "
-            f"(no cap), got {max_poses!r}"
-        )
+    max_poses = check_max_poses(cfg.get("max_poses"))  # before any work
     torch.set_num_threads(int(cfg["threads"]))
     base = HeuristicModule.load_from_checkpoint(str(src), map_location="cpu").eval()
     hp = dict(base.hparams)

@@ -76,6 +76,17 @@ def refiner_geometry(ace: Any) -> dict[str, Any]:
     }
 
 
+def check_max_poses(value: Any) -> int | None:
+    """``refine.max_poses``: a whole number ≥ 1 or None, or a ValueError naming the fix."""
+    whole = isinstance(value, int) and not isinstance(value, bool)
+    if value is not None and not (whole and value >= 1):
+        raise ValueError(
+            f"refine.max_poses must be a whole number ≥ 1 (poses decided per crop at most) or "
+            f"null (no cap), got {value!r}"
+        )
+    return value
+
+
 class AceWindowFilters(nn.Module):
     """(B, 3, H, W) network input → (B, 5, H, W): ACE's ``FilteredMap`` layers wheel_min,
     wheel_max, wheel_unknown (0/1), belly_max (metres), belly_unknown (0/1) in this order (the
@@ -161,14 +172,8 @@ class PoseRefiner(nn.Module):
             raise ValueError(f"refine needs tau > 0 (the band of logits it decides), got {tau}")
         if hidden < 1 or layers < 1:
             raise ValueError(f"refine needs hidden ≥ 1 and layers ≥ 1, got {hidden}, {layers}")
-        whole = isinstance(max_poses, int) and not isinstance(max_poses, bool)
-        if max_poses is not None and not (whole and max_poses >= 1):
-            raise ValueError(
-                f"refine.max_poses must be a whole number ≥ 1 (poses decided per crop at most) "
-                f"or null (no cap), got {max_poses!r}"
-            )
         self.tau, self.center = float(tau), float(center)
-        self.max_poses = max_poses
+        self.max_poses = check_max_poses(max_poses)
         self.filters = AceWindowFilters(
             wheel_window, belly_window, bridges, hole_depth, height_scale
         )
@@ -288,9 +293,8 @@ class PoseRefiner(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """For one crop (1, 8, H, W): its band's flat indices, their |z − center|, and the
         distance of the ``max_poses``-th nearest (inf when the band holds fewer; poses tied
-        at it are all kept, a float coincidence). TopK of a
-        fixed k over the band's distances padded with k infinities: a shape the export can
-        fix whatever the band's size."""
+        at it are all kept, a float coincidence). TopK of a fixed k over the band's distances
+        padded with k infinities: a shape the export can fix whatever the band's size."""
         idx = torch.nonzero(band.reshape(-1)).reshape(-1)
         dist = (z.reshape(-1) - self.center).abs().index_select(0, idx)
         k = int(self.max_poses)
