@@ -6,7 +6,9 @@
    |z − center|).
 2. Poses: every pose the refiner selects on those crops (at most ``max_poses_per_crop`` per
    crop, drawn with ``seed``), its features read by the refiner's own ``pose_features``, so
-   fitting and deployment read the same values, and its ACE label.
+   fitting and deployment read the same values, and its ACE label. An unknown pose (a
+   window holding a cell ACE cannot bound) fails ACE whatever its heights, and the refiner
+   gives it the fail logit; the MLP is fitted on the others.
 3. The MLP: standardized features, Adam with a per-step cosine schedule, BCE on the
    calibrated logit (the refiner adds the U-Net's decision logit back).
 4. The refined network, the U-Net's weights and the MLP, is written as a checkpoint of the
@@ -124,6 +126,11 @@ def refine(cfg: Any) -> dict[str, Any]:
             labels.append(y.reshape(-1)[idx])
     features, target = torch.cat(feats), torch.cat(labels).float()
     del crops
+    # ACE fails an unknown pose whatever its heights (NaN features), and so does the refiner:
+    # the MLP is fitted on the others
+    known = features[:, -1] < 0.5
+    n_unknown = int((~known).sum())
+    features, target = features[known], target[known]
 
     # 3. The MLP.
     fit = fit_refiner_mlp(
@@ -167,6 +174,7 @@ def refine(cfg: Any) -> dict[str, Any]:
         "refine_tau": tau,
         "refine_fraction": fraction,
         "refine_fit_poses": n_poses,
+        "refine_unknown_poses": n_unknown,  # selected, decided by ACE's rule, not fitted
         "refine_fit_fail_share": float(target.mean()),
         "refine_fit_acc": fit["accuracy"],
         "val_pairs": len(val_loader.dataset),
@@ -198,6 +206,11 @@ def fit_refiner_mlp(
     if len(target) == 0:
         raise ValueError(
             "the refiner selected no pose on the training crops; raise fraction or train_crops"
+        )
+    if not bool(torch.isfinite(features).all()):
+        raise ValueError(
+            "the refiner's fit features hold NaN or inf: fit known poses only (pose_features "
+            "gives an unknown pose NaN heights; drop the rows whose last column is 1)"
         )
     torch.manual_seed(seed)
     std = features.std(dim=0)

@@ -654,6 +654,25 @@ def test_morph_min_with_ace_rules_is_ace_wheel_minimum(seed, p_known, p_occluded
         np.testing.assert_array_equal(f[4], plain[4])
 
 
+@pytest.mark.parametrize("rho", [1, 2, 3, 5])
+def test_disk_max_is_the_max_over_aces_disk_offsets(rho):
+    """_disk_max (a union of centred rectangles, max pools) equals the max over
+    disk_offsets(rho), cell by cell, off-map cells left out, at the map's edges too."""
+    from mlnav.ace.ace import disk_offsets
+    from mlnav.models.components.morph import _disk_max
+
+    x = torch.randn(1, 1, 13, 17)
+    h, w = x.shape[-2:]
+    want = torch.full_like(x, -float("inf"))
+    for dr, dc in disk_offsets(rho).tolist():
+        r0, r1 = max(-dr, 0), h - max(dr, 0)  # the rows whose tap r + dr lies on the map
+        c0, c1 = max(-dc, 0), w - max(dc, 0)
+        tap = torch.full_like(x, -float("inf"))
+        tap[..., r0:r1, c0:c1] = x[..., r0 + dr : r1 + dr, c0 + dc : c1 + dc]
+        want = torch.maximum(want, tap)
+    assert torch.equal(_disk_max(x, rho), want)
+
+
 def test_unet_occluded_rules_need_their_values():
     with pytest.raises(ValueError, match="unknown morph_occluded 'bridged'; valid: 'measured'"):
         build_model("unet", base_channels=4, depth=2, morph_occluded="bridged")

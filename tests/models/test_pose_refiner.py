@@ -49,7 +49,7 @@ def test_refiner_features_are_ace_values_at_the_exact_offsets(seed, p_known, p_o
     """Per interior pose: the wheel minima and maxima and the belly maxima of ACE's own
     FilteredMap at the heading's wheel and belly cell offsets, relative to the mean wheel
     minimum, and the unknown flag of any window: a plain per-pose loop over FilteredMap, on
-    maps with measured, occluded and unknown cells."""
+    maps with measured, occluded and unknown cells; an unknown pose's heights are NaN."""
     from mlnav.grid import CEILING_LAYER, Grid
     from mlnav.models.normalization import InputNormalization
 
@@ -57,6 +57,11 @@ def test_refiner_features_are_ace_values_at_the_exact_offsets(seed, p_known, p_o
     rng = np.random.default_rng(seed)
     size = 96
     height, ceiling = random_map(rng, (size, size), p_known, p_occluded)
+    # unknown cells in one corner only: many poses' windows are all bounded (the rover
+    # spans ~70 of the 96 cells, so a pose anywhere may reach the corner at some heading)
+    unbounded = np.isnan(height) & np.isnan(ceiling)
+    unbounded[: size // 4, : size // 4] = False
+    height[unbounded] = rng.normal(0, 0.15, int(unbounded.sum()))
     fm = ace.filtered(Grid(height, 0.05, layers={CEILING_LAYER: ceiling}))
     x = torch.from_numpy(InputNormalization().apply(height, ceiling))[None]
     refiner = PoseRefiner(**refiner_geometry(ace), tau=1.0, center=0.7)
@@ -66,6 +71,7 @@ def test_refiner_features_are_ace_values_at_the_exact_offsets(seed, p_known, p_o
     idx = idx[torch.from_numpy(rng.choice(len(idx), 200, replace=False))]
     with torch.no_grad():
         got = refiner.pose_features(x, idx).numpy()
+    known = 0
     for row, i in zip(got, idx.tolist(), strict=True):
         k, r, c = np.unravel_index(i, (8, size, size))
         r0, r1, c0, c1 = ace.interior(k, size, size)
@@ -75,15 +81,21 @@ def test_refiner_features_are_ace_values_at_the_exact_offsets(seed, p_known, p_o
         br, bc = r + bellies[:, 0], c + bellies[:, 1]
         lo = fm.wheel_min[wr, wc]
         ref = lo.mean()
+        unknown = bool(fm.wheel_unknown[wr, wc].any() or fm.belly_unknown[br, bc].any())
+        assert row[-1] == float(unknown)
+        if unknown:  # ACE fails the pose whatever its heights: they are NaN
+            assert np.isnan(row[:-1]).all()
+            continue
         want = np.concatenate(
             [
                 (lo - ref) * FEATURE_SCALE,
                 (fm.wheel_max[wr, wc] - ref) * FEATURE_SCALE,
                 (fm.belly_max[br, bc] - ref) * FEATURE_SCALE,
-                [float(fm.wheel_unknown[wr, wc].any() or fm.belly_unknown[br, bc].any())],
             ]
         )
-        np.testing.assert_allclose(row, want, atol=2e-5)
+        np.testing.assert_allclose(row[:-1], want, atol=2e-5)
+        known += 1
+    assert known > 20  # the draws leave enough poses with every window bounded
 
 
 def small_geometry(seed=0) -> dict:

@@ -28,6 +28,7 @@ README session 17): a U-Net does not read the values at exact offsets.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import torch
@@ -38,25 +39,32 @@ import torch.nn.functional as F
 _EMPTY = 1.0e3
 
 
-def _max_filter(x: torch.Tensor, k: int, border: float = -_EMPTY) -> torch.Tensor:
-    """Max over a k × k window centred on each cell (k odd); off-map cells read ``border``
-    (by default they never win)."""
-    p = k // 2
-    x = F.max_pool2d(F.pad(x, (p, p, 0, 0), value=border), (1, k), stride=1)
-    return F.max_pool2d(F.pad(x, (0, 0, p, p), value=border), (k, 1), stride=1)
+def _rect_max(x: torch.Tensor, rows: int, cols: int) -> torch.Tensor:
+    """Max over a rows × cols window centred on each cell (both odd): 1 × cols then rows × 1
+    max pools. Off-map cells never win (MaxPool's implicit −inf padding: every window holds
+    its own on-map centre), so no Pad node is exported."""
+    if cols > 1:
+        x = F.max_pool2d(x, (1, cols), stride=1, padding=(0, cols // 2))
+    if rows > 1:
+        x = F.max_pool2d(x, (rows, 1), stride=1, padding=(rows // 2, 0))
+    return x
 
 
-def _disk_max(x: torch.Tensor, rho: int, border: float) -> torch.Tensor:
+def _max_filter(x: torch.Tensor, k: int) -> torch.Tensor:
+    """Max over a k × k window centred on each cell (k odd); off-map cells never win."""
+    return _rect_max(x, k, k)
+
+
+def _disk_max(x: torch.Tensor, rho: int) -> torch.Tensor:
     """Max over the cells within ``rho`` cells (Euclidean, centre included) of each cell, as
-    ACE's bridging erodes with ``disk_offsets(rho)``; off-map cells read ``border``."""
-    from mlnav.ace.ace import disk_offsets
-
-    h, w = x.shape[-2:]
-    xp = F.pad(x, (rho, rho, rho, rho), value=border)
+    ACE's bridging erodes with ``disk_offsets(rho)``; off-map cells never win. The disk is
+    the union of the centred rectangles (2d + 1) × (2⌊√(rho² − d²)⌋ + 1), d = 0 … rho, each
+    two max pools: 2·(rho + 1) pools, where one shifted slice per disk cell cost 13 slices
+    and maxima for rho = 2."""
     out = None
-    for dr, dc in disk_offsets(rho).tolist():
-        tap = xp[..., rho + dr : rho + dr + h, rho + dc : rho + dc + w]
-        out = tap if out is None else torch.maximum(out, tap)
+    for d in range(int(rho) + 1):
+        part = _rect_max(x, 2 * d + 1, 2 * math.isqrt(int(rho) ** 2 - d * d) + 1)
+        out = part if out is None else torch.maximum(out, part)
     return out
 
 
@@ -114,31 +122,41 @@ class MorphFeatures(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.kernels:
             return x
+        zero = x.new_tensor(0.0)  # a scalar: full_like would export an H × W constant
+        out = [x]
+        for top, bottom, unknown in self.raw(x):
+            out += [
+                torch.where(top > -_EMPTY / 2, top, zero),
+                torch.where(bottom < _EMPTY / 2, bottom, zero),
+                unknown,
+            ]
+        return torch.cat(out, dim=1)
+
+    def raw(self, x: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+        """Per kernel: the (B, 1, H, W) max, min and unknown flag of :meth:`forward` before
+        the empty windows are zeroed: the max is below −_EMPTY / 2 where the window holds no
+        bounded cell, the min above _EMPTY / 2 where it holds no measured one."""
         value, known, occluded = x[:, 0:1], x[:, 1:2] > 0.5, x[:, 2:3] > 0.5
         bounded = known | occluded
         # Scalars, not full_like: an exported graph would fold those into H × W constants.
-        empty, zero = value.new_tensor(-_EMPTY), value.new_tensor(0.0)
+        empty = value.new_tensor(-_EMPTY)
         high = torch.where(bounded, value, empty)
         low = torch.where(known, -value, empty)  # min = -max(-v)
         hard_unknown = (~bounded).to(value.dtype)
         if self.occluded_rules is not None:
             low_bridged, far = self._occluded(low, occluded & ~known)
-        out = [x]
+        out = []
         for k in self.kernels:
             top = _max_filter(high, k)
             bottom = -_max_filter(low, k)
             if self.occluded_rules is not None:
-                hole = self.occluded_rules[1] * _max_filter(far, k, 0.0)
+                hole = self.occluded_rules[1] * _max_filter(far, k)
                 bridged_min = -_max_filter(low_bridged, k)
                 bottom = torch.where(
                     bottom < _EMPTY / 2, torch.minimum(bridged_min, bottom - hole), bottom
                 )
-            out += [
-                torch.where(top > -_EMPTY / 2, top, zero),
-                torch.where(bottom < _EMPTY / 2, bottom, zero),
-                _max_filter(hard_unknown, k),
-            ]
-        return torch.cat(out, dim=1)
+            out.append((top, bottom, _max_filter(hard_unknown, k)))
+        return out
 
     def _occluded(
         self, low: torch.Tensor, occluded: torch.Tensor
@@ -150,7 +168,7 @@ class MorphFeatures(nn.Module):
         # folded into an H × W constant of the exported graph)
         neg_bridged = low.new_tensor(_EMPTY)
         for rho, sag in self.occluded_rules[0]:
-            near = _disk_max(low, rho, -_EMPTY)  # −(lowest measured cell within rho)
+            near = _disk_max(low, rho)  # −(lowest measured cell within rho)
             ok = occluded & (near > -_EMPTY / 2)
             neg_bridged = torch.where(ok, torch.minimum(neg_bridged, near + sag), neg_bridged)
         is_bridged = neg_bridged < _EMPTY / 2

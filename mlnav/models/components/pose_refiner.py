@@ -24,8 +24,13 @@ fifth of the poses at the paper's default), and decides them itself:
    window holds a cell ACE cannot bound. Not the U-Net's logit: the MLP's gain on it would
    multiply the U-Net's float error between torch and ONNX Runtime (~3e-5) past the export's
    parity tolerance (1.5e-3 in a trial), for about 0.1 point of accuracy (session 18).
-3. **Decide**: an MLP shared by the 8 headings (the features are in the rover's body frame)
-   gives those poses' logits, on the U-Net's scale; every other pose keeps the U-Net's.
+   One GatherElements reads the 12 + M values of every pose from a flat table in which a
+   window ACE cannot bound holds ``UNBOUNDED`` (session 20: ONNX Runtime's Gather of table
+   rows, 26 rows per pose, cost ~9 ns a row, GatherElements < 1 ns a value).
+3. **Decide**: a pose with a window ACE cannot bound fails ACE (``FAIL_UNKNOWN``) and gets
+   the fail logit; for the others an MLP shared by the 8 headings (the features are in the
+   rover's body frame) gives their logits, on the U-Net's scale, its standardization folded
+   into its first layer. Every other pose keeps the U-Net's logit.
 
 The output jumps where a pose crosses the band's edge. A smooth blend would avoid that, but
 its slope multiplies the U-Net's own float error (torch against ONNX Runtime: ~3e-5) by
@@ -50,7 +55,7 @@ import torch.nn.functional as F
 
 from mlnav.ace.ace import window_margins
 from mlnav.models.components.footprint import _heading_offsets
-from mlnav.models.components.morph import MorphFeatures, _max_filter
+from mlnav.models.components.morph import _EMPTY, MorphFeatures, _max_filter
 
 N_HEADINGS = 8
 N_WHEELS = 6
@@ -60,6 +65,9 @@ FEATURE_SCALE = 10.0  # relative heights enter the MLP in 0.1 m units
 # training data, an unclipped MLP gave logits near 700, whose float32 rounding alone, 6e-5,
 # nearly spends the export's 1e-4 parity tolerance).
 LOGIT_BOUND = 30.0
+# Stands in the gathered table for a window holding a cell ACE cannot bound: far above any
+# relative height (channel 0 is clipped to ±4 units), so the largest gathered value tells.
+UNBOUNDED = 1.0e4
 
 
 def refiner_geometry(ace: Any) -> dict[str, Any]:
@@ -91,12 +99,14 @@ class AceWindowFilters(nn.Module):
     """(B, 3, H, W) network input → (B, 5, H, W): ACE's ``FilteredMap`` layers wheel_min,
     wheel_max, wheel_unknown (0/1), belly_max (metres), belly_unknown (0/1) in this order (the
     wheel taps read the first three, the belly taps the last two), exactly, at every
-    cell whose windows lie on the map (tested against ``FilteredMap``).
+    cell whose windows lie on the map and are bounded (tested against ``FilteredMap``);
+    the flags exactly everywhere on the map.
 
-    The maxima read channel 0 as it is: the height, the ceiling on an occluded cell, 0 on
-    any other unknown cell, which is ``FilteredMap``'s ``upper`` (such a window is flagged
-    unknown). The wheel min applies ACE's occluded-cell rules (:class:`MorphFeatures` with
-    ``occluded_rules``); a wheel window without a measured cell is unknown, as in ACE."""
+    The maxima are over the measured and occluded cells (the height, the ceiling), which is
+    ``FilteredMap``'s ``upper`` wherever no cell of the window is unknown; a window with one
+    is flagged, and its values mean nothing. The wheel min applies ACE's occluded-cell rules
+    (:class:`MorphFeatures` with ``occluded_rules``, whose max and unknown flag it shares);
+    a wheel window without a measured cell is unknown, as in ACE."""
 
     def __init__(
         self,
@@ -113,21 +123,30 @@ class AceWindowFilters(nn.Module):
             raise ValueError(f"belly_window must be odd and ≥ 3 cells, got {belly_window}")
         self.height_scale = float(height_scale)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        k, kb = self.wheel.kernels[0], self.belly_window
-        morph = self.wheel(x)  # [x (3), max, min, hard-unknown] of the wheel window
-        lo, hard_unknown = morph[:, 4:5], morph[:, 5:6]
-        hi = _max_filter(x[:, 0:1], k)
-        no_known = 1.0 - _max_filter(x[:, 1:2], k, 0.0)
-        if kb == k:
-            belly, belly_unknown = hi, hard_unknown
+    @property
+    def shared(self) -> bool:
+        """True where the belly window is the wheel window: its max and flag are the wheel's."""
+        return self.belly_window == self.wheel.kernels[0]
+
+    def layers(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+        """The five (B, 1, H, W) layers of :meth:`forward`, not concatenated. Where a flag
+        is set the layers it covers hold a stand-in (±1e3 units), never read as a height."""
+        kb = self.belly_window
+        top, bottom, hard_unknown = self.wheel.raw(x)[0]
+        # no measured cell in the wheel window: the min stayed at its empty stand-in
+        no_known = (bottom > _EMPTY / 2).to(x.dtype)
+        if self.shared:
+            belly, belly_unknown = top, hard_unknown
         else:
             belly = _max_filter(x[:, 0:1], kb)
             bounded = (x[:, 1:2] > 0.5) | (x[:, 2:3] > 0.5)
             belly_unknown = _max_filter((~bounded).to(x.dtype), kb)
         s = self.height_scale
         wheel_unknown = torch.maximum(hard_unknown, no_known)
-        return torch.cat([lo * s, hi * s, wheel_unknown, belly * s, belly_unknown], dim=1)
+        return bottom * s, top * s, wheel_unknown, belly * s, belly_unknown
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.cat(self.layers(x), dim=1)
 
 
 class PoseRefiner(nn.Module):
@@ -188,9 +207,19 @@ class PoseRefiner(nn.Module):
         ]
         # (4, 8) cells: top, bottom, left, right per heading
         self.register_buffer("margins", torch.tensor(margins).T.contiguous())
-        self.pad = max(int(self.margins.max()), 1)
         self.n_belly = len(bellies[0])
         self.n_features = 2 * N_WHEELS + self.n_belly + 1  # lo, hi, belly, unknown
+        # The taps in feature order, per heading: wheel minima (channel 0), wheel maxima
+        # (1), belly maxima (the table's last channel: 1 or 2, :meth:`_table`). Derived from
+        # the offsets, so not saved.
+        m = self.n_belly
+        for name, wheel, belly in (
+            ("tap_dr", self.wheel_dr, self.belly_dr),
+            ("tap_dc", self.wheel_dc, self.belly_dc),
+        ):
+            self.register_buffer(name, torch.cat([wheel, wheel, belly], 1), persistent=False)
+        channel = torch.tensor([0] * N_WHEELS + [1] * N_WHEELS + [2] * m)
+        self.register_buffer("tap_channel", channel, persistent=False)
         self.register_buffer("feature_mean", torch.zeros(self.n_features))
         self.register_buffer("feature_std", torch.ones(self.n_features))
         mlp: list[nn.Module] = []
@@ -220,7 +249,9 @@ class PoseRefiner(nn.Module):
         """(B, 8, H, W) bool: the interior poses whose logit lies within ``tau`` of
         ``center``, the ones the MLP decides."""
         rows, cols = self._interior_rows_cols(z)
-        return (((z - self.center).abs() < self.tau) & rows) & cols
+        # two comparisons, not |z − center| < tau: ONNX Runtime's Abs costs 4 of them
+        lo, hi = self.center - self.tau, self.center + self.tau
+        return (((z > lo) & (z < hi)) & rows) & cols
 
     def near_edge(self, z: torch.Tensor, eps: float) -> torch.Tensor:
         """(B, 8, H, W) bool: the interior poses whose logit lies within ``eps`` of the band's
@@ -236,43 +267,75 @@ class PoseRefiner(nn.Module):
                 edge[b] |= band[b] & ((d[b] - cap).abs() < eps)
         return edge
 
+    def _table(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, C, H, W): the layers the taps read, with ``UNBOUNDED`` wherever the window
+        holds a cell ACE cannot bound: the wheel minimum (flagged by the wheel window), then
+        the max of the belly window (flagged by it), or with a belly window of its own the
+        wheel maximum (its flag is the wheel minimum's) and the belly maximum."""
+        lo, hi, wheel_unknown, belly, belly_unknown = self.filters.layers(x)
+        lo = torch.where(wheel_unknown > 0.5, UNBOUNDED, lo)
+        belly = torch.where(belly_unknown > 0.5, UNBOUNDED, belly)
+        return torch.cat([lo, belly] if self.filters.shared else [lo, hi, belly], dim=1)
+
+    def _taps(self, x: torch.Tensor, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """For the poses at flat indices ``idx`` into (B, 8, H, W): (N, 12 + M) wheel minima,
+        wheel maxima and belly maxima relative to the mean wheel minimum (input units), and
+        (N,) bool, whether any window holds a cell ACE cannot bound (the values are then
+        meaningless). The taps of an interior pose all lie on the map, so they are read
+        unpadded, with one GatherElements on the flat table: per pose 12 + M elements, where
+        ONNX Runtime's Gather of table rows cost ~9 ns per row (26 rows per pose)."""
+        b, _, h, w = x.shape
+        table = self._table(x)
+        hw = h * w
+        q = torch.div(idx, hw, rounding_mode="floor")  # batch · 8 + heading
+        k = q % N_HEADINGS
+        base = torch.div(q, N_HEADINGS, rounding_mode="floor") * (table.shape[1] * hw)
+        base = base + (idx - q * hw)  # + row · W + column
+        # (8, 12 + M) flat steps per heading: channel, row and column of each tap
+        channel = self.tap_channel.clamp(max=table.shape[1] - 1)  # belly: the last channel
+        steps = channel * hw + self.tap_dr * w + self.tap_dc
+        at = base[:, None] + steps.index_select(0, k)
+        v = torch.gather(table.reshape(-1), 0, at.reshape(-1)).view(-1, steps.shape[1])
+        unknown = v.amax(dim=1) > 0.5 * UNBOUNDED
+        # the mean wheel minimum in a fixed order: one Split, not six Slices
+        lows = torch.split(v, [1] * N_WHEELS + [v.shape[1] - N_WHEELS], dim=1)[:N_WHEELS]
+        ref = sum(lows[1:], lows[0]) * (1.0 / N_WHEELS)  # Mul: ORT's Div by a scalar costs 3
+        return v - ref, unknown
+
     def pose_features(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
         """(N, n_features) of the poses at flat indices ``idx`` into (B, 8, H, W): wheel
         minima (6), wheel maxima (6), belly maxima (M) relative to the mean wheel minimum, in
-        1 / FEATURE_SCALE m; the unknown flag."""
-        b, _, h, w = x.shape
-        p = self.pad
-        hp, wp = h + 2 * p, w + 2 * p
-        maps = self.filters(x)  # (B, 5, H, W)
-        maps = F.pad(maps, (p, p, p, p), value=1.0)  # off-map: unknown (never read: interior)
-        # Channels last, one row per cell: a pose's taps are row gathers (ONNX Gather on axis
-        # 0; tensor indexing exported as GatherND was several times slower in ORT).
-        wheel_rows = maps[:, :3].permute(0, 2, 3, 1).reshape(b * hp * wp, 3)
-        belly_rows = maps[:, 3:].permute(0, 2, 3, 1).reshape(b * hp * wp, 2)
-        # int64 indices: ONNX Gather's own (int32 arithmetic was cast back, costing a pass)
-        k = torch.div(idx, h * w, rounding_mode="floor") % N_HEADINGS
-        bi = torch.div(idx, N_HEADINGS * h * w, rounding_mode="floor")
-        rc = idx % (h * w)
-        r, c = torch.div(rc, w, rounding_mode="floor"), rc % w
-        base = ((bi * hp + r + p) * wp + c + p)[:, None]
-        # (8, 6) and (8, M) flat offsets per heading
-        wheel_steps = self.wheel_dr * wp + self.wheel_dc
-        belly_steps = self.belly_dr * wp + self.belly_dc
-        wheel_at = (base + wheel_steps.index_select(0, k)).reshape(-1)
-        belly_at = (base + belly_steps.index_select(0, k)).reshape(-1)
-        wheel = wheel_rows.index_select(0, wheel_at).view(-1, N_WHEELS, 3)
-        belly = belly_rows.index_select(0, belly_at).view(-1, self.n_belly, 2)
-        lo, hi = wheel[..., 0], wheel[..., 1]
-        ref = sum(lo[:, i : i + 1] for i in range(N_WHEELS)) / N_WHEELS  # fixed order
-        unk = torch.maximum(wheel[..., 2].amax(dim=1), belly[..., 1].amax(dim=1))
-        rel = torch.cat([lo - ref, hi - ref, belly[..., 0] - ref], dim=1) * FEATURE_SCALE
-        return torch.cat([rel, unk[:, None]], dim=1)
+        1 / FEATURE_SCALE m; the unknown flag. An unknown pose's heights are NaN: ACE fails
+        it whatever they are, and so does :meth:`decide`."""
+        rel, unknown = self._taps(x, idx)
+        rel = torch.where(unknown[:, None], float("nan"), rel * FEATURE_SCALE)
+        return torch.cat([rel, unknown[:, None].to(rel.dtype)], dim=1)
+
+    def _logits(self, rel: torch.Tensor) -> torch.Tensor:
+        """(N, 12 + M) relative heights (input units, :meth:`_taps`) → (N,) MLP logits on the
+        U-Net's scale. The standardization and FEATURE_SCALE are folded into the first
+        layer (a constant the export folds): one Gemm reads the gathered values. The unknown
+        flag's column meets a 0 there (unknown poses are ACE's rule's, :meth:`decide`)."""
+        first = self.mlp[0]
+        inv = 1.0 / self.feature_std
+        weight = first.weight[:, :-1] * (inv[:-1] * FEATURE_SCALE)
+        bias = first.bias - first.weight @ (self.feature_mean * inv)
+        out = F.linear(rel, weight, bias)
+        for layer in self.mlp[1:]:
+            out = layer(out)
+        return out.reshape(-1).clamp(-LOGIT_BOUND, LOGIT_BOUND) + self.center
+
+    def _rule_or_mlp(self, rel: torch.Tensor, unknown: torch.Tensor) -> torch.Tensor:
+        """An unknown pose fails ACE (``FAIL_UNKNOWN``), so it gets the fail logit; any
+        other pose the MLP's."""
+        return torch.where(unknown, LOGIT_BOUND + self.center, self._logits(rel))
 
     def decide(self, features: torch.Tensor) -> torch.Tensor:
-        """(N, n_features) → (N,) logits on the U-Net's scale (calibrated P > 0.5 at
-        ``center``)."""
-        out = self.mlp((features - self.feature_mean) / self.feature_std)
-        return out[:, 0].clamp(-LOGIT_BOUND, LOGIT_BOUND) + self.center
+        """(N, n_features) rows of :meth:`pose_features` → (N,) logits on the U-Net's scale
+        (calibrated P > 0.5 at ``center``): the MLP's, or the fail logit for an unknown pose."""
+        unknown = features[:, -1] > 0.5
+        rel = torch.where(unknown[:, None], 0.0, features[:, :-1]) / FEATURE_SCALE
+        return self._rule_or_mlp(rel, unknown)
 
     def selected(self, z: torch.Tensor) -> torch.Tensor:
         """(N,) flat indices into (B, 8, H, W) of the poses the MLP decides: the band, or with
@@ -304,7 +367,7 @@ class PoseRefiner(nn.Module):
 
     def forward(self, x: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
         idx = self.selected(z)
-        decided = self.decide(self.pose_features(x, idx))
+        decided = self._rule_or_mlp(*self._taps(x, idx))
         return z.reshape(-1).scatter(0, idx, decided).view_as(z)
 
 
