@@ -141,6 +141,7 @@ def test_refiner_decides_the_band_and_keeps_every_other_logit():
         idx = torch.nonzero(band.reshape(-1)).reshape(-1)
         want = refiner.decide(refiner.pose_features(x, idx))
     assert 0 < band.sum() < band.numel() / 2
+    assert torch.equal(refiner.selected(z), idx)  # searched in the interiors' box only
     assert torch.equal(out[~band], z[~band])
     torch.testing.assert_close(out.reshape(-1)[idx], want)
     # the margin rows/cols: 7 cells plus the window's half (2 for the 5-cell belly) at most
@@ -176,6 +177,37 @@ def test_a_capped_refiner_decides_the_bands_nearest_poses_crop_by_crop(cap):
     if cap < int(band[0].sum()):  # the cap-th nearest pose lies on the cap's edge
         nearest = torch.sort(d[0][band[0]]).values[cap - 1]
         assert bool(edge[0][band[0] & (d[0] == nearest)].all())
+
+
+@pytest.mark.parametrize("occluded", ["measured", "ace"])
+@pytest.mark.parametrize("belly_window", [3, 5])
+def test_refiner_reads_the_unets_morph_channels_as_its_own(occluded, belly_window):
+    """A U-Net whose morph features include the wheel window hands the refiner their max and
+    unknown flag (and, under ACE's occluded-cell rules, their min): the refined logits are
+    bit for bit those of a refiner that computes every filter itself."""
+    from mlnav.models.factory import build_model
+
+    geometry = {**small_geometry(), "belly_window": belly_window}
+    refine = {**geometry, "tau": 0.6, "center": 0.0}
+    torch.manual_seed(0)
+    model = build_model(
+        "unet",
+        base_channels=4,
+        depth=2,
+        morph_kernels=[5, 3],
+        morph_occluded=occluded,
+        morph_bridges=geometry["bridges"],
+        morph_hole_depth=geometry["hole_depth"],
+        refine=refine,
+    ).eval()
+    assert model._refiner_morph == (6, occluded == "ace")  # the 3-cell block, second
+    x = torch.cat([small_input(seed) for seed in range(2)])
+    with torch.no_grad():
+        z = model.logits_and_features(x)[0]
+        alone = model.refiner(x, z)
+        out = model(x)
+    assert int(model.refiner.in_band(z).sum()) > 100
+    assert torch.equal(out, alone)
 
 
 def test_bad_max_poses_is_refused():

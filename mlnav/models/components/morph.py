@@ -132,22 +132,24 @@ class MorphFeatures(nn.Module):
             ]
         return torch.cat(out, dim=1)
 
-    def raw(self, x: torch.Tensor) -> list[tuple[torch.Tensor, torch.Tensor, torch.Tensor]]:
+    def raw(
+        self, x: torch.Tensor, top: bool = True, unknown: bool = True
+    ) -> list[tuple[torch.Tensor | None, torch.Tensor, torch.Tensor | None]]:
         """Per kernel: the (B, 1, H, W) max, min and unknown flag of :meth:`forward` before
         the empty windows are zeroed: the max is below −_EMPTY / 2 where the window holds no
-        bounded cell, the min above _EMPTY / 2 where it holds no measured one."""
+        bounded cell, the min above _EMPTY / 2 where it holds no measured one. ``top`` /
+        ``unknown`` False: None in their place (not computed)."""
         value, known, occluded = x[:, 0:1], x[:, 1:2] > 0.5, x[:, 2:3] > 0.5
         bounded = known | occluded
         # Scalars, not full_like: an exported graph would fold those into H × W constants.
         empty = value.new_tensor(-_EMPTY)
-        high = torch.where(bounded, value, empty)
+        high = torch.where(bounded, value, empty) if top else None
         low = torch.where(known, -value, empty)  # min = -max(-v)
-        hard_unknown = (~bounded).to(value.dtype)
+        hard_unknown = (~bounded).to(value.dtype) if unknown else None
         if self.occluded_rules is not None:
             low_bridged, far = self._occluded(low, occluded & ~known)
         out = []
         for k in self.kernels:
-            top = _max_filter(high, k)
             bottom = -_max_filter(low, k)
             if self.occluded_rules is not None:
                 hole = self.occluded_rules[1] * _max_filter(far, k)
@@ -155,7 +157,13 @@ class MorphFeatures(nn.Module):
                 bottom = torch.where(
                     bottom < _EMPTY / 2, torch.minimum(bridged_min, bottom - hole), bottom
                 )
-            out.append((top, bottom, _max_filter(hard_unknown, k)))
+            out.append(
+                (
+                    None if high is None else _max_filter(high, k),
+                    bottom,
+                    None if hard_unknown is None else _max_filter(hard_unknown, k),
+                )
+            )
         return out
 
     def _occluded(

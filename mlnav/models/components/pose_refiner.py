@@ -95,6 +95,12 @@ def check_max_poses(value: Any) -> int | None:
     return value
 
 
+# The U-Net's morph channels of the wheel window (``MorphFeatures``' max, min, unknown flag,
+# empty windows zeroed) handed to the refiner: (max, min or None where the U-Net's min does
+# not apply ACE's occluded-cell rules, flag).
+SharedMorph = tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]
+
+
 class AceWindowFilters(nn.Module):
     """(B, 3, H, W) network input → (B, 5, H, W): ACE's ``FilteredMap`` layers wheel_min,
     wheel_max, wheel_unknown (0/1), belly_max (metres), belly_unknown (0/1) in this order (the
@@ -124,18 +130,29 @@ class AceWindowFilters(nn.Module):
         self.height_scale = float(height_scale)
 
     @property
-    def shared(self) -> bool:
+    def belly_is_wheel(self) -> bool:
         """True where the belly window is the wheel window: its max and flag are the wheel's."""
         return self.belly_window == self.wheel.kernels[0]
 
-    def layers(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    def layers(
+        self, x: torch.Tensor, shared: SharedMorph | None = None
+    ) -> tuple[torch.Tensor, ...]:
         """The five (B, 1, H, W) layers of :meth:`forward`, not concatenated. Where a flag
-        is set the layers it covers hold a stand-in (±1e3 units), never read as a height."""
-        kb = self.belly_window
-        top, bottom, hard_unknown = self.wheel.raw(x)[0]
-        # no measured cell in the wheel window: the min stayed at its empty stand-in
-        no_known = (bottom > _EMPTY / 2).to(x.dtype)
-        if self.shared:
+        is set the layers it covers hold a stand-in (0 or ±1e3 units), never read as a
+        height. ``shared``: the U-Net's own morph channels of the wheel window (its max and
+        unknown flag are these; its min too when it applies ACE's rules), not computed
+        again."""
+        k, kb = self.wheel.kernels[0], self.belly_window
+        if shared is None:
+            top, bottom, hard_unknown = self.wheel.raw(x)[0]
+            # no measured cell in the wheel window: the min stayed at its empty stand-in
+            no_known = (bottom > _EMPTY / 2).to(x.dtype)
+        else:
+            top, bottom, hard_unknown = shared
+            if bottom is None:
+                bottom = self.wheel.raw(x, top=False, unknown=False)[0][1]
+            no_known = 1.0 - _max_filter(x[:, 1:2], k)  # the U-Net's min zeroes it
+        if self.belly_is_wheel:
             belly, belly_unknown = top, hard_unknown
         else:
             belly = _max_filter(x[:, 0:1], kb)
@@ -207,6 +224,8 @@ class PoseRefiner(nn.Module):
         ]
         # (4, 8) cells: top, bottom, left, right per heading
         self.register_buffer("margins", torch.tensor(margins).T.contiguous())
+        # the margins of the box holding every heading's interior (the band is searched there)
+        self._box = tuple(min(int(m[i]) for m in margins) for i in range(4))
         self.n_belly = len(bellies[0])
         self.n_features = 2 * N_WHEELS + self.n_belly + 1  # lo, hi, belly, unknown
         # The taps in feature order, per heading: wheel minima (channel 0), wheel maxima
@@ -248,7 +267,9 @@ class PoseRefiner(nn.Module):
     def in_band(self, z: torch.Tensor) -> torch.Tensor:
         """(B, 8, H, W) bool: the interior poses whose logit lies within ``tau`` of
         ``center``, the ones the MLP decides."""
-        rows, cols = self._interior_rows_cols(z)
+        return self._band(z, *self._interior_rows_cols(z))
+
+    def _band(self, z: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
         # two comparisons, not |z − center| < tau: ONNX Runtime's Abs costs 4 of them
         lo, hi = self.center - self.tau, self.center + self.tau
         return (((z > lo) & (z < hi)) & rows) & cols
@@ -267,17 +288,19 @@ class PoseRefiner(nn.Module):
                 edge[b] |= band[b] & ((d[b] - cap).abs() < eps)
         return edge
 
-    def _table(self, x: torch.Tensor) -> torch.Tensor:
+    def _table(self, x: torch.Tensor, shared: SharedMorph | None = None) -> torch.Tensor:
         """(B, C, H, W): the layers the taps read, with ``UNBOUNDED`` wherever the window
         holds a cell ACE cannot bound: the wheel minimum (flagged by the wheel window), then
         the max of the belly window (flagged by it), or with a belly window of its own the
         wheel maximum (its flag is the wheel minimum's) and the belly maximum."""
-        lo, hi, wheel_unknown, belly, belly_unknown = self.filters.layers(x)
+        lo, hi, wheel_unknown, belly, belly_unknown = self.filters.layers(x, shared)
         lo = torch.where(wheel_unknown > 0.5, UNBOUNDED, lo)
         belly = torch.where(belly_unknown > 0.5, UNBOUNDED, belly)
-        return torch.cat([lo, belly] if self.filters.shared else [lo, hi, belly], dim=1)
+        return torch.cat([lo, belly] if self.filters.belly_is_wheel else [lo, hi, belly], dim=1)
 
-    def _taps(self, x: torch.Tensor, idx: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    def _taps(
+        self, x: torch.Tensor, idx: torch.Tensor, shared: SharedMorph | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """For the poses at flat indices ``idx`` into (B, 8, H, W): (N, 12 + M) wheel minima,
         wheel maxima and belly maxima relative to the mean wheel minimum (input units), and
         (N,) bool, whether any window holds a cell ACE cannot bound (the values are then
@@ -285,7 +308,7 @@ class PoseRefiner(nn.Module):
         unpadded, with one GatherElements on the flat table: per pose 12 + M elements, where
         ONNX Runtime's Gather of table rows cost ~9 ns per row (26 rows per pose)."""
         b, _, h, w = x.shape
-        table = self._table(x)
+        table = self._table(x, shared)
         hw = h * w
         q = torch.div(idx, hw, rounding_mode="floor")  # batch · 8 + heading
         k = q % N_HEADINGS
@@ -341,7 +364,7 @@ class PoseRefiner(nn.Module):
         """(N,) flat indices into (B, 8, H, W) of the poses the MLP decides: the band, or with
         ``max_poses`` at most that many per crop, those nearest the decision."""
         if self.max_poses is None:
-            return torch.nonzero(self.in_band(z).reshape(-1)).reshape(-1)
+            return self._band_in_box(z)
         band = self.in_band(z)
         n = band[0].numel()
         parts = []
@@ -350,6 +373,21 @@ class PoseRefiner(nn.Module):
             kept = idx.index_select(0, torch.nonzero(dist <= cap).reshape(-1))
             parts.append(kept if b == 0 else kept + b * n)
         return parts[0] if len(parts) == 1 else torch.cat(parts)
+
+    def _band_in_box(self, z: torch.Tensor) -> torch.Tensor:
+        """``nonzero(in_band(z))`` searched in the box of the interiors only (NonZero's cost
+        is per cell searched: 61 % of them at 320² for the paper's rover), in the same order."""
+        top, bottom, left, right = self._box
+        _, _, h, w = z.shape
+        rows, cols = self._interior_rows_cols(z)
+        rows, cols = rows[:, :, top : h - bottom], cols[..., left : w - right]
+        zc = z[:, :, top : h - bottom, left : w - right]
+        hc, wc = h - top - bottom, w - left - right
+        i = torch.nonzero(self._band(zc, rows, cols).reshape(-1)).reshape(-1)
+        q = torch.div(i, hc * wc, rounding_mode="floor")  # batch · 8 + heading
+        rc = i - q * (hc * wc)
+        r = torch.div(rc, wc, rounding_mode="floor")
+        return (q * h + r + top) * w + (rc - r * wc) + left
 
     def _capped(
         self, z: torch.Tensor, band: torch.Tensor
@@ -365,9 +403,13 @@ class PoseRefiner(nn.Module):
         cap = torch.topk(padded, k, largest=False, sorted=False).values.amax()
         return idx, dist, cap
 
-    def forward(self, x: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+    def forward(
+        self, x: torch.Tensor, z: torch.Tensor, shared: SharedMorph | None = None
+    ) -> torch.Tensor:
+        """Refined logits; ``shared``: the U-Net's morph channels of the wheel window
+        (:meth:`AceWindowFilters.layers`), the same values computed once."""
         idx = self.selected(z)
-        decided = self._rule_or_mlp(*self._taps(x, idx))
+        decided = self._rule_or_mlp(*self._taps(x, idx, shared))
         return z.reshape(-1).scatter(0, idx, decided).view_as(z)
 
 

@@ -276,6 +276,14 @@ class UNet(DivisibleInputMixin, nn.Module):
         self.head = nn.Conv2d(head_hidden or widths[0], out_channels * fold, kernel_size=1)
         # fitted by pipelines.refine on a trained U-Net, not by pipelines.train
         self.refiner = build_refiner(refine)
+        # The refiner reads the wheel window's max and unknown flag (and, where this U-Net's
+        # min applies ACE's occluded-cell rules, its min) from the morph channels computed
+        # here: (first channel, min shared) or None.
+        self._refiner_morph: tuple[int, bool] | None = None
+        if self.refiner is not None and self.refiner.filters.wheel.kernels[0] in self.morph.kernels:
+            wheel = self.refiner.filters.wheel
+            i = self.morph.kernels.index(wheel.kernels[0])
+            self._refiner_morph = (3 + 3 * i, self.morph.occluded_rules == wheel.occluded_rules)
         self.footprint: FootprintCorrection | None = None
         if footprint_hidden:
             belly = None
@@ -335,8 +343,15 @@ class UNet(DivisibleInputMixin, nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """(B, in_channels, H, W) float32 → (B, out_channels, H, W) logits; with ``refine``,
         the :class:`PoseRefiner`'s logits on the poses it decides."""
-        logits = self.logits_and_features(x)[0]
-        return logits if self.refiner is None else self.refiner(x, logits)
+        logits, _, morph = self._outputs(x)
+        if self.refiner is None:
+            return logits
+        shared = None
+        if self._refiner_morph is not None:
+            c, min_shared = self._refiner_morph
+            low = morph[:, c + 1 : c + 2] if min_shared else None
+            shared = (morph[:, c : c + 1], low, morph[:, c + 2 : c + 3])
+        return self.refiner(x, logits, shared)
 
     def parity_exclusions(self, x: torch.Tensor, eps: float) -> torch.Tensor | None:
         """Poses an export parity check must skip (bool, like the output), or None: with a
@@ -349,16 +364,21 @@ class UNet(DivisibleInputMixin, nn.Module):
     def logits_and_features(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(the logits, :meth:`features`) of one forward pass: a training-only second head
         (``train.margin_weight``) reads the same features through :meth:`cell_outputs`."""
+        return self._outputs(x)[:2]
+
+    def _outputs(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(the logits before any refiner, :meth:`features`, the input with its morph
+        channels)."""
         y, morph = self._trunk(x)
         logits = self.cell_outputs(y, self.head, x.shape[-2:])
         if self.footprint is None:
-            return logits, y
+            return logits, y, morph
         c, s = self.footprint_morph_channel, self.input_stride
         hi, lo = morph[:, c : c + 1], morph[:, c + 1 : c + 2]
         if s > 1:  # the working cell's s × s windows: the highest max, the lowest min
             hi, lo = nn.functional.max_pool2d(hi, s), -nn.functional.max_pool2d(-lo, s)
         correction = self.footprint(hi, lo, y)
-        return logits + correction.to(logits.dtype), y
+        return logits + correction.to(logits.dtype), y, morph
 
     def features(self, x: torch.Tensor) -> torch.Tensor:
         """(B, in_channels, H, W) → what the 1 × 1 head reads on the working grid (H/s × W/s,
