@@ -267,9 +267,7 @@ class PoseRefiner(nn.Module):
     def in_band(self, z: torch.Tensor) -> torch.Tensor:
         """(B, 8, H, W) bool: the interior poses whose logit lies within ``tau`` of
         ``center``, the ones the MLP decides."""
-        return self._band(z, *self._interior_rows_cols(z))
-
-    def _band(self, z: torch.Tensor, rows: torch.Tensor, cols: torch.Tensor) -> torch.Tensor:
+        rows, cols = self._interior_rows_cols(z)
         # two comparisons, not |z − center| < tau: ONNX Runtime's Abs costs 4 of them
         lo, hi = self.center - self.tau, self.center + self.tau
         return (((z > lo) & (z < hi)) & rows) & cols
@@ -376,14 +374,13 @@ class PoseRefiner(nn.Module):
 
     def _band_in_box(self, z: torch.Tensor) -> torch.Tensor:
         """``nonzero(in_band(z))`` searched in the box of the interiors only (NonZero's cost
-        is per cell searched: 61 % of them at 320² for the paper's rover), in the same order."""
+        is per cell searched: 70 % of them at 320² for the paper's rover), in the same order."""
         top, bottom, left, right = self._box
         _, _, h, w = z.shape
-        rows, cols = self._interior_rows_cols(z)
-        rows, cols = rows[:, :, top : h - bottom], cols[..., left : w - right]
-        zc = z[:, :, top : h - bottom, left : w - right]
         hc, wc = h - top - bottom, w - left - right
-        i = torch.nonzero(self._band(zc, rows, cols).reshape(-1)).reshape(-1)
+        # the bool mask is cut to the box, not z: a quarter of the bytes to copy
+        band = self.in_band(z)[:, :, top : h - bottom, left : w - right]
+        i = torch.nonzero(band.reshape(-1)).reshape(-1)
         q = torch.div(i, hc * wc, rounding_mode="floor")  # batch · 8 + heading
         rc = i - q * (hc * wc)
         r = torch.div(rc, wc, rounding_mode="floor")
