@@ -11,9 +11,11 @@ dataset_dir: data/dataset   # the network's own dataset (its hash is checked)
 # Share of the interior poses of the training crops the MLP decides: sets tau, the band of
 # logits around the decision. Paper scale, session 18: 5 / 10 / 20 / 30 % hold 27 / 49 / 76 /
 # 90 % of unet_paper_s17_measured's errors (benchmarks/bench_refiner_band.py) and gave 93.95 /
-# 95.68 / 97.60 / 98.37 % validation accuracy on 160 spread pairs (the U-Net alone: 91.84), at
-# ~1.8 / 2.2 / 3.6 / 4.8x the U-Net's single-thread latency (README, Session 18). 0.2: the
-# accuracy target with a margin; lower it where latency matters more.
+# 95.68 / 97.60 / 98.37 % validation accuracy on 160 spread pairs (the U-Net alone: 91.84).
+# Session 20's graph costs ~3.3 ms + ~0.27 us per decided pose on session 15's AVX2 CPU
+# (benchmarks/bench_refiner_cost.py; the median crop decides ~3 % of its poses at 0.1). 0.2:
+# the accuracy target with a margin; 0.1 meets it at paper scale within the latency target
+# over a narrowed U-Net (README, Session 20).
 fraction: 0.2
 # Decide at most this many poses per crop, the band's nearest the decision (null: the whole
 # band). The band's size follows the terrain (from a handful of poses to a third of them on a

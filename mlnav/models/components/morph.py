@@ -122,12 +122,13 @@ class MorphFeatures(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.kernels:
             return x
-        zero = x.new_tensor(0.0)  # a scalar: full_like would export an H × W constant
         out = [x]
         for top, bottom, unknown in self.raw(x):
+            # empty windows zeroed by a product: ONNX Runtime's Where is a branchy loop at
+            # ~4× the cost of a comparison and a Mul
             out += [
-                torch.where(top > -_EMPTY / 2, top, zero),
-                torch.where(bottom < _EMPTY / 2, bottom, zero),
+                top * (top > -_EMPTY / 2).to(x.dtype),
+                bottom * (bottom < _EMPTY / 2).to(x.dtype),
                 unknown,
             ]
         return torch.cat(out, dim=1)
@@ -141,10 +142,10 @@ class MorphFeatures(nn.Module):
         ``unknown`` False: None in their place (not computed)."""
         value, known, occluded = x[:, 0:1], x[:, 1:2] > 0.5, x[:, 2:3] > 0.5
         bounded = known | occluded
-        # Scalars, not full_like: an exported graph would fold those into H × W constants.
-        empty = value.new_tensor(-_EMPTY)
-        high = torch.where(bounded, value, empty) if top else None
-        low = torch.where(known, -value, empty)  # min = -max(-v)
+        # −_EMPTY added where a cell is not of the kind (a product, not Where: above): the
+        # value itself where it is, below −_EMPTY / 2 where not (|channel 0| ≤ 4 units)
+        high = value + (bounded.to(value.dtype) - 1.0) * _EMPTY if top else None
+        low = -value + (known.to(value.dtype) - 1.0) * _EMPTY  # min = -max(-v)
         hard_unknown = (~bounded).to(value.dtype) if unknown else None
         if self.occluded_rules is not None:
             low_bridged, far = self._occluded(low, occluded & ~known)
@@ -171,7 +172,7 @@ class MorphFeatures(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """(−lower bound per cell with the occluded cells bridged where ACE bridges them,
         far-occluded flag): ``FilteredMap``'s ``with_bridged`` and ``far``, negated for the max
-        filters. ``low`` is −height on measured cells and −_EMPTY elsewhere."""
+        filters. ``low`` is −height on measured cells and below −_EMPTY / 2 elsewhere."""
         # −(best lower bound) of bridged cells; a scalar start (a full_like fill would be
         # folded into an H × W constant of the exported graph)
         neg_bridged = low.new_tensor(_EMPTY)

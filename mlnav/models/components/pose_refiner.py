@@ -239,6 +239,7 @@ class PoseRefiner(nn.Module):
             self.register_buffer(name, torch.cat([wheel, wheel, belly], 1), persistent=False)
         channel = torch.tensor([0] * N_WHEELS + [1] * N_WHEELS + [2] * m)
         self.register_buffer("tap_channel", channel, persistent=False)
+        self.register_buffer("sixth", torch.full((1, 1), 1.0 / N_WHEELS), persistent=False)
         self.register_buffer("feature_mean", torch.zeros(self.n_features))
         self.register_buffer("feature_std", torch.ones(self.n_features))
         mlp: list[nn.Module] = []
@@ -292,8 +293,10 @@ class PoseRefiner(nn.Module):
         the max of the belly window (flagged by it), or with a belly window of its own the
         wheel maximum (its flag is the wheel minimum's) and the belly maximum."""
         lo, hi, wheel_unknown, belly, belly_unknown = self.filters.layers(x, shared)
-        lo = torch.where(wheel_unknown > 0.5, UNBOUNDED, lo)
-        belly = torch.where(belly_unknown > 0.5, UNBOUNDED, belly)
+        # + UNBOUNDED where flagged (a product, not Where: MorphFeatures.forward); a
+        # flagged window's stand-in (±1e3) keeps the sum above UNBOUNDED / 2
+        lo = lo + wheel_unknown * UNBOUNDED
+        belly = belly + belly_unknown * UNBOUNDED
         return torch.cat([lo, belly] if self.filters.belly_is_wheel else [lo, hi, belly], dim=1)
 
     def _taps(
@@ -320,7 +323,8 @@ class PoseRefiner(nn.Module):
         unknown = v.amax(dim=1) > 0.5 * UNBOUNDED
         # the mean wheel minimum in a fixed order: one Split, not six Slices
         lows = torch.split(v, [1] * N_WHEELS + [v.shape[1] - N_WHEELS], dim=1)[:N_WHEELS]
-        ref = sum(lows[1:], lows[0]) * (1.0 / N_WHEELS)  # Mul: ORT's Div by a scalar costs 3
+        # by a (1, 1) constant: ONNX Runtime broadcasts a rank-0 one over (N, 1) 20× slower
+        ref = sum(lows[1:], lows[0]) * self.sixth
         return v - ref, unknown
 
     def pose_features(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
