@@ -12,7 +12,7 @@ dataset_dir: data/dataset   # the network's own dataset (its hash is checked)
 # logits around the decision. Paper scale, session 18: 5 / 10 / 20 / 30 % hold 27 / 49 / 76 /
 # 90 % of unet_paper_s17_measured's errors (benchmarks/bench_refiner_band.py) and gave 93.95 /
 # 95.68 / 97.60 / 98.37 % validation accuracy on 160 spread pairs (the U-Net alone: 91.84).
-# Session 20's graph costs ~3.3 ms + ~0.27 us per decided pose on session 15's AVX2 CPU
+# Session 20's graph costs ~3.3 ms + 0.2-0.3 us per decided pose on session 15's AVX2 CPU
 # (benchmarks/bench_refiner_cost.py; the median crop decides ~3 % of its poses at 0.1). 0.2:
 # the accuracy target with a margin; 0.1 meets it at paper scale within the latency target
 # over a narrowed U-Net (README, Session 20).
