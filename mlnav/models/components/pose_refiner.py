@@ -145,13 +145,15 @@ class AceWindowFilters(nn.Module):
         k, kb = self.wheel.kernels[0], self.belly_window
         if shared is None:
             top, bottom, hard_unknown = self.wheel.raw(x)[0]
-            # no measured cell in the wheel window: the min stayed at its empty stand-in
-            no_known = (bottom > _EMPTY / 2).to(x.dtype)
         else:
             top, bottom, hard_unknown = shared
-            if bottom is None:
-                bottom = self.wheel.raw(x, top=False, unknown=False)[0][1]
+        if bottom is not None and shared is not None:
             no_known = 1.0 - _max_filter(x[:, 1:2], k)  # the U-Net's min zeroes it
+        else:
+            if bottom is None:  # the U-Net's min is not ACE's: this one's own, raw
+                bottom = self.wheel.raw(x, top=False, unknown=False)[0][1]
+            # no measured cell in the wheel window: the raw min stayed at its stand-in
+            no_known = (bottom > _EMPTY / 2).to(x.dtype)
         if self.belly_is_wheel:
             belly, belly_unknown = top, hard_unknown
         else:
@@ -229,15 +231,16 @@ class PoseRefiner(nn.Module):
         self.n_belly = len(bellies[0])
         self.n_features = 2 * N_WHEELS + self.n_belly + 1  # lo, hi, belly, unknown
         # The taps in feature order, per heading: wheel minima (channel 0), wheel maxima
-        # (1), belly maxima (the table's last channel: 1 or 2, :meth:`_table`). Derived from
-        # the offsets, so not saved.
+        # (1), belly maxima (the table's last channel, :meth:`_table`: 1 where the belly
+        # window is the wheel window, else 2). Derived from the offsets, so not saved.
         m = self.n_belly
         for name, wheel, belly in (
             ("tap_dr", self.wheel_dr, self.belly_dr),
             ("tap_dc", self.wheel_dc, self.belly_dc),
         ):
             self.register_buffer(name, torch.cat([wheel, wheel, belly], 1), persistent=False)
-        channel = torch.tensor([0] * N_WHEELS + [1] * N_WHEELS + [2] * m)
+        belly_channel = 1 if self.filters.belly_is_wheel else 2
+        channel = torch.tensor([0] * N_WHEELS + [1] * N_WHEELS + [belly_channel] * m)
         self.register_buffer("tap_channel", channel, persistent=False)
         self.register_buffer("sixth", torch.full((1, 1), 1.0 / N_WHEELS), persistent=False)
         self.register_buffer("feature_mean", torch.zeros(self.n_features))
@@ -316,8 +319,7 @@ class PoseRefiner(nn.Module):
         base = torch.div(q, N_HEADINGS, rounding_mode="floor") * (table.shape[1] * hw)
         base = base + (idx - q * hw)  # + row · W + column
         # (8, 12 + M) flat steps per heading: channel, row and column of each tap
-        channel = self.tap_channel.clamp(max=table.shape[1] - 1)  # belly: the last channel
-        steps = channel * hw + self.tap_dr * w + self.tap_dc
+        steps = self.tap_channel * hw + self.tap_dr * w + self.tap_dc
         at = base[:, None] + steps.index_select(0, k)
         v = torch.gather(table.reshape(-1), 0, at.reshape(-1)).view(-1, steps.shape[1])
         unknown = v.amax(dim=1) > 0.5 * UNBOUNDED
