@@ -27,7 +27,7 @@ stages:
       - mlnav/data/summary.py
       - mlnav/terrain
       - mlnav/ace
-      - mlnav/sim/perception.py
+      - mlnav/perception
       - mlnav/grid.py
       - conf/make_dataset.yaml
       - conf/dataset

@@ -33,10 +33,10 @@ def main() -> None:
     from mlnav.ace.ace import Ace
     from mlnav.ace.rover import load_rover
     from mlnav.grid import Pose
+    from mlnav.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
     from mlnav.planner.tree import load_tree
     from mlnav.sim.closed_loop import empty_map
     from mlnav.sim.drive import sample_start_goal
-    from mlnav.sim.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
     from mlnav.terrain.synthetic import generate_terrain, load_preset
 
     rover = load_rover()

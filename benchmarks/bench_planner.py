@@ -64,6 +64,7 @@ def main() -> None:
     from mlnav.ace.ace import Ace
     from mlnav.ace.rover import load_rover
     from mlnav.grid import Pose
+    from mlnav.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
     from mlnav.planner.costs import PlannerCosts
     from mlnav.planner.enav import SearchParams
     from mlnav.planner.global_planner import CostToGoMap
@@ -71,7 +72,6 @@ def main() -> None:
     from mlnav.planner.planner import Planner
     from mlnav.planner.tree import load_tree
     from mlnav.sim.closed_loop import empty_map
-    from mlnav.sim.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
     from mlnav.terrain.synthetic import generate_terrain, load_preset
 
     ace = Ace(load_rover())

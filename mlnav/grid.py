@@ -28,7 +28,7 @@ HEADING_CONVENTION = "channel k: heading k*45 deg CCW from +x (east); rows grow 
 
 # Named Grid layers shared across stages.
 # "ceiling": for an unmeasured cell that the camera's sight line passed over (occluded), an
-# upper bound on its terrain height (m); NaN elsewhere. Written by mlnav.sim.perception, read
+# upper bound on its terrain height (m); NaN elsewhere. Written by mlnav.perception, read
 # by ACE (mlnav.ace.ace.FilteredMap).
 CEILING_LAYER = "ceiling"
 

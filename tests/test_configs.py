@@ -11,8 +11,8 @@ from mlnav.ace.rover import rover_from_config
 from mlnav.data.datamodule import training_window_mask
 from mlnav.data.generate import DatasetSpec
 from mlnav.models.train import full_crop_from_epoch
+from mlnav.perception import PerceptionConfig
 from mlnav.sim.montecarlo import plan_trials
-from mlnav.sim.perception import PerceptionConfig
 from mlnav.terrain.synthetic import TERRAIN_SOURCES, available_presets, spec_from_config
 
 CONF = Path(__file__).resolve().parents[1] / "conf"

@@ -1,6 +1,6 @@
-# Rover perception (mlnav/sim/perception.py, SPEC §8): which truth cells the mast cameras see
+# Rover perception (mlnav/perception, SPEC §8): which truth cells the mast cameras see
 # from one pose, and how noisy their heights are. Metres unless the key ends in _deg.
-_target_: mlnav.sim.perception.PerceptionConfig
+_target_: mlnav.perception.PerceptionConfig
 
 # Perseverance's Navcams sit ~2 m above the ground on the Remote Sensing Mast.
 mast_height: 2.0
@@ -17,7 +17,7 @@ fov_deg: 360.0
 # mrad/px, baseline 0.424 m, Maki et al. 2020; sigma_disp 0.25 px): 0.5 cm at 5 m, 2 cm at
 # 10 m of range, of which the height sees sin(depression) = 0.2-0.4, i.e. 2-4 mm. The model
 # is 2-3x that, for texture-poor ground and calibration; the map fuses views by inverse
-# variance (sim.fusion). Set both to 0 for exact heights.
+# variance (mlnav.perception.fusion). Set both to 0 for exact heights.
 noise_sigma0: 0.003
 noise_sigma_per_m2: 0.0001
 # A cell counts as seen if the sight line to a point this far above its surface is clear:

@@ -252,7 +252,7 @@ class FilteredMap:
 
     Unknown cells. A cell with a ``ceiling`` layer value (occluded: the camera's sight line
     passed over it, so the terrain there is no higher than the ceiling, see
-    :mod:`mlnav.sim.perception`) enters the max filters at its ceiling. For the wheel min, an
+    :mod:`mlnav.perception`) enters the max filters at its ceiling. For the wheel min, an
     occluded cell within a few cells of seen terrain is *bridged* (:func:`bridge_sags`: the
     wheel cannot sink into a gap narrower than itself by more than its sag, a rigorous bound);
     any other occluded cell is taken as at most ``occluded_hole_depth`` below the lowest known

@@ -2,7 +2,7 @@
 
 For each terrain (seeded, reproducible) we draw rover poses where the rover could stand, let
 the rover perceive the terrain from there (range, occlusion from the mast, noise:
-:mod:`mlnav.sim.perception`, the module the simulator uses), crop the rover-centric map that
+:mod:`mlnav.perception`, the module the simulator uses), crop the rover-centric map that
 covers the whole path tree, and label it with the ACE map computed *on the perceived map* —
 what the planner's ACE would say, which is what the heuristic must predict.
 
@@ -38,7 +38,7 @@ from mlnav.config import (
 )
 from mlnav.data import schema
 from mlnav.grid import CEILING_LAYER, Grid, Pose, code_version
-from mlnav.sim.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
+from mlnav.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
 from mlnav.terrain.synthetic import Terrain, generate_terrain, spec_from_config
 
 
@@ -348,7 +348,7 @@ def dataset_config_hash(cfg: Mapping[str, Any]) -> str:
     }
     keep["dataset"]["pairs_per_shard"] = cfg["dataset"].get("pairs_per_shard")  # shard layout
     # Labels come from this code: a changed ACE means new shards.
-    keep["code"] = source_hash("ace", "terrain", "data", "sim/perception.py", "grid.py")
+    keep["code"] = source_hash("ace", "terrain", "data", "perception", "grid.py")
     return fingerprint(keep)
 
 

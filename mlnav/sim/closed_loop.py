@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 
 from mlnav.grid import CEILING_LAYER, Grid, Pose
+from mlnav.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
 from mlnav.planner.global_planner import CostToGoMap
 from mlnav.planner.planner import CycleLog, Planner
-from mlnav.sim.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
 from mlnav.sim.truth import TruthChecker
 
 OVERTHINK_CHECKS = 275  # SPEC §8: a cycle whose ACE checks exceed this "overthinks"

@@ -13,13 +13,13 @@ from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
 from mlnav.config import as_dict
 from mlnav.grid import Grid, Pose
+from mlnav.perception import PerceptionConfig
 from mlnav.planner.costs import PlannerCosts
 from mlnav.planner.enav import SearchParams
 from mlnav.planner.heuristics import build_heuristic
 from mlnav.planner.planner import Planner
 from mlnav.planner.tree import PathTree
 from mlnav.sim.closed_loop import SimParams, TrialResult, run_trial
-from mlnav.sim.perception import PerceptionConfig
 
 
 def build_planner(cfg: dict[str, Any], resolution: float) -> Planner:

@@ -36,7 +36,7 @@ from mlnav.grid import Grid, Pose, code_version
 from mlnav.io import file_sha256, write_atomic
 
 # The code a trial's result depends on (its hash is part of the run's fingerprint).
-TRIAL_CODE = ("ace", "planner", "sim", "terrain", "grid.py", "config.py")
+TRIAL_CODE = ("ace", "perception", "planner", "sim", "terrain", "grid.py", "config.py")
 # Fields of a trial row that differ between identical runs (wall-clock timings).
 TIMING_FIELDS = ("wall_s", "planning_ms_per_cycle", "terrain_s")
 CSV_FIELDS = (
@@ -212,9 +212,9 @@ class TrialWorker:
     def drive(self, spec: TrialSpec) -> tuple[Any, Any, Grid, dict[str, Any]]:
         """Drive trial ``spec``; returns (TrialResult, planner, truth, row). The result depends
         only on the spec and the config (terrain, start/goal and noise seeds come from it)."""
+        from mlnav.perception import PerceptionConfig
         from mlnav.sim.closed_loop import SimParams, run_trial
         from mlnav.sim.drive import sample_start_goal
-        from mlnav.sim.perception import PerceptionConfig
         from mlnav.sim.truth import TruthChecker
 
         cfg, ev = self.cfg, self.cfg["eval"]

@@ -10,13 +10,13 @@ from hypothesis import strategies as st
 
 from mlnav.ace.ace import Ace
 from mlnav.grid import Grid, Pose
+from mlnav.perception import PerceptionConfig
 from mlnav.planner.costs import PlannerCosts
 from mlnav.planner.enav import SearchParams
 from mlnav.planner.heuristics import OracleHeuristic
 from mlnav.planner.planner import Planner
 from mlnav.planner.tree import load_tree
 from mlnav.sim.closed_loop import SimParams, run_trial
-from mlnav.sim.perception import PerceptionConfig
 from tests.conftest import rough_terrain
 
 

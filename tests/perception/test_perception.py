@@ -9,7 +9,7 @@ import pytest
 from scipy.ndimage import binary_dilation, gaussian_filter, map_coordinates
 
 from mlnav.grid import Grid, Pose
-from mlnav.sim.perception import (
+from mlnav.perception import (
     CEILING_LAYER,
     RANGE_LAYER,
     VARIANCE_LAYER,
