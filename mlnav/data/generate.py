@@ -39,6 +39,7 @@ from mlnav.config import (
 from mlnav.data import schema
 from mlnav.grid import CEILING_LAYER, Grid, Pose, code_version
 from mlnav.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
+from mlnav.terrain.seeds import dataset_terrain_seed
 from mlnav.terrain.synthetic import Terrain, generate_terrain, spec_from_config
 
 
@@ -137,11 +138,6 @@ class ShardJob:
         return Path(root) / self.split / f"shard-{self.index:05d}.h5"
 
 
-def terrain_seed(base_seed: int, index: int) -> int:
-    """Seed of terrain ``index`` of a dataset with ``base_seed`` (stable across versions)."""
-    return int(np.random.SeedSequence([base_seed, index]).generate_state(1, np.uint64)[0] >> 1)
-
-
 def _n_val_terrains(spec: DatasetSpec) -> int:
     if spec.n_val_pairs == 0:
         return 0
@@ -171,7 +167,7 @@ def plan_dataset(spec: DatasetSpec) -> list[ShardJob]:
             continue
         counts = _spread(pairs[split], len(idx))
         jobs = [
-            TerrainJob(i, terrain_seed(spec.seed, i), split, n)
+            TerrainJob(i, dataset_terrain_seed(spec.seed, i), split, n)
             for i, n in zip(idx, counts, strict=True)
             if n > 0
         ]

@@ -23,7 +23,6 @@ import io
 import json
 import math
 import time
-import zlib
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -34,6 +33,7 @@ import numpy as np
 from mlnav.config import as_dict, claim_run_dir, fingerprint, source_hash
 from mlnav.grid import Grid, Pose, code_version
 from mlnav.io import file_sha256, write_atomic
+from mlnav.terrain.seeds import dataset_terrain_seed, eval_terrain_seed
 
 # The code a trial's result depends on (its hash is part of the run's fingerprint).
 TRIAL_CODE = ("ace", "perception", "planner", "sim", "terrain", "grid.py", "config.py")
@@ -84,12 +84,6 @@ class TrialSpec:
     pair_seed: int
 
 
-def eval_terrain_seed(base_seed: int, preset: str, index: int) -> int:
-    """Seed of test terrain ``index`` of ``preset`` (stable across versions)."""
-    entropy = [base_seed, zlib.crc32(preset.encode()), index]
-    return int(np.random.SeedSequence(entropy).generate_state(1, np.uint64)[0] >> 1)
-
-
 def _pair_seed(terrain_seed: int, pair: int) -> int:
     return int(
         np.random.SeedSequence([terrain_seed, pair, 11]).generate_state(1, np.uint64)[0] >> 1
@@ -119,12 +113,11 @@ def plan_trials(cfg: Mapping[str, Any]) -> list[TrialSpec]:
 
 def training_terrain_seeds(cfg: Mapping[str, Any]) -> set[int]:
     """Terrain seeds of the training dataset: from its config and from its ``index.json``."""
-    from mlnav.data.generate import terrain_seed
-
     seeds: set[int] = set()
     ds = cfg.get("dataset")
     if ds:
-        seeds |= {terrain_seed(int(ds["seed"]), i) for i in range(int(ds["n_terrains"]))}
+        base = int(ds["seed"])
+        seeds |= {dataset_terrain_seed(base, i) for i in range(int(ds["n_terrains"]))}
     index = Path(cfg["eval"].get("dataset_dir") or "") / "index.json"
     if cfg["eval"].get("dataset_dir") and index.is_file():
         seeds |= {int(s) for s in json.loads(index.read_text()).get("terrain_seeds", [])}

@@ -1,5 +1,6 @@
 """Synthetic and real terrain (SPEC §5): fractal relief, planar slope, Golombek rocks, craters,
-named presets (``conf/terrain/*.yaml``) and a DEM loader. Every map is a ``mlnav.grid.Grid``."""
+named presets (``conf/terrain/*.yaml``), a DEM loader, and the terrain seeds of the dataset
+and of the Monte Carlo. Every map is a ``mlnav.grid.Grid``."""
 
 from mlnav.terrain.craters import CraterParams, Craters, crater_relief, sample_craters
 from mlnav.terrain.dem import DemError, load_dem, overlay_rocks
@@ -13,6 +14,7 @@ from mlnav.terrain.rocks import (
     rock_height_map,
     sample_rocks,
 )
+from mlnav.terrain.seeds import dataset_terrain_seed, eval_terrain_seed
 from mlnav.terrain.synthetic import (
     BENIGN_MAX_K,
     BENIGN_MAX_SLOPE_DEG,
@@ -41,7 +43,9 @@ __all__ = [
     "TerrainSpec",
     "available_presets",
     "crater_relief",
+    "dataset_terrain_seed",
     "cumulative_fractional_area",
+    "eval_terrain_seed",
     "fit_plane_slope",
     "fractal_relief",
     "generate_terrain",
