@@ -106,9 +106,10 @@ def bench_model(
 ) -> dict:
     import torch
 
+    from mlnav.heuristic_contract import HeuristicMetadata
     from mlnav.models.export import check_parity, export_onnx
     from mlnav.models.factory import build_model
-    from mlnav.planner.heuristic_onnx import HeuristicMetadata, OnnxHeuristic
+    from mlnav.planner.heuristic_onnx import OnnxHeuristic
 
     torch.manual_seed(0)
     kwargs = {**model_config(name), **(overrides or {})}

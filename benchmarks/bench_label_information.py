@@ -6,7 +6,7 @@ input layers reproduces its labels, inside the footprint mask.
 Labels are ACE on the perceived map, whose occluded cells hold a ceiling (the sight line's
 height) that the occlusion-bridging rule reads. Recomputed from the heights alone, ACE
 disagrees with most labels; from heights + ceilings it reproduces them. Hence the network's
-third input channel (:mod:`mlnav.models.normalization`).
+third input channel (:mod:`mlnav.heuristic_contract`).
 """
 
 from __future__ import annotations

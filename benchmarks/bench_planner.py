@@ -31,11 +31,10 @@ def learned_model(tmp: Path) -> tuple[Path, str]:
     path = ROOT / "models" / "heuristic.onnx"
     if path.is_file():
         return path, "trained"
-    from mlnav.grid import code_version
+    from mlnav.heuristic_contract import HeuristicMetadata, InputNormalization
     from mlnav.models.export import export_onnx
     from mlnav.models.factory import build_model
-    from mlnav.models.normalization import InputNormalization
-    from mlnav.planner.heuristic_onnx import HeuristicMetadata
+    from mlnav.runs import code_version
 
     meta = HeuristicMetadata(
         resolution=0.05,

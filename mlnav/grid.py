@@ -14,9 +14,7 @@ Heading channels: k = 0..7, psi_k = k*45 deg; channel 0 faces +x (east), channel
 
 from __future__ import annotations
 
-import subprocess
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -217,24 +215,3 @@ class Grid:
         with np.errstate(invalid="ignore", divide="ignore"):
             out = np.where(den >= 0.5, num / np.maximum(den, 1e-6), np.nan).astype(np.float32)
         return Grid(out, resolution, self.origin)
-
-
-def code_version() -> str:
-    """Git commit of the code that produced an artifact ("unknown" outside a checkout)."""
-    root = Path(__file__).resolve().parent.parent
-    try:
-        sha = subprocess.run(
-            ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
-            cwd=root,
-            capture_output=True,
-            text=True,
-            timeout=5,
-        ).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "unknown"
-    if not sha:
-        return "unknown"
-    return sha + ("-dirty" if dirty else "")

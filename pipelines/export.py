@@ -13,7 +13,7 @@ import hydra
 from omegaconf import DictConfig, OmegaConf
 
 from mlnav.cli import run_stage
-from mlnav.models.normalization import N_INPUT_CHANNELS
+from mlnav.heuristic_contract import N_INPUT_CHANNELS
 
 
 def _export(cfg: DictConfig):

@@ -14,7 +14,7 @@ from mlnav.cli import run_stage
 def _preview(cfg: DictConfig) -> None:
     from pathlib import Path
 
-    from mlnav.data.schema import write_json_atomic
+    from mlnav.io import write_json_atomic
     from mlnav.report.pictures import plot_terrain
     from mlnav.terrain.synthetic import generate_terrain, spec_from_config
 

@@ -1,5 +1,5 @@
 # DeepLabV3+ from segmentation_models_pytorch, random init (encoder_weights is always None).
-# in/out channels come from mlnav.models.normalization.
+# in/out channels come from mlnav.heuristic_contract.
 name: deeplabv3plus
 kwargs:
   encoder_name: mobilenet_v2   # light smp-native (torchvision) encoder: 2.2 M of the 3.2 M params

@@ -1,5 +1,5 @@
 # PSPNet from segmentation_models_pytorch, random init (encoder_weights is always None).
-# in/out channels come from mlnav.models.normalization.
+# in/out channels come from mlnav.heuristic_contract.
 name: pspnet
 kwargs:
   encoder_name: mobilenet_v2 # light smp-native (torchvision) encoder; only its first 7 blocks run at depth 3

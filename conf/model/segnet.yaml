@@ -1,4 +1,4 @@
-# SegNet (hand-written; smp has none). in/out channels come from mlnav.models.normalization.
+# SegNet (hand-written; smp has none). in/out channels come from mlnav.heuristic_contract.
 name: segnet
 kwargs:
   base_channels: 16  # 0.59 M params, about the deployed U-Net's size, for a like-for-like comparison

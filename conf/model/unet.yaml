@@ -1,5 +1,5 @@
 # U-Net, the deployed model. build_model(name, **kwargs); in/out channels (2 inputs, 8 heading
-# logits) come from mlnav.models.normalization, not from here, so they have one source.
+# logits) come from mlnav.heuristic_contract, not from here, so they have one source.
 name: unet
 kwargs:
   base_channels: 12  # at stride 2: 18 ms single-thread ORT at 320², 1.1 M params (4.5 MB)

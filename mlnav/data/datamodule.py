@@ -4,7 +4,7 @@ Each worker process opens the shards itself on first use (an h5py handle must no
 fork). A sample is ``(x, y, mask)``:
 
 - ``x`` (3, C, C) float32: normalized relative height (or ceiling where occluded), known
-  and occluded masks (:class:`~mlnav.models.normalization.InputNormalization`);
+  and occluded masks (:class:`~mlnav.heuristic_contract.InputNormalization`);
 - ``y`` (8, C, C) float32: 1 where ACE fails at heading channel k;
 - ``mask`` (8, C, C) bool: cells whose ACE footprint at heading k lies inside the crop. The
   rest fail trivially (the crop ends under the rover's windows): no pose of the path tree is
@@ -45,7 +45,7 @@ from torch.utils.data import DataLoader, Dataset
 
 from mlnav.data import schema
 from mlnav.data.augment import transform_labels, transform_pair
-from mlnav.models.normalization import InputNormalization
+from mlnav.heuristic_contract import InputNormalization
 
 
 def dataset_ace(rover_cfg: dict[str, Any], ace_cfg: dict[str, Any] | None, resolution: float):

@@ -29,16 +29,12 @@ from tqdm import tqdm
 
 from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
-from mlnav.config import (
-    CONFIG_CHANGE_POLICIES,
-    as_dict,
-    check_keys,
-    fingerprint,
-    source_hash,
-)
+from mlnav.config import as_dict, check_keys
 from mlnav.data import schema
-from mlnav.grid import CEILING_LAYER, Grid, Pose, code_version
+from mlnav.grid import CEILING_LAYER, Grid, Pose
+from mlnav.io import write_json_atomic
 from mlnav.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
+from mlnav.runs import CONFIG_CHANGE_POLICIES, code_version, fingerprint, source_hash
 from mlnav.terrain.seeds import dataset_terrain_seed
 from mlnav.terrain.synthetic import Terrain, generate_terrain, spec_from_config
 
@@ -410,7 +406,7 @@ def make_dataset(cfg: Any, progress: bool = True) -> dict[str, Any]:
     index = _build_index(root, shards, spec, cfg, config_hash)
     index["generation_seconds_this_run"] = elapsed
     index["pairs_generated_this_run"] = spec.n_pairs - done_pairs
-    schema.write_json_atomic(root / schema.INDEX_FILE, index)
+    write_json_atomic(root / schema.INDEX_FILE, index)
     return index
 
 

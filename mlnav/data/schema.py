@@ -34,7 +34,6 @@ import h5py
 import numpy as np
 
 from mlnav.grid import HEADING_CONVENTION  # noqa: F401  (re-exported: schema attribute)
-from mlnav.io import write_atomic
 
 SCHEMA_VERSION = 1
 INDEX_FILE = "index.json"
@@ -181,18 +180,6 @@ def h5_is_complete(
     if attrs.get(hash_attr) != expected_hash:
         raise ValueError(f"{path} {fix} ({hash_attr} {attrs.get(hash_attr)} != {expected_hash})")
     return bool(attrs.get("complete")) and int(attrs.get("n_samples", -1)) == expected_samples
-
-
-def write_json_atomic(path: Path, obj: Any) -> None:
-    write_atomic(path, json.dumps(obj, indent=2, sort_keys=True, default=_json_default))
-
-
-def _json_default(o: Any) -> Any:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(f"not JSON serializable: {type(o)}")
 
 
 def list_shards(root: Path, split: str | None = None) -> list[Path]:

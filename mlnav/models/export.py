@@ -4,10 +4,12 @@
         ──export_onnx──▶ heuristic.onnx (fixed (1, 3, S, S) input, metadata_props)
         ──check_parity──▶ max |torch − onnxruntime| of the logits
 
-The file is read by :class:`mlnav.planner.heuristic_onnx.OnnxHeuristic` (numpy +
-onnxruntime only). Input (1, 3, S, S) float32 = ``InputNormalization.apply`` of an (S, S)
-relative-height crop and its ceilings; output (1, 8, S, S) float32 logits of P(ACE fails),
-channel k at heading k·45° CCW from east.
+The file's contract (input normalization, metadata, calibration) is
+:mod:`mlnav.heuristic_contract`; the planner reads the file through it
+(:class:`mlnav.planner.heuristic_onnx.OnnxHeuristic`, numpy + onnxruntime only), and this module
+checks the file with it before publishing. Input (1, 3, S, S) float32 =
+``InputNormalization.apply`` of an (S, S) relative-height crop and its ceilings; output
+(1, 8, S, S) float32 logits of P(ACE fails), channel k at heading k·45° CCW from east.
 
 Checkpoint contract (what :class:`mlnav.models.lightning_module.HeuristicModule` saves): a
 ``torch.save``'d dict with ``state_dict`` (the network's weights under the prefix ``model.``;
@@ -36,11 +38,15 @@ import numpy as np
 import torch
 import torch.nn as nn
 
-from mlnav.models.normalization import N_INPUT_CHANNELS, N_OUTPUT_CHANNELS, InputNormalization
-from mlnav.planner.heuristic_onnx import (
+from mlnav.heuristic_contract import (
+    N_INPUT_CHANNELS,
+    N_OUTPUT_CHANNELS,
     PROP_PREFIX,
     HeuristicMetadata,
-    OnnxHeuristic,
+    InputNormalization,
+    calibration_weight,
+    load_heuristic_file,
+    open_session,
     output_description,
 )
 
@@ -57,14 +63,12 @@ REQUIRED_HPARAMS = ("model_name", "model_kwargs", "normalization", "resolution",
                     "dataset_hash")  # fmt: skip
 
 # exporter="auto": the torch.export-based (dynamo) exporter first, the TorchScript (legacy) one
-# as fallback with the reason logged. Measured (torch 2.14.1, onnxscript 0.7.2, ORT 1.32, 320×320,
-# 1 thread, the architectures' factory defaults of the day): dynamo exports all four with parity
-# ≤ 4e-6. Legacy fails pspnet (adaptive pooling to 3 and 6 bins of a 40×40 map: "output size
-# that are not factor of input size"), and would fail segnet had it used nn.MaxUnpool2d (its
-# size check raises under tracing; mlnav's SegNet unpools with a scatter for that reason). Where
-# both work, dynamo's graph ran as fast (unet) or faster (deeplabv3plus: 52 vs 58 ms) and as
-# small or smaller (segnet 2.4 vs 14.7 MB: legacy constant-folds the unpooling's zero buffers
-# into weights). Dynamo is also the exporter torch maintains (legacy: deprecated since 2.9).
+# as fallback with the reason logged. Dynamo exports all four architectures; legacy cannot
+# export pspnet (adaptive pooling to bins that do not divide the feature map), and would fail
+# segnet had it used nn.MaxUnpool2d (its size check raises under tracing; mlnav's SegNet
+# unpools with a scatter for that reason). Where both work, dynamo's graph is as fast and as
+# small or smaller (legacy constant-folds the unpooling's zero buffers into weights), and it is
+# the exporter torch maintains (legacy is deprecated).
 AUTO_ORDER = ("dynamo", "legacy")
 
 
@@ -276,10 +280,10 @@ def random_heights(rng: np.random.Generator, n: int, size: int, resolution: floa
     (up to 14°) and fractal relief of 0.1 m rms (the terrain generator's own
     ``mlnav.terrain.fractal``), rocks up to 0.5 m and ~10 % unknown cells.
 
-    Inputs the planner can produce, not the dataset's. White noise of ±0.5 m per cell (what
-    this used to be) drives a trained net's logits to ±300, where float32 rounding alone
-    differs by 2e-4 between torch and ONNX Runtime (session 8's demo U-Net), so an absolute
-    1e-4 parity test would judge rounding, not the export.
+    Inputs the planner can produce, not the dataset's. White noise of ±0.5 m per cell drives a
+    trained net's logits to hundreds, where float32 rounding alone differs between torch and
+    ONNX Runtime by more than ``PARITY_TOL``, so an absolute parity test on it would judge
+    rounding, not the export.
     """
     from mlnav.terrain.fractal import fractal_relief, planar_slope
 
@@ -304,8 +308,8 @@ def check_parity(
 
     ``inputs``: (N, 3, S, S) or (3, S, S) float32 network inputs (already normalized). Runs
     the file one sample at a time through the same session setup as the planner's
-    (:class:`OnnxHeuristic` options, ``threads`` intra-op threads). A NaN/inf anywhere in
-    either output returns inf, so the check cannot pass by accident. A model with a
+    (:func:`~mlnav.heuristic_contract.open_session`, ``threads`` intra-op threads). A NaN/inf
+    anywhere in either output returns inf, so the check cannot pass by accident. A model with a
     ``parity_exclusions(x, eps)`` method (a refined U-Net) names poses whose output may jump
     between two valid values under float differences; they are skipped
     (``PARITY_EDGE_EPS`` of the torch logit deciding them).
@@ -315,7 +319,7 @@ def check_parity(
         x = x[None]
     if x.ndim != 4 or x.shape[1] != N_INPUT_CHANNELS:
         raise ValueError(f"inputs must be (N, {N_INPUT_CHANNELS}, S, S), got shape {x.shape}")
-    session = _parity_session(onnx_path, threads)
+    session = open_session(onnx_path, threads)
     name_in, name_out = session.get_inputs()[0].name, session.get_outputs()[0].name
     worst = 0.0
     with _eval_mode(model), torch.no_grad():
@@ -336,21 +340,6 @@ def check_parity(
     return worst
 
 
-def _parity_session(onnx_path: str | Path, threads: int):
-    """An ONNX Runtime session with the planner's options, for any file (metadata or not)."""
-    import onnxruntime as ort
-
-    opts = ort.SessionOptions()
-    opts.intra_op_num_threads = int(threads)
-    opts.inter_op_num_threads = 1
-    opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
-    opts.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-    opts.log_severity_level = 3
-    return ort.InferenceSession(
-        str(onnx_path), sess_options=opts, providers=["CPUExecutionProvider"]
-    )
-
-
 # --- checkpoint -----------------------------------------------------------------------------
 def load_model_from_checkpoint(path: str | Path) -> tuple[nn.Module, HeuristicMetadata]:
     """Rebuild the trained network (eval mode, CPU) and its metadata from a Lightning checkpoint.
@@ -359,8 +348,8 @@ def load_model_from_checkpoint(path: str | Path) -> tuple[nn.Module, HeuristicMe
     missing file and ValueError naming the problem for an unreadable file, missing
     hyper-parameters or weights that do not fit the architecture.
     """
-    from mlnav.grid import code_version
     from mlnav.models.factory import build_model
+    from mlnav.runs import code_version
 
     path = Path(path)
     if not path.is_file():
@@ -400,11 +389,7 @@ def load_model_from_checkpoint(path: str | Path) -> tuple[nn.Module, HeuristicMe
             dataset_hash=str(hp["dataset_hash"]),
             code_version=str(hp.get("code_version") or code_version()),
             heading_convention=str(hp.get("heading_convention") or _dataset_heading_convention()),
-            # class-weighted BCE shifts the logits by log(pos_weight); focal loss is not a
-            # prior shift, so its logits are read as they are
-            pos_weight=float(hp.get("pos_weight") or 1.0)
-            if hp.get("loss", "bce") == "bce"
-            else 1.0,
+            pos_weight=calibration_weight(hp.get("pos_weight") or 1.0, hp.get("loss", "bce")),
         )
     except (TypeError, ValueError) as e:
         raise ValueError(f"checkpoint {path} has unusable hyper-parameters: {e}") from e
@@ -497,8 +482,9 @@ def export_checkpoint(
 ) -> ExportReport:
     """Checkpoint → ONNX at ``out``, parity-checked on ``n_random`` random crops (and the first
     ``n_dataset`` crops of ``<dataset_dir>/val``); ``out`` is written only if the worst
-    parity ≤ ``tol``, else ParityError. Loads the result with :class:`OnnxHeuristic`, as the
-    planner will, before putting it in place."""
+    parity ≤ ``tol``, else ParityError. Checks the result with
+    :func:`~mlnav.heuristic_contract.load_heuristic_file`, as the planner will, before putting
+    it in place."""
     model, metadata = load_model_from_checkpoint(checkpoint)
     out = Path(out)
     s = metadata.crop_size
@@ -528,7 +514,7 @@ def export_checkpoint(
                 + f"); {out} not written. Try the other exporter (exporter=dynamo|legacy) or "
                 "another opset (opset=17..20)"
             )
-        heuristic = OnnxHeuristic(
+        heuristic = load_heuristic_file(
             staged, threads=threads, expected_resolution=metadata.resolution, expected_crop_size=s
         )
         used = _exporter_of(staged)

@@ -6,7 +6,7 @@ from typing import Any
 
 import torch.nn as nn
 
-from mlnav.models.normalization import N_INPUT_CHANNELS, N_OUTPUT_CHANNELS
+from mlnav.heuristic_contract import N_INPUT_CHANNELS, N_OUTPUT_CHANNELS
 
 
 def _registry() -> dict[str, type[nn.Module]]:

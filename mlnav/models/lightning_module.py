@@ -36,6 +36,7 @@ import torch.nn.functional as F
 from torch import nn
 from torchmetrics import Metric
 
+from mlnav.heuristic_contract import decision_logit
 from mlnav.models.factory import build_model
 
 
@@ -280,8 +281,9 @@ class HeuristicModule(L.LightningModule):
 
     @property
     def decision_logit(self) -> float:
-        """Logit above which calibrated P(fail) > 0.5: ln of the fail-class weight."""
-        return math.log(max(float(self.hparams.pos_weight), 1e-12))
+        """Logit above which calibrated P(fail) > 0.5: ln of the fail-class weight
+        (:func:`mlnav.heuristic_contract.decision_logit`, as the planner reads it)."""
+        return decision_logit(self.hparams.pos_weight)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.model(x)

@@ -39,15 +39,14 @@ def refine(cfg: Any) -> dict[str, Any]:
     from tqdm import tqdm
 
     from mlnav.data.datamodule import AceMapDataModule, spread_indices
-    from mlnav.data.schema import write_json_atomic
-    from mlnav.io import write_atomic
+    from mlnav.heuristic_contract import InputNormalization
+    from mlnav.io import write_atomic, write_json_atomic
     from mlnav.models.components.pose_refiner import (
         PoseRefiner,
         check_max_poses,
         refiner_geometry,
     )
     from mlnav.models.lightning_module import HeuristicModule
-    from mlnav.models.normalization import InputNormalization
     from mlnav.models.train import final_figures
 
     cfg = as_dict(cfg, "refine")

@@ -4,7 +4,7 @@ Writes to ``out_dir``: ``best.ckpt`` (lowest val_loss) and ``last.ckpt``, ``logs
 TensorBoard), ``curves.csv`` (per-epoch validation metrics of every start: DVC plots) and
 ``metrics.json`` (final train/val metrics, parameters, wall time). A run killed mid-way
 resumes from ``last.ckpt`` when started again with the same config and ``out_dir``; the
-folder is claimed for one config and dataset (:func:`mlnav.config.claim_run_dir`), so a
+folder is claimed for one config and dataset (:func:`mlnav.runs.claim_run_dir`), so a
 changed config never resumes another's checkpoint (``train.on_config_change``).
 """
 
@@ -18,8 +18,9 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from mlnav.config import as_dict, claim_run_dir, fingerprint, source_hash
+from mlnav.config import as_dict
 from mlnav.hardware import cpu_flags
+from mlnav.runs import claim_run_dir, fingerprint, source_hash
 
 
 def train(cfg: Any) -> dict[str, Any]:
@@ -30,8 +31,8 @@ def train(cfg: Any) -> dict[str, Any]:
     from lightning.pytorch.loggers import CSVLogger, TensorBoardLogger
 
     from mlnav.data.datamodule import AceMapDataModule
-    from mlnav.data.schema import write_json_atomic
-    from mlnav.grid import code_version
+    from mlnav.heuristic_contract import InputNormalization
+    from mlnav.io import write_json_atomic
     from mlnav.models.lightning_module import (
         HeuristicModule,
         WholeCropBatchNorm,
@@ -39,7 +40,7 @@ def train(cfg: Any) -> dict[str, Any]:
         check_lr_schedule,
         check_margin_config,
     )
-    from mlnav.models.normalization import InputNormalization
+    from mlnav.runs import code_version
 
     cfg = as_dict(cfg, "train")
     tcfg, dcfg, mcfg = cfg["train"], cfg["data"], cfg["model"]
@@ -89,7 +90,7 @@ def train(cfg: Any) -> dict[str, Any]:
         # margin_cache: where the margins are kept, not what they are (float16 of the same)
         "data": {k: v for k, v in dcfg.items() if k not in ("num_workers", "dir", "margin_cache")},
         "dataset_hash": dm.dataset_hash,
-        "code": source_hash("models", "data", "grid.py"),
+        "code": source_hash("models", "data", "grid.py", "heuristic_contract.py"),
     }
     init_from = tcfg.get("init_from")
     if init_from:

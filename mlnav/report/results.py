@@ -750,7 +750,7 @@ def _variants_table(runs: Sequence[VariantRun]) -> Table:
 
 
 def _provenance(runs: Sequence[VariantRun]) -> str:
-    from mlnav.grid import code_version
+    from mlnav.runs import code_version
 
     versions: dict[str, list[str]] = {}
     for r in runs:

@@ -30,9 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from mlnav.config import as_dict, claim_run_dir, fingerprint, source_hash
-from mlnav.grid import Grid, Pose, code_version
+from mlnav.config import as_dict
+from mlnav.grid import Grid, Pose
 from mlnav.io import file_sha256, write_atomic
+from mlnav.runs import claim_run_dir, code_version, fingerprint, source_hash
 from mlnav.terrain.seeds import dataset_terrain_seed, eval_terrain_seed
 
 # The code a trial's result depends on (its hash is part of the run's fingerprint).
@@ -298,7 +299,7 @@ def config_fingerprint(cfg: Mapping[str, Any]) -> str:
 class TrialStore:
     """``<out_dir>/trials/<trial_id>.json``: the finished trials of one run (resumable).
 
-    The folder is claimed for one configuration (:func:`mlnav.config.claim_run_dir`): trials
+    The folder is claimed for one configuration (:func:`mlnav.runs.claim_run_dir`): trials
     of another are refused, or discarded with ``on_config_change="restart"``.
     """
 

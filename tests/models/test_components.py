@@ -22,9 +22,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from omegaconf import OmegaConf
 
+from mlnav.heuristic_contract import N_INPUT_CHANNELS, N_OUTPUT_CHANNELS
 from mlnav.models.components.segnet import max_unpool2x2
 from mlnav.models.factory import MODEL_NAMES, _registry, build_model
-from mlnav.models.normalization import N_INPUT_CHANNELS, N_OUTPUT_CHANNELS
 
 CONF_MODEL = Path(__file__).resolve().parents[2] / "conf" / "model"
 DEPLOYED_SIZE = 320  # cells of the rover-centric crop the planner feeds the network
@@ -630,8 +630,8 @@ def test_morph_min_with_ace_rules_is_ace_wheel_minimum(seed, p_known, p_occluded
     from mlnav.ace.ace import Ace, AceParams
     from mlnav.ace.rover import load_rover
     from mlnav.grid import CEILING_LAYER, Grid
+    from mlnav.heuristic_contract import InputNormalization
     from mlnav.models.components.morph import MorphFeatures
-    from mlnav.models.normalization import InputNormalization
 
     ace = Ace(load_rover(), AceParams(), 0.05)
     assert ace.bridges  # the rule under test exists at this resolution

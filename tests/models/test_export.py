@@ -15,6 +15,14 @@ import pytest
 import torch
 import torch.nn as nn
 
+from mlnav.heuristic_contract import (
+    HEADING_CONVENTION,
+    N_INPUT_CHANNELS,
+    HeuristicLoadError,
+    HeuristicMetadata,
+    HeuristicMismatchError,
+    InputNormalization,
+)
 from mlnav.models.export import (
     ExportError,
     ParityError,
@@ -25,14 +33,7 @@ from mlnav.models.export import (
     random_heights,
 )
 from mlnav.models.factory import build_model
-from mlnav.models.normalization import N_INPUT_CHANNELS, InputNormalization
-from mlnav.planner.heuristic_onnx import (
-    HEADING_CONVENTION,
-    HeuristicLoadError,
-    HeuristicMetadata,
-    HeuristicMismatchError,
-    OnnxHeuristic,
-)
+from mlnav.planner.heuristic_onnx import OnnxHeuristic
 
 ROOT = Path(__file__).resolve().parents[2]
 S = 64  # export size of the fast tests; the deployment size 320 has one test below

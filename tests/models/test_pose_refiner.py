@@ -51,7 +51,7 @@ def test_refiner_features_are_ace_values_at_the_exact_offsets(seed, p_known, p_o
     minimum, and the unknown flag of any window: a plain per-pose loop over FilteredMap, on
     maps with measured, occluded and unknown cells; an unknown pose's heights are NaN."""
     from mlnav.grid import CEILING_LAYER, Grid
-    from mlnav.models.normalization import InputNormalization
+    from mlnav.heuristic_contract import InputNormalization
 
     ace = default_ace()
     rng = np.random.default_rng(seed)
@@ -123,7 +123,7 @@ def small_refiner(tau=0.5, center=0.3, seed=0) -> PoseRefiner:
 
 
 def small_input(seed=1, size=64):
-    from mlnav.models.normalization import InputNormalization
+    from mlnav.heuristic_contract import InputNormalization
 
     height, ceiling = random_map(np.random.default_rng(seed), (size, size), 0.85, 0.5)
     return torch.from_numpy(InputNormalization().apply(height, ceiling))[None]
@@ -222,10 +222,9 @@ def test_refined_unet_exports_with_parity_also_when_no_pose_is_decided(tmp_path)
     import onnx
     from onnx import numpy_helper
 
+    from mlnav.heuristic_contract import HEADING_CONVENTION, HeuristicMetadata, InputNormalization
     from mlnav.models.export import check_parity, export_onnx
     from mlnav.models.factory import build_model
-    from mlnav.models.normalization import InputNormalization
-    from mlnav.planner.heuristic_onnx import HEADING_CONVENTION, HeuristicMetadata
 
     meta = HeuristicMetadata(
         resolution=0.05,

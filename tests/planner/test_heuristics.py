@@ -194,9 +194,9 @@ def test_sobel_isolated_unknown_cell_taints_its_stencil():
 def tiny_model_path(tmp_path_factory) -> Path:
     import torch
 
+    from mlnav.heuristic_contract import HeuristicMetadata
     from mlnav.models.export import export_onnx
     from mlnav.models.factory import build_model
-    from mlnav.planner.heuristic_onnx import HeuristicMetadata
 
     before = torch.get_num_threads()
     torch.set_num_threads(1)
@@ -259,7 +259,7 @@ def test_reference_height_by_hand():
 
 
 def test_learned_refuses_a_model_for_another_map(tiny_model_path):
-    from mlnav.planner.heuristic_onnx import HeuristicMismatchError
+    from mlnav.heuristic_contract import HeuristicMismatchError
 
     with pytest.raises(HeuristicMismatchError, match="crop"):
         build_heuristic(learned_cfg(tiny_model_path) | {"crop_size": 32})

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from mlnav.models.normalization import N_INPUT_CHANNELS, InputNormalization
+from mlnav.heuristic_contract import N_INPUT_CHANNELS, InputNormalization
 
 
 def test_channels_hold_height_or_ceiling_and_the_two_masks():
