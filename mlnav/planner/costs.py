@@ -15,7 +15,7 @@ A path that enters the goal circle is cut at its first pose inside it (the plann
 ``goal_radius_m``; :meth:`~mlnav.planner.tree.PathTree.cut_at`): the drive ends there, so
 its traverse time, roughness and C_proxy count only the poses up to it and its cost-to-go is
 0. Costed whole, the default tree's 6 m paths all end ≥ 5 m from their start, so ≥ 3 m from a
-goal 2 m away, and the rover circled such a goal (beside a rock) until its 150 cycles ran out.
+goal 2 m away: every path would overshoot such a goal and the rover would circle it.
 
 :class:`ProxyCost` is MLNav's C_proxy from per-pose failure scores p (sum of p or of
 −log(1 − p) over a path's poses) and :func:`total_cost` is C_total = α·C_goal + β·C_proxy,
@@ -30,18 +30,16 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import Any, Protocol
 
-import cv2
 import numpy as np
 
 from mlnav.config import as_dict, check_keys
 from mlnav.grid import Grid
-
-if TYPE_CHECKING:
-    from mlnav.planner.global_planner import CostToGoMap
+from mlnav.planner.global_planner import CostToGoMap, GlobalPlannerParams
+from mlnav.planner.plane_fit import known_block_mean, plane_fit_map
 
 log = logging.getLogger(__name__)
 
@@ -172,10 +170,10 @@ class Roughness:
 
     The residual RMS of a least-squares plane over the known cells of a ``window_m`` square
     around every cell is computed once per cycle (box filters of the moments, see
-    :func:`plane_fit_map`) on the part of the map the poses cover, and read at each pose's
-    cell. Where fewer than ``min_known_fraction`` of the window is known, or off the map, the
-    pose counts ``unknown_roughness_m`` (a fixed, moderate roughness: unknown ground is
-    neither free nor forbidden here; ACE decides).
+    :func:`~mlnav.planner.plane_fit.plane_fit_map`) on the part of the map the poses cover, and
+    read at each pose's cell. Where fewer than ``min_known_fraction`` of the window is known,
+    or off the map, the pose counts ``unknown_roughness_m`` (a fixed, moderate roughness:
+    unknown ground is neither free nor forbidden here; ACE decides).
     """
 
     weight: float = 500.0
@@ -184,7 +182,7 @@ class Roughness:
     unknown_roughness_m: float = 0.03
     # Evaluate on a grid this coarse (m) by averaging blocks of the map first; None = the map's
     # own resolution. The residual of a 1 m plane fit barely changes at 0.1 m, a quarter of
-    # the work of 0.05 m: what keeps the ranking of 1,694 paths within its budget.
+    # the work of 0.05 m: what keeps the ranking of the whole path tree within its budget.
     resolution_m: float | None = None
 
     def __post_init__(self) -> None:
@@ -222,7 +220,7 @@ class Roughness:
                 height, res, f = grid.height[r0:r1, c0:c1], grid.resolution, 1
                 if self.resolution_m and self.resolution_m >= 1.5 * res:
                     f = int(round(self.resolution_m / res))
-                    height, res = _block_mean(height, f), res * f
+                    height, res = known_block_mean(height, f), res * f
                     k = self.window_cells(res)
                 # The plane is solved only at the poses' cells, not at every cell of the crop.
                 _, vals = plane_fit_map(
@@ -413,84 +411,6 @@ def total_cost(
     return TotalCost(total)
 
 
-# --- plane fits ---------------------------------------------------------------------------
-def _block_mean(height: np.ndarray, f: int) -> np.ndarray:
-    """Mean of the known cells of every f × f block (NaN if none); edge blocks may be partial."""
-    h, w = height.shape
-    pad = ((0, -h % f), (0, -w % f))
-    z = np.pad(height, pad, constant_values=np.nan).reshape((h + pad[0][1]) // f, f, -1, f)
-    known = np.isfinite(z)
-    n = known.sum(axis=(1, 3))
-    total = np.where(known, z, 0.0).sum(axis=(1, 3))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        return np.where(n > 0, total / np.maximum(n, 1), np.nan)
-
-
-def plane_fit_from_moments(m: Sequence[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Least-squares plane z = a + b·u + c·v from weighted mean moments.
-
-    ``m`` = E[w], E[wu], E[wv], E[wz], E[wuu], E[wuv], E[wvv], E[wuz], E[wvz], E[wzz] (any
-    common shape; w the known mask, u, v metres). Returns (slope = |∇ plane| = tan of its
-    inclination, residual RMS in m), NaN where E[w] = 0; slope 0 and RMS = std(z) where the
-    known cells are collinear (no unique plane).
-    """
-    w, wu, wv, wz, wuu, wuv, wvv, wuz, wvz, wzz = (np.asarray(a, np.float64) for a in m)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        inv = 1.0 / w
-        mu, mv, mz = wu * inv, wv * inv, wz * inv
-        cuu, cuv, cvv = wuu * inv - mu * mu, wuv * inv - mu * mv, wvv * inv - mv * mv
-        cuz, cvz, czz = wuz * inv - mu * mz, wvz * inv - mv * mz, wzz * inv - mz * mz
-        det = cuu * cvv - cuv * cuv
-        ok = det > 1e-9 * np.maximum(cuu * cvv, 1e-300)
-        det = np.where(ok, det, 1.0)
-        b = np.where(ok, (cvv * cuz - cuv * cvz) / det, 0.0)
-        c = np.where(ok, (cuu * cvz - cuv * cuz) / det, 0.0)
-        var = czz - b * cuz - c * cvz
-    none = ~(w > 0)
-    slope = np.where(none, np.nan, np.hypot(b, c))
-    rms = np.where(none, np.nan, np.sqrt(np.maximum(var, 0.0)))
-    return slope, rms
-
-
-def plane_fit_map(
-    height: np.ndarray,
-    resolution: float,
-    window_cells: int,
-    min_known_fraction: float = 0.5,
-    at: tuple[np.ndarray, np.ndarray] | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Plane fit over the ``window_cells``² window around every cell of ``height`` (NaN unknown).
-
-    Returns (slope tan, residual RMS m), each (H, W) float64 — or, with ``at=(rows, cols)``,
-    only at those cells (the solve then costs per queried cell, not per map cell) — NaN where
-    fewer than ``min_known_fraction`` of the window is known (off-map cells count as unknown).
-    Ten box filters of the moments (cv2.boxFilter, float64), no loop over cells.
-    """
-    if window_cells < 1 or window_cells % 2 == 0:
-        raise ValueError(f"window_cells must be a positive odd number, got {window_cells}")
-    h = np.asarray(height, dtype=np.float64)
-    known = np.isfinite(h)
-    if not known.any():
-        nan = np.full(h.shape, np.nan)
-        return nan, nan.copy()
-    # Heights about their median and coordinates in metres about the centre: the moments'
-    # differences (covariances) then lose little to cancellation.
-    z = np.where(known, h - np.median(h[known]), 0.0)
-    w = known.astype(np.float64)
-    rows, cols = np.indices(h.shape, dtype=np.float64)
-    u = (cols - h.shape[1] / 2) * resolution
-    v = (rows - h.shape[0] / 2) * resolution
-    stack = np.stack(
-        [w, w * u, w * v, z, w * u * u, w * u * v, w * v * v, u * z, v * z, z * z], axis=-1
-    )
-    k = int(window_cells)
-    means = cv2.boxFilter(stack, cv2.CV_64F, (k, k), normalize=True, borderType=cv2.BORDER_CONSTANT)
-    moments = np.moveaxis(means[at] if at is not None else means, -1, 0)
-    slope, rms = plane_fit_from_moments(moments)
-    enough = moments[0] >= min_known_fraction - 1e-9
-    return np.where(enough, slope, np.nan), np.where(enough, rms, np.nan)
-
-
 # --- the planner's cost section -----------------------------------------------------------
 @dataclass(frozen=True)
 class PlannerCosts:
@@ -507,8 +427,6 @@ class PlannerCosts:
     def from_config(cfg: Mapping[str, Any]) -> PlannerCosts:
         """From the ``planner`` config; reads only ``goal_cost``, ``global_planner``,
         ``alpha``, ``beta`` and ``proxy`` (the search's keys belong to it)."""
-        from mlnav.planner.global_planner import GlobalPlannerParams
-
         cfg = as_dict(cfg, "planner")
         return PlannerCosts(
             goal_cost=GoalCost.from_config(cfg.get("goal_cost") or {}),

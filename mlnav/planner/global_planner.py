@@ -40,7 +40,7 @@ from scipy.sparse.csgraph import dijkstra
 
 from mlnav.config import as_dict, check_keys
 from mlnav.grid import Grid
-from mlnav.planner.costs import plane_fit_from_moments
+from mlnav.planner.plane_fit import plane_fit_from_moments
 
 
 @dataclass(frozen=True)
@@ -87,7 +87,8 @@ def coarse_cell_cost(
     """(R, C) traversal cost per metre of each factor × factor block, and its known mask.
 
     The map is padded with unknown cells to a multiple of ``factor``. Block moments are
-    reshaped means (no loop over cells); the plane fit is :func:`plane_fit_from_moments`.
+    reshaped means (no loop over cells); the plane fit is
+    :func:`~mlnav.planner.plane_fit.plane_fit_from_moments`.
     """
     f = int(factor)
     h = np.asarray(grid.height, dtype=np.float64)

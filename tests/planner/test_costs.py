@@ -21,10 +21,10 @@ from mlnav.planner.costs import (
     ProxyCost,
     Roughness,
     TraverseTime,
-    plane_fit_map,
     total_cost,
 )
 from mlnav.planner.global_planner import CostToGoMap, GlobalPlannerParams, coarse_cell_cost
+from mlnav.planner.plane_fit import known_block_mean, plane_fit_map
 
 CONF = Path(__file__).resolve().parents[2] / "conf"
 RES = 0.05
@@ -338,10 +338,8 @@ def test_goal_off_the_map_and_lookups_off_the_map():
 
 def test_block_mean_ignores_unknown_cells():
     """[[1, 3], [NaN, 5]] → mean of the known cells (1 + 3 + 5) / 3 = 3; an all-NaN block → NaN."""
-    from mlnav.planner.costs import _block_mean
-
     h = np.array([[1.0, 3.0, np.nan, np.nan], [np.nan, 5.0, np.nan, np.nan]])
-    out = _block_mean(h, 2)
+    out = known_block_mean(h, 2)
     assert out.shape == (1, 2) and out[0, 0] == pytest.approx(3.0) and np.isnan(out[0, 1])
 
 
