@@ -389,7 +389,7 @@ def evaluate(
         )
     n = 0
     try:
-        for row in runner.map(todo, cfg):
+        for row in runner.map(todo, cfg, TrialWorker):
             store.save(row)
             n += 1
             if bar is not None:

@@ -1,30 +1,41 @@
 """Where Monte Carlo trials execute (``conf/runner/``): a local process pool or a Ray cluster.
 
-Both backends run :meth:`mlnav.sim.montecarlo.TrialWorker.run` on the same specs and config,
-and a trial's result depends only on those, so the backends give identical per-trial results
-(timings aside). A worker (pool process or Ray actor) builds its planner, and with it its
-ONNX Runtime session (threads from ``heuristic.threads``, 1 by default), once, and keeps it
-for every trial it runs. Results stream back as trials finish, so the caller can store each
-one at once (resume after a kill loses at most the trials in flight).
+A runner's ``map(specs, cfg, make_worker)`` builds one worker per pool process or Ray actor
+with ``make_worker(cfg)`` (the Monte Carlo passes :class:`mlnav.sim.montecarlo.TrialWorker`)
+and calls its ``run(spec)`` for each spec. A trial's result depends only on its spec and the
+config, so the backends give identical per-trial results (timings aside). A worker builds its
+planner, and with it its ONNX Runtime session (threads from ``heuristic.threads``, 1 by
+default), once, and keeps it for every trial it runs. Results stream back as trials finish,
+so the caller can store each one at once (resume after a kill loses at most the trials in
+flight).
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Mapping, Sequence
-from typing import Any
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from typing import Any, Protocol
 
 from mlnav.config import as_dict
 
-_WORKER = None  # the pool process's TrialWorker
+
+class Worker(Protocol):
+    """What a runner drives: built once per process or actor, then run on spec after spec."""
+
+    def run(self, spec: Any) -> dict[str, Any]: ...
 
 
-def _init_worker(cfg: dict[str, Any], threads: int) -> None:
+# Builds a worker from the run's config; picklable (a module-level class or function), since
+# pool processes and Ray actors build their own.
+WorkerFactory = Callable[[dict[str, Any]], Worker]
+
+_WORKER: Worker | None = None  # the pool process's worker
+
+
+def _init_worker(cfg: dict[str, Any], threads: int, make_worker: WorkerFactory) -> None:
     global _WORKER
     _limit_threads(threads)
-    from mlnav.sim.montecarlo import TrialWorker
-
-    _WORKER = TrialWorker(cfg)
+    _WORKER = make_worker(cfg)
 
 
 def _run_one(spec: Any) -> dict[str, Any]:
@@ -49,14 +60,14 @@ class LocalRunner:
         self.workers = workers
         self.threads = threads_per_worker
 
-    def map(self, specs: Sequence[Any], cfg: Mapping[str, Any]) -> Iterator[dict[str, Any]]:
+    def map(
+        self, specs: Sequence[Any], cfg: Mapping[str, Any], make_worker: WorkerFactory
+    ) -> Iterator[dict[str, Any]]:
         if not specs:
             return
         cfg = as_dict(cfg, "evaluate")
         if self.workers == 1 or len(specs) == 1:
-            from mlnav.sim.montecarlo import TrialWorker
-
-            worker = TrialWorker(cfg)
+            worker = make_worker(cfg)
             for s in specs:
                 yield worker.run(s)
             return
@@ -65,7 +76,8 @@ class LocalRunner:
         # spawn: a fresh interpreter per worker (no forked ORT/OpenMP thread state)
         ctx = mp.get_context("spawn")
         n = min(self.workers, len(specs))
-        with ctx.Pool(n, initializer=_init_worker, initargs=(cfg, self.threads)) as pool:
+        init = (cfg, self.threads, make_worker)
+        with ctx.Pool(n, initializer=_init_worker, initargs=init) as pool:
             yield from pool.imap_unordered(_run_one, specs, chunksize=1)
 
 
@@ -95,7 +107,9 @@ class RayRunner:
         self.threads = threads_per_worker
         self.object_store_memory_mb = object_store_memory_mb
 
-    def map(self, specs: Sequence[Any], cfg: Mapping[str, Any]) -> Iterator[dict[str, Any]]:
+    def map(
+        self, specs: Sequence[Any], cfg: Mapping[str, Any], make_worker: WorkerFactory
+    ) -> Iterator[dict[str, Any]]:
         if not specs:
             return
         try:
@@ -115,21 +129,21 @@ class RayRunner:
             ray.init(**kw)
             started = True
         try:
-            yield from self._map(ray, list(specs), cfg)
+            yield from self._map(ray, list(specs), cfg, make_worker)
         finally:
             if started:
                 ray.shutdown()
 
-    def _map(self, ray: Any, specs: list[Any], cfg: dict[str, Any]) -> Iterator[dict[str, Any]]:
+    def _map(
+        self, ray: Any, specs: list[Any], cfg: dict[str, Any], make_worker: WorkerFactory
+    ) -> Iterator[dict[str, Any]]:
         threads = self.threads
 
         @ray.remote(num_cpus=1)
         class TrialActor:
             def __init__(self, cfg: dict[str, Any]):
                 _limit_threads(threads)
-                from mlnav.sim.montecarlo import TrialWorker
-
-                self.worker = TrialWorker(cfg)
+                self.worker = make_worker(cfg)
 
             def run_batch(self, batch: list[Any]) -> list[dict[str, Any]]:
                 return [self.worker.run(s) for s in batch]
