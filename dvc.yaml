@@ -19,12 +19,12 @@ stages:
     cmd: >-
       python -m pipelines.make_dataset scale=${scale} dataset.workers=${workers}
       dataset.out_dir=data/dataset dataset.on_config_change=restart
-      && python -m mlnav.data.summary data/dataset --png reports/dataset_samples.png
+      && python -m mlnav.report.dataset data/dataset --png reports/dataset_samples.png
     deps:
       - pipelines/make_dataset.py
       - mlnav/data/generate.py
       - mlnav/data/schema.py
-      - mlnav/data/summary.py
+      - mlnav/report/dataset.py
       - mlnav/terrain
       - mlnav/ace
       - mlnav/perception

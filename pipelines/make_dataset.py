@@ -21,7 +21,7 @@ def main(cfg: DictConfig) -> None:
         f"{index['n_pairs']} pairs in {cfg.dataset.out_dir} "
         f"({index['pairs_generated_this_run']} generated in "
         f"{index['generation_seconds_this_run']:.1f} s this run); summary: "
-        f"python -m mlnav.data.summary {cfg.dataset.out_dir} --png reports/dataset_samples.png"
+        f"python -m mlnav.report.dataset {cfg.dataset.out_dir} --png reports/dataset_samples.png"
     )
 
 

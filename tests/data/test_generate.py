@@ -21,8 +21,8 @@ from mlnav.data.generate import (
     make_dataset,
     plan_dataset,
 )
-from mlnav.data.summary import plot_samples, summarize
 from mlnav.grid import Grid
+from mlnav.report.dataset import plot_samples, summarize
 
 ROOT = Path(__file__).resolve().parents[2]
 CONF = str(ROOT / "conf")
@@ -212,7 +212,7 @@ def test_cli_runs_and_bad_input_exits_2(tmp_path):
     assert bad.returncode == 2
     assert "crop_size" in bad.stderr and "Traceback" not in bad.stderr
     summary = subprocess.run(
-        [sys.executable, "-m", "mlnav.data.summary", str(tmp_path / "nope")],
+        [sys.executable, "-m", "mlnav.report.dataset", str(tmp_path / "nope")],
         cwd=ROOT,
         capture_output=True,
         text=True,

@@ -1,6 +1,6 @@
-"""Read an ACE-map dataset: a summary table and a picture of a few samples.
+"""The dataset stage's report: a summary table of an ACE-map dataset and a picture of a few samples.
 
-python -m mlnav.data.summary data/dataset [--png reports/dataset_samples.png] [--n 4]
+python -m mlnav.report.dataset data/dataset [--png reports/dataset_samples.png] [--n 4]
 """
 
 from __future__ import annotations
