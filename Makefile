@@ -33,6 +33,8 @@ test: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check mlnav pipelines benchmarks tests
+	# The layering of mlnav (pyproject.toml's [tool.importlinter] contracts).
+	$(VENV)/bin/lint-imports --no-logo
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench_ace.py
