@@ -34,7 +34,7 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from functools import cached_property
-from typing import Any
+from typing import Any, NamedTuple
 
 import cv2
 import numpy as np
@@ -46,7 +46,7 @@ from mlnav.ace.kinematics import (
     rocker_angle,
     roll_separation,
 )
-from mlnav.ace.rover import Rover
+from mlnav.ace.rover import Limits, Rover
 from mlnav.config import as_dict, check_keys
 from mlnav.grid import CEILING_LAYER, N_HEADINGS, Grid, heading_of_channel, rotate
 
@@ -372,6 +372,26 @@ def _nearest_zero(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return np.maximum(np.maximum(lo, -hi), 0.0)
 
 
+class _Attitude(NamedTuple):
+    """Bounds (rad) of the rover's attitude and suspension angles over wheel-centre height
+    intervals, with what the belly clearance reads of them; ``geometry`` flags intervals no
+    rocker-bogie configuration fits."""
+
+    roll_min: np.ndarray
+    roll_max: np.ndarray
+    sin_roll_lo: np.ndarray
+    sin_roll_hi: np.ndarray
+    pitch_min: np.ndarray
+    pitch_max: np.ndarray
+    pitch_abs: np.ndarray
+    roll: np.ndarray
+    tilt: np.ndarray
+    rocker: np.ndarray
+    bogie: np.ndarray
+    geometry: np.ndarray
+    zd_lo: np.ndarray  # (2, ...) lower differential pivot heights (left, right), m
+
+
 def propagate_bounds(
     rover: Rover,
     params: AceParams,
@@ -395,10 +415,42 @@ def propagate_bounds(
             the wheel drop unless it is a limit): for :meth:`Ace.map` with ``bounds=False``.
     """
     lim = rover.limits
-    kd0, kb0 = rover.kappa_d0, rover.kappa_b0
     # (2, 3, ...) views: side (left, right) × wheel (front, middle, rear), WHEEL_NAMES order.
     zl = np.asarray(z_lo).reshape(2, 3, *np.shape(z_lo)[1:])
     zh = np.asarray(z_hi).reshape(2, 3, *np.shape(z_hi)[1:])
+    att = _attitude_bounds(rover, zl, zh)
+    clearance = _belly_clearance(rover, footprint, belly_terrain_max, att)
+    need_drop = lim.max_wheel_drop is not None or not labels_only
+    wheel_drop = (
+        (zh - zl).reshape(6, *np.shape(att.pitch_min)).max(axis=0) if need_drop else clearance
+    )
+    bits = _fail_bits(lim, att, clearance, wheel_drop, unknown)
+    passed = bits == 0
+    cost = np.where(
+        passed, _cost(params, lim, rover.belly_height, att, clearance), np.float32(np.inf)
+    )
+    bounds = {
+        "roll_min": att.roll_min,
+        "roll_max": att.roll_max,
+        "pitch_min": att.pitch_min,
+        "pitch_max": att.pitch_max,
+        "tilt": att.tilt,
+        "rocker": att.rocker,
+        "bogie": att.bogie,
+        "clearance": clearance,
+        "wheel_drop": wheel_drop,
+    }
+    if not labels_only:
+        nan_where_unknown = np.where(unknown, np.float32(np.nan), np.float32(0.0))
+        bounds = {k: v + nan_where_unknown for k, v in bounds.items()}
+    return AceResult(passed=passed, cost=cost, fail_bits=bits.astype(np.int16), **bounds)
+
+
+def _attitude_bounds(rover: Rover, zl: np.ndarray, zh: np.ndarray) -> _Attitude:
+    """Attitude and suspension bounds from (2, 3, ...) lower/upper wheel-centre heights (side
+    × front, middle, rear): each angle is monotone in each wheel height, so its bounds are
+    the angle at the interval ends that push it each way."""
+    kd0, kb0 = rover.kappa_d0, rover.kappa_b0
     f_lo, m_lo, r_lo = zl[:, 0], zl[:, 1], zl[:, 2]
     f_hi, m_hi, r_hi = zh[:, 0], zh[:, 1], zh[:, 2]
 
@@ -431,20 +483,31 @@ def propagate_bounds(
     roll = np.maximum(roll_max, -roll_min)
     pitch_abs = np.maximum(pitch_max, -pitch_min)
     tilt = np.arccos(np.clip(np.cos(pitch_abs) * np.cos(roll), -1.0, 1.0))
+    return _Attitude(
+        roll_min, roll_max, sin_roll_lo, sin_roll_hi, pitch_min, pitch_max, pitch_abs, roll,
+        tilt, rocker, bogie, geometry, zd_lo,
+    )  # fmt: skip
 
+
+def _belly_clearance(
+    rover: Rover, footprint: Footprint, belly_terrain_max: np.ndarray, att: _Attitude
+) -> np.ndarray:
+    """Lower bound (m) of the belly pan's height above the highest terrain under it."""
     # Belly point (xb, yb) height: mean(zD) + (xb - dx) sin(theta) + (c0 - dz) cos(theta)
     # cos(phi) + yb sin(phi) (SPEC §4); each term bounded below on its own interval. The pan
     # is a plane, so over a rectangle its lowest point is at a corner: the x and y terms are
     # bilinear in (edge, sine) and bounded at the ends of both.
     dx, _, dz = rover.diff_pivot
     c0 = rover.belly_height
-    s_lo, s_hi = np.sin(pitch_min), np.sin(pitch_max)
+    s_lo, s_hi = np.sin(att.pitch_min), np.sin(att.pitch_max)
+    sin_roll_lo, sin_roll_hi = att.sin_roll_lo, att.sin_roll_hi
     if c0 <= dz:  # negative coefficient: worst case is the largest cos(theta) cos(phi)
         # cos(phi) over the roll interval peaks at the sine nearest zero: sqrt(1 - s²).
         s_near = _nearest_zero(sin_roll_lo, sin_roll_hi)
-        cos_term = (c0 - dz) * _interval_max_cos(pitch_min, pitch_max) * np.sqrt(1.0 - s_near**2)
+        max_cos = _interval_max_cos(att.pitch_min, att.pitch_max)
+        cos_term = (c0 - dz) * max_cos * np.sqrt(1.0 - s_near**2)
     else:
-        cos_term = (c0 - dz) * np.cos(pitch_abs) * np.cos(roll)
+        cos_term = (c0 - dz) * np.cos(att.pitch_abs) * np.cos(att.roll)
     nx, ny = footprint.belly_nx, footprint.belly_ny
     # Per edge, (x - dx)·sin(theta) is smallest at the low sine if x >= dx, else at the high
     # one (same for y·sin(phi)): one product per edge. float(): a NumPy float64 scalar would
@@ -462,17 +525,21 @@ def propagate_bounds(
             np.minimum(acc, y_rect[iy] - belly_terrain_max[ix * ny + iy], out=acc)
         acc += x_rect[ix]
         worst = acc if worst is None else np.minimum(worst, acc, out=worst)
-    clearance = 0.5 * (zd_lo[0] + zd_lo[1]) + cos_term + worst
-    need_drop = lim.max_wheel_drop is not None or not labels_only
-    wheel_drop = (zh - zl).reshape(6, *np.shape(s_lo)).max(axis=0) if need_drop else clearance
+    return 0.5 * (att.zd_lo[0] + att.zd_lo[1]) + cos_term + worst
 
-    bits = geometry * np.int16(FAIL_GEOMETRY)
+
+def _fail_bits(
+    lim: Limits, att: _Attitude, clearance: np.ndarray, wheel_drop: np.ndarray, unknown: np.ndarray
+) -> np.ndarray:
+    """int16 ``FAIL_*`` bits of each pose: every limit its bounds exceed, or ``FAIL_UNKNOWN``
+    alone where a window touched a cell ACE cannot bound."""
+    bits = att.geometry * np.int16(FAIL_GEOMETRY)
     for bit, bad in (
-        (FAIL_ROLL, roll > lim.roll),
-        (FAIL_PITCH, pitch_abs > lim.pitch),
-        (FAIL_TILT, tilt > lim.tilt),
-        (FAIL_ROCKER, rocker > lim.rocker),
-        (FAIL_BOGIE, bogie > lim.bogie),
+        (FAIL_ROLL, att.roll > lim.roll),
+        (FAIL_PITCH, att.pitch_abs > lim.pitch),
+        (FAIL_TILT, att.tilt > lim.tilt),
+        (FAIL_ROCKER, att.rocker > lim.rocker),
+        (FAIL_BOGIE, att.bogie > lim.bogie),
         (FAIL_CLEARANCE, clearance < lim.min_clearance),
     ):
         bits |= bad * np.int16(bit)
@@ -481,36 +548,24 @@ def propagate_bounds(
     # Bounds computed over unknown cells mean nothing: report only the unknown, and NaN bounds.
     # (Arithmetic instead of masked np.where, which costs ~10 adds per element.)
     known = ~unknown
-    bits = bits * known + unknown * np.int16(FAIL_UNKNOWN)
-    passed = bits == 0
+    return bits * known + unknown * np.int16(FAIL_UNKNOWN)
 
-    # Cost: sum of weight · usage², usage = bound / limit (clearance: share of the margin
-    # between flat-ground clearance and the limit that is used up).
+
+def _cost(
+    params: AceParams, lim: Limits, belly_height: float, att: _Attitude, clearance: np.ndarray
+) -> np.ndarray:
+    """Sum of weight · usage², usage = bound / limit (clearance: share of the margin between
+    flat-ground clearance and the limit that is used up)."""
+    c0 = belly_height
     clear_use = np.maximum(c0 - clearance, 0.0) * (1.0 / (c0 - lim.min_clearance))
-    cost = (
-        (params.w_roll / lim.roll**2) * roll**2
-        + (params.w_pitch / lim.pitch**2) * pitch_abs**2
-        + (params.w_tilt / lim.tilt**2) * tilt**2
-        + (params.w_rocker / lim.rocker**2) * rocker**2
-        + (params.w_bogie / lim.bogie**2) * bogie**2
+    return (
+        (params.w_roll / lim.roll**2) * att.roll**2
+        + (params.w_pitch / lim.pitch**2) * att.pitch_abs**2
+        + (params.w_tilt / lim.tilt**2) * att.tilt**2
+        + (params.w_rocker / lim.rocker**2) * att.rocker**2
+        + (params.w_bogie / lim.bogie**2) * att.bogie**2
         + params.w_clearance * clear_use**2
     )
-    cost = np.where(passed, cost, np.float32(np.inf))
-    bounds = {
-        "roll_min": roll_min,
-        "roll_max": roll_max,
-        "pitch_min": pitch_min,
-        "pitch_max": pitch_max,
-        "tilt": tilt,
-        "rocker": rocker,
-        "bogie": bogie,
-        "clearance": clearance,
-        "wheel_drop": wheel_drop,
-    }
-    if not labels_only:
-        nan_where_unknown = np.where(unknown, np.float32(np.nan), np.float32(0.0))
-        bounds = {k: v + nan_where_unknown for k, v in bounds.items()}
-    return AceResult(passed=passed, cost=cost, fail_bits=bits.astype(np.int16), **bounds)
 
 
 class Ace:

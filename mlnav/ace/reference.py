@@ -78,6 +78,38 @@ def _window(
     return lo, hi, unbounded
 
 
+def _clearance(
+    ace: Ace,
+    belly_max: list[float],
+    mean_zd_lo: float,
+    pitch: tuple[float, float],
+    roll: tuple[float, float],
+) -> float:
+    """Belly clearance bound: per rectangle, the lowest pan corner over the (pitch, roll) box
+    (each term at its own worst case) minus the highest terrain in that rectangle's window."""
+    rover, fp = ace.rover, ace.footprint
+    (pitch_min, pitch_max), (roll_lo, roll_hi) = pitch, roll
+    dx, _, dz = rover.diff_pivot
+    c0 = rover.belly_height
+    nearest_pitch = min(abs(pitch_min), abs(pitch_max))
+    cos_pitch = 1.0 if pitch_min <= 0 <= pitch_max else math.cos(nearest_pitch)
+    cos_roll = 1.0 if roll_lo <= 0 <= roll_hi else math.cos(min(abs(roll_lo), abs(roll_hi)))
+    ex, ey = fp.belly_edges_x, fp.belly_edges_y
+    clearance = math.inf
+    for ix in range(fp.belly_nx):
+        for iy in range(fp.belly_ny):
+            pan_low = math.inf
+            for xb in (ex[ix], ex[ix + 1]):
+                for yb in (ey[iy], ey[iy + 1]):
+                    for th in (pitch_min, pitch_max):
+                        for ph in (roll_lo, roll_hi):
+                            z = mean_zd_lo + (xb - dx) * math.sin(th) + yb * math.sin(ph)
+                            z += (c0 - dz) * cos_pitch * cos_roll
+                            pan_low = min(pan_low, z)
+            clearance = min(clearance, pan_low - belly_max[ix * fp.belly_ny + iy])
+    return clearance
+
+
 def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> dict:
     """ACE of one pose; returns a dict with the fields of :class:`~mlnav.ace.ace.AceResult`."""
     rover, fp, lim = ace.rover, ace.footprint, ace.rover.limits
@@ -121,28 +153,9 @@ def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> 
     pitch = max(pitch_max, -pitch_min)
     tilt = math.acos(math.cos(pitch) * math.cos(roll))
 
-    # Belly: per rectangle, the lowest pan corner over the pitch/roll box (each term at its
-    # own worst case) minus the highest terrain in that rectangle's window.
     zd_lo = state("---", "---").z_diff
     mean_zd_lo = 0.5 * (float(zd_lo[0]) + float(zd_lo[1]))
-    dx, _, dz = rover.diff_pivot
-    c0 = rover.belly_height
-    nearest_pitch = min(abs(pitch_min), abs(pitch_max))
-    cos_pitch = 1.0 if pitch_min <= 0 <= pitch_max else math.cos(nearest_pitch)
-    cos_roll = 1.0 if roll_lo <= 0 <= roll_hi else math.cos(min(abs(roll_lo), abs(roll_hi)))
-    ex, ey = fp.belly_edges_x, fp.belly_edges_y
-    clearance = math.inf
-    for ix in range(fp.belly_nx):
-        for iy in range(fp.belly_ny):
-            pan_low = math.inf
-            for xb in (ex[ix], ex[ix + 1]):
-                for yb in (ey[iy], ey[iy + 1]):
-                    for th in (pitch_min, pitch_max):
-                        for ph in (roll_lo, roll_hi):
-                            z = mean_zd_lo + (xb - dx) * math.sin(th) + yb * math.sin(ph)
-                            z += (c0 - dz) * cos_pitch * cos_roll
-                            pan_low = min(pan_low, z)
-            clearance = min(clearance, pan_low - belly_max[ix * fp.belly_ny + iy])
+    clearance = _clearance(ace, belly_max, mean_zd_lo, (pitch_min, pitch_max), (roll_lo, roll_hi))
     wheel_drop = max(h - l for h, l in zip(hi, lo, strict=True))
 
     # The extreme height differences along each link (R-M, B-F, both signs) sit at these corners.

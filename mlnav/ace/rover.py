@@ -194,42 +194,9 @@ def rover_from_config(cfg: Mapping[str, Any]) -> Rover:
             f"rover config: wheel x positions must satisfy front > middle > rear, got "
             f"{xf}, {xm}, {xr}; x is forward in the body frame"
         )
-    diff = _vec(cfg, "diff_pivot", 3)
-    bogie = _vec(cfg, "bogie_pivot", 3)
-    for name, p in (("diff_pivot", diff), ("bogie_pivot", bogie)):
-        if p[2] <= r:
-            raise RoverConfigError(
-                f"rover config: {name} height {p[2]} m must be above the wheel centres ({r} m)"
-            )
-        _positive(f"{name}[1] (half track)", p[1])
-    if not xr < bogie[0] < xm:
-        raise RoverConfigError(
-            f"rover config: bogie pivot x={bogie[0]} must lie between the rear ({xr}) and "
-            f"middle ({xm}) wheels"
-        )
-    bx = _vec(belly, "x_range", 2)
-    if not bx[0] < bx[1]:
-        raise RoverConfigError(f"rover config: belly.x_range must be [rear, front], got {bx}")
-    bw = _positive("belly.half_width", belly.get("half_width"))
-    bh = _positive("belly.height", belly.get("height"))
-    min_clear = lim.get("min_clearance")
-    if not (isinstance(min_clear, int | float) and 0 <= min_clear < bh):
-        raise RoverConfigError(
-            f"rover config: limits.min_clearance must be in [0, belly.height={bh}) m, "
-            f"got {min_clear!r}"
-        )
-    drop = lim.get("max_wheel_drop")
-    if drop is not None:
-        drop = _positive("limits.max_wheel_drop", drop)
-    limits = Limits(
-        roll=_angle_limit("roll_deg", lim.get("roll_deg"), 60),
-        pitch=_angle_limit("pitch_deg", lim.get("pitch_deg"), 60),
-        tilt=_angle_limit("tilt_deg", lim.get("tilt_deg"), 60),
-        rocker=_angle_limit("rocker_deg", lim.get("rocker_deg"), 45),
-        bogie=_angle_limit("bogie_deg", lim.get("bogie_deg"), 45),
-        min_clearance=float(min_clear),
-        max_wheel_drop=drop,
-    )
+    diff, bogie = _pivots(cfg, r, xm, xr)
+    bx, bw, bh = _belly(belly)
+    limits = _limits(lim, bh)
     roll_lever = str(cfg.get("roll_lever", "wheel_plane"))
     if roll_lever not in ("wheel_plane", "diff_pivot"):
         raise RoverConfigError(
@@ -252,6 +219,60 @@ def rover_from_config(cfg: Mapping[str, Any]) -> Rover:
         belly_half_width=bw,
         belly_height=bh,
         limits=limits,
+    )
+
+
+def _pivots(
+    cfg: Mapping[str, Any], wheel_radius: float, x_middle: float, x_rear: float
+) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """The differential and bogie pivots (x, y, z), above the wheel centres; the bogie pivot
+    between the rear and middle wheels."""
+    diff = _vec(cfg, "diff_pivot", 3)
+    bogie = _vec(cfg, "bogie_pivot", 3)
+    for name, p in (("diff_pivot", diff), ("bogie_pivot", bogie)):
+        if p[2] <= wheel_radius:
+            raise RoverConfigError(
+                f"rover config: {name} height {p[2]} m must be above the wheel centres "
+                f"({wheel_radius} m)"
+            )
+        _positive(f"{name}[1] (half track)", p[1])
+    if not x_rear < bogie[0] < x_middle:
+        raise RoverConfigError(
+            f"rover config: bogie pivot x={bogie[0]} must lie between the rear ({x_rear}) and "
+            f"middle ({x_middle}) wheels"
+        )
+    return diff, bogie
+
+
+def _belly(belly: Mapping[str, Any]) -> tuple[tuple[float, ...], float, float]:
+    """(x_range [rear, front], half_width, height) of the belly box (m)."""
+    bx = _vec(belly, "x_range", 2)
+    if not bx[0] < bx[1]:
+        raise RoverConfigError(f"rover config: belly.x_range must be [rear, front], got {bx}")
+    bw = _positive("belly.half_width", belly.get("half_width"))
+    bh = _positive("belly.height", belly.get("height"))
+    return bx, bw, bh
+
+
+def _limits(lim: Mapping[str, Any], belly_height: float) -> Limits:
+    """The ACE limits of the ``limits`` section (angles given in degrees)."""
+    min_clear = lim.get("min_clearance")
+    if not (isinstance(min_clear, int | float) and 0 <= min_clear < belly_height):
+        raise RoverConfigError(
+            f"rover config: limits.min_clearance must be in [0, belly.height={belly_height}) "
+            f"m, got {min_clear!r}"
+        )
+    drop = lim.get("max_wheel_drop")
+    if drop is not None:
+        drop = _positive("limits.max_wheel_drop", drop)
+    return Limits(
+        roll=_angle_limit("roll_deg", lim.get("roll_deg"), 60),
+        pitch=_angle_limit("pitch_deg", lim.get("pitch_deg"), 60),
+        tilt=_angle_limit("tilt_deg", lim.get("tilt_deg"), 60),
+        rocker=_angle_limit("rocker_deg", lim.get("rocker_deg"), 45),
+        bogie=_angle_limit("bogie_deg", lim.get("bogie_deg"), 45),
+        min_clearance=float(min_clear),
+        max_wheel_drop=drop,
     )
 
 

@@ -137,6 +137,74 @@ def fail_first_key(
     return risk * np.bincount(ids, minlength=n_unique_poses)
 
 
+class _Evaluations:
+    """The evaluated paths of one cycle, in evaluation order, collected as array chunks."""
+
+    def __init__(self) -> None:
+        self.path: list[np.ndarray] = []
+        self.passed: list[np.ndarray] = []
+        self.cost: list[np.ndarray] = []
+        self.checks: list[np.ndarray] = []
+
+    def add_failed(self, paths: np.ndarray) -> None:
+        """Paths a cached failure decided: failed, at no check."""
+        n = len(paths)
+        self.path.append(paths)
+        self.passed.append(np.zeros(n, bool))
+        self.cost.append(np.full(n, np.inf))
+        self.checks.append(np.zeros(n, np.int64))
+
+    def add(self, path: int, passed: bool, ace_cost: float, checks: int) -> None:
+        self.path.append(np.array([path]))
+        self.passed.append(np.array([passed]))
+        self.cost.append(np.array([ace_cost]))
+        self.checks.append(np.array([checks]))
+
+    def result(self, chosen: int | None, ace_checks: int) -> PlanResult:
+        cat = np.concatenate
+        return PlanResult(
+            chosen=chosen,
+            ace_checks=ace_checks,
+            eval_path=cat(self.path) if self.path else np.empty(0, np.int64),
+            eval_passed=cat(self.passed) if self.passed else np.empty(0, bool),
+            eval_cost=cat(self.cost) if self.cost else np.empty(0),
+            eval_checks=cat(self.checks) if self.checks else np.empty(0, np.int64),
+        )
+
+
+def _poses_to_check(ids: np.ndarray, state: np.ndarray, risk: np.ndarray | None) -> np.ndarray:
+    """Positions in path ``ids`` of the poses to check, in checking order."""
+    known = state[ids]
+    if risk is None:
+        # Only poses before the first cached failure could be checked (sequential ACE stops
+        # there). In a tree the poses before a shared failing pose are shared too, but the
+        # search does not rely on it.
+        first_fail = int(np.argmax(known == 2)) if (known == 2).any() else len(ids)
+        return np.flatnonzero(known[:first_fail] == 0)
+    # Fail-first: highest p·m first (a known failure decided the path in bulk, so none is
+    # cached here).
+    todo_pos = np.flatnonzero(known == 0)
+    return todo_pos[np.argsort(-risk[ids[todo_pos]], kind="stable")]
+
+
+def _check_in_order(
+    check: CheckFn, poses: np.ndarray, state: np.ndarray, cost: np.ndarray
+) -> tuple[int, bool]:
+    """ACE of ``poses`` (unique pose ids, in checking order) into the cycle's cache ``state``
+    / ``cost``, stopping at the first failure as sequential ACE does. Returns (checks made,
+    whether one failed)."""
+    passed, pose_cost = check(poses)
+    passed = np.asarray(passed, bool)
+    # Later poses than the first failing one are not checked (computed in one batch here,
+    # but neither counted nor cached).
+    fail_at = int(np.argmax(~passed)) if (~passed).any() else len(passed)
+    n_used = min(fail_at + 1, len(passed))
+    used = poses[:n_used]
+    state[used] = np.where(passed[:n_used], 1, 2)
+    cost[used] = np.where(passed[:n_used], pose_cost[:n_used], np.inf)
+    return n_used, fail_at < len(passed)
+
+
 def enav_search(
     order: np.ndarray,
     path_pose_index: np.ndarray,
@@ -168,10 +236,7 @@ def enav_search(
     state = np.zeros(n_unique_poses, np.int8)
     cost = np.zeros(n_unique_poses, np.float64)
     checks = 0
-    out_path: list[np.ndarray] = []
-    out_passed: list[np.ndarray] = []
-    out_cost: list[np.ndarray] = []
-    out_checks: list[np.ndarray] = []
+    log = _Evaluations()
     best, best_value = None, np.inf
     decided = np.zeros(len(path_pose_index), bool)  # nothing is cached yet
     rank = 0
@@ -182,66 +247,31 @@ def enav_search(
         run = decided[order[rank:]]
         n_dead = int(np.argmin(run)) if not run.all() else len(run)
         if n_dead:
-            dead = order[rank : rank + n_dead]
-            out_path.append(dead)
-            out_passed.append(np.zeros(n_dead, bool))
-            out_cost.append(np.full(n_dead, np.inf))
-            out_checks.append(np.zeros(n_dead, np.int64))
+            log.add_failed(order[rank : rank + n_dead])
             rank += n_dead
             continue
         p = int(order[rank])
         ids = path_pose_index[p, : n_poses[p]]
-        known = state[ids]
-        if risk is None:
-            # Only poses before the first cached failure could be checked (sequential ACE
-            # stops there). In a tree the poses before a shared failing pose are shared too,
-            # but the search does not rely on it.
-            first_fail = int(np.argmax(known == 2)) if (known == 2).any() else len(ids)
-            todo_pos = np.flatnonzero(known[:first_fail] == 0)
-        else:
-            # Fail-first: highest p·m first (a known failure decided the path in bulk above,
-            # so none is cached here).
-            todo_pos = np.flatnonzero(known == 0)
-            todo_pos = todo_pos[np.argsort(-risk[ids[todo_pos]], kind="stable")]
+        todo_pos = _poses_to_check(ids, state, risk)
         if best is not None:
             # A path already passed: checking stops the moment the count reaches the minimum,
             # mid-path if need be (that path stays undecided, so it cannot be chosen).
             todo_pos = todo_pos[: max(params.min_ace_checks - checks, 0)]
         new = 0
         if todo_pos.size:
-            passed, pose_cost = check(ids[todo_pos])
-            passed = np.asarray(passed, bool)
-            # Sequential ACE stops at the first failing pose: later poses are not checked
-            # (computed in one batch here, but neither counted nor cached).
-            fail_at = int(np.argmax(~passed)) if (~passed).any() else len(passed)
-            n_used = min(fail_at + 1, len(passed))
-            used = todo_pos[:n_used]
-            state[ids[used]] = np.where(passed[:n_used], 1, 2)
-            cost[ids[used]] = np.where(passed[:n_used], pose_cost[:n_used], np.inf)
-            new = n_used
-            if fail_at < len(passed):  # a new failure: it may decide other paths
+            new, failed = _check_in_order(check, ids[todo_pos], state, cost)
+            if failed:  # a new failure: it may decide other paths
                 decided = decide(state, path_pose_index)
         checks += new
         path_passed = bool((state[ids] == 1).all())
         ace_cost = float(cost[ids].sum()) if path_passed else np.inf
-        out_path.append(np.array([p]))
-        out_passed.append(np.array([path_passed]))
-        out_cost.append(np.array([ace_cost]))
-        out_checks.append(np.array([new]))
+        log.add(p, path_passed, ace_cost, new)
         rank += 1
         if path_passed and c_goal[p] + ace_cost < best_value:
             best, best_value = p, float(c_goal[p] + ace_cost)
         if best is not None and checks >= params.min_ace_checks:
             break
-    cat = np.concatenate
-    return PlanResult(
-        chosen=best,
-        ace_checks=checks,
-        eval_path=cat(out_path) if out_path else np.empty(0, np.int64),
-        eval_passed=cat(out_passed) if out_passed else np.empty(0, bool),
-        eval_cost=cat(out_cost) if out_cost else np.empty(0),
-        eval_checks=cat(out_checks) if out_checks else np.empty(0, np.int64),
-    )
+    return log.result(best, checks)
 
 
 def enav_search_reference(

@@ -272,6 +272,101 @@ class PathCut:
         return bool(self.reached.any())
 
 
+class _NodeBuilder:
+    """The tree's nodes and their blocks of unique poses, appended depth by depth (the node
+    arrays of :class:`PathTree`, as lists)."""
+
+    def __init__(self) -> None:
+        self.blocks: list[np.ndarray] = []  # unwrapped poses, node order
+        self.dist_blocks: list[np.ndarray] = []
+        self.layer: list[int] = []
+        self.parent: list[int] = []
+        self.start: list[int] = []
+        self.count: list[int] = []
+        self.turn: list[float] = []
+        self.curvature: list[float] = []
+        self.length: list[float] = []
+        self.start_pose: list[np.ndarray] = []
+        self.n_poses = 0
+        self.n_nodes = 0
+
+    def add_turns(self, turns: np.ndarray, step: float) -> np.ndarray:
+        """One node per turn: poses at the start position, headings every <= ``step`` (rad).
+        Returns the (n_turns, 3) end pose of each."""
+        turn_end = np.zeros((len(turns), 3))
+        for t, a in enumerate(turns):
+            n = _n_steps(a, step)
+            psi = a * np.arange(1, n + 1) / max(n, 1)
+            self.blocks.append(np.stack([np.zeros(n), np.zeros(n), psi], axis=-1))
+            self.dist_blocks.append(np.zeros(n))
+            self.layer.append(0)
+            self.parent.append(-1)
+            self.start.append(self.n_poses)
+            self.count.append(n)
+            self.turn.append(a)
+            self.curvature.append(0.0)
+            self.length.append(0.0)
+            self.start_pose.append(np.zeros(3))
+            turn_end[t, 2] = a
+            self.n_poses += n
+        self.n_nodes += len(turns)
+        return turn_end
+
+    def add_arcs(
+        self,
+        depth: int,
+        layer: ArcLayer,
+        spacing: float,
+        prev_end: np.ndarray,
+        prev_dist: np.ndarray,
+        prev_first: int,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The nodes of arc layer ``depth``: every curvature after every node of the previous
+        depth (end poses ``prev_end`` (N, 3), driven metres ``prev_dist`` (N,), first node
+        index ``prev_first``). Returns this depth's end poses and driven metres."""
+        kappas = layer.curvatures
+        n_prev, n_c = len(prev_end), len(kappas)
+        n_s = _n_steps(layer.arc_length, spacing)
+        s = layer.arc_length * np.arange(1, n_s + 1) / n_s  # (n_s,)
+        starts = np.repeat(prev_end, n_c, axis=0)  # (n_prev·n_c, 3)
+        kap = np.tile(kappas, n_prev)
+        pts = arc_poses(starts[:, None, :], kap[:, None], s[None, :])  # (N, n_s, 3)
+        n_new = n_prev * n_c
+        self.blocks.append(pts.reshape(-1, 3))
+        dist = np.repeat(prev_dist, n_c)
+        self.dist_blocks.append((dist[:, None] + s[None, :]).reshape(-1))
+        self.layer.extend([depth] * n_new)
+        self.parent.extend((prev_first + np.repeat(np.arange(n_prev), n_c)).tolist())
+        self.start.extend((self.n_poses + n_s * np.arange(n_new)).tolist())
+        self.count.extend([n_s] * n_new)
+        self.turn.extend([0.0] * n_new)
+        self.curvature.extend(kap.tolist())
+        self.length.extend([layer.arc_length] * n_new)
+        self.start_pose.extend(starts)
+        self.n_poses += n_new * n_s
+        self.n_nodes += n_new
+        return pts[:, -1, :], dist + layer.arc_length
+
+
+def _concatenated_blocks(block_start: np.ndarray, counts: np.ndarray, width: int) -> np.ndarray:
+    """(P, width) int32: row p concatenates the index ranges ``block_start[p, d] +
+    range(counts[p, d])`` over d in order, -1 padded (a path's pose indices, node by node)."""
+    P, depths = counts.shape
+    index = np.full((P, width), -1, dtype=np.int32)
+    col = np.zeros(P, dtype=np.int64)
+    for d in range(depths):
+        w = int(counts[:, d].max()) if P else 0
+        if w == 0:
+            continue
+        offs = np.arange(w)
+        valid = offs[None, :] < counts[:, d][:, None]
+        ids = block_start[:, d][:, None] + offs[None, :]
+        rows, k = np.nonzero(valid)
+        index[rows, col[rows] + k] = ids[rows, k]
+        col += counts[:, d]
+    return index
+
+
 class PathTree:
     """The precomputed ENav tree (rover frame). See the module docstring for the layout.
 
@@ -295,82 +390,50 @@ class PathTree:
 
     def __init__(self, spec: TreeSpec):
         self.spec = spec
-        turns = spec.turn_angles
-        n_layers = len(spec.layers)
-        P = spec.n_paths
+        self._build_nodes(spec)
+        self._build_paths(spec)
+        for value in vars(self).values():
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
 
-        # --- nodes and their poses, depth by depth (vectorized within a depth) -------------
-        blocks: list[np.ndarray] = []  # unwrapped poses, node order
-        dist_blocks: list[np.ndarray] = []
-        layer_of, parent, start, count = [], [], [], []
-        node_turn, node_curv, node_len, node_start = [], [], [], []
-        u = 0
-        # Turn nodes: poses at the start position, headings every <= turn_check_step.
-        turn_end = np.zeros((len(turns), 3))
-        for t, a in enumerate(turns):
-            n = _n_steps(a, spec.turn_check_step)
-            psi = a * np.arange(1, n + 1) / max(n, 1)
-            blocks.append(np.stack([np.zeros(n), np.zeros(n), psi], axis=-1))
-            dist_blocks.append(np.zeros(n))
-            layer_of.append(0)
-            parent.append(-1)
-            start.append(u)
-            count.append(n)
-            node_turn.append(a)
-            node_curv.append(0.0)
-            node_len.append(0.0)
-            node_start.append(np.zeros(3))
-            turn_end[t, 2] = a
-            u += n
-        prev_end = turn_end  # (N_prev, 3) end pose of each node of the previous depth
-        prev_dist = np.zeros(len(turns))
+    def _build_nodes(self, spec: TreeSpec) -> None:
+        """Nodes and their unique poses, depth by depth (vectorized within a depth)."""
+        nodes = _NodeBuilder()
+        prev_end = nodes.add_turns(spec.turn_angles, spec.turn_check_step)
+        prev_dist = np.zeros(len(prev_end))
         prev_first = 0  # node index of the previous depth's first node
-        n_nodes = len(turns)
         for li, layer in enumerate(spec.layers, start=1):
-            kappas = layer.curvatures
-            n_prev, n_c = len(prev_end), len(kappas)
-            n_s = _n_steps(layer.arc_length, spec.pose_spacing)
-            s = layer.arc_length * np.arange(1, n_s + 1) / n_s  # (n_s,)
-            starts = np.repeat(prev_end, n_c, axis=0)  # (n_prev·n_c, 3)
-            kap = np.tile(kappas, n_prev)
-            pts = arc_poses(starts[:, None, :], kap[:, None], s[None, :])  # (N, n_s, 3)
-            n_new = n_prev * n_c
-            blocks.append(pts.reshape(-1, 3))
-            dist = np.repeat(prev_dist, n_c)
-            dist_blocks.append((dist[:, None] + s[None, :]).reshape(-1))
-            layer_of.extend([li] * n_new)
-            parent.extend((prev_first + np.repeat(np.arange(n_prev), n_c)).tolist())
-            start.extend((u + n_s * np.arange(n_new)).tolist())
-            count.extend([n_s] * n_new)
-            node_turn.extend([0.0] * n_new)
-            node_curv.extend(kap.tolist())
-            node_len.extend([layer.arc_length] * n_new)
-            node_start.extend(starts)
-            u += n_new * n_s
-            prev_first = n_nodes
-            n_nodes += n_new
-            prev_end = pts[:, -1, :]
-            prev_dist = dist + layer.arc_length
+            first = nodes.n_nodes
+            prev_end, prev_dist = nodes.add_arcs(
+                li, layer, spec.pose_spacing, prev_end, prev_dist, prev_first
+            )
+            prev_first = first
 
-        poses = np.concatenate(blocks, axis=0)
+        poses = np.concatenate(nodes.blocks, axis=0)
         poses[:, 2] = wrap_angle(poses[:, 2])
         self.poses = poses
-        self.pose_distance = np.concatenate(dist_blocks)
-        self.node_layer = np.asarray(layer_of, np.int32)
-        self.node_parent = np.asarray(parent, np.int32)
-        self.node_pose_start = np.asarray(start, np.int32)
-        self.node_pose_count = np.asarray(count, np.int32)
-        self.node_turn = np.asarray(node_turn, np.float64)
-        self.node_curvature = np.asarray(node_curv, np.float64)
-        self.node_length = np.asarray(node_len, np.float64)
-        self.node_start_pose = np.asarray(node_start, np.float64).reshape(-1, 3)
-        self.segment_of_pose = np.repeat(np.arange(n_nodes, dtype=np.int32), self.node_pose_count)
+        self.pose_distance = np.concatenate(nodes.dist_blocks)
+        self.node_layer = np.asarray(nodes.layer, np.int32)
+        self.node_parent = np.asarray(nodes.parent, np.int32)
+        self.node_pose_start = np.asarray(nodes.start, np.int32)
+        self.node_pose_count = np.asarray(nodes.count, np.int32)
+        self.node_turn = np.asarray(nodes.turn, np.float64)
+        self.node_curvature = np.asarray(nodes.curvature, np.float64)
+        self.node_length = np.asarray(nodes.length, np.float64)
+        self.node_start_pose = np.asarray(nodes.start_pose, np.float64).reshape(-1, 3)
+        self.segment_of_pose = np.repeat(
+            np.arange(nodes.n_nodes, dtype=np.int32), self.node_pose_count
+        )
 
-        # --- paths: lexicographic (turn, c1, ..., cL); node of depth l = p // (branches below)
+    def _build_paths(self, spec: TreeSpec) -> None:
+        """Paths, lexicographic (turn, c1, ..., cL): the node of depth d is p // (paths below
+        a node of depth d), offset by the first node of that depth."""
+        n_layers = len(spec.layers)
+        P = spec.n_paths
         p = np.arange(P)
         branch = [layer.n_curvatures for layer in spec.layers]
         below = [math.prod(branch[d:]) for d in range(n_layers + 1)]  # below[d]: paths/node
-        nodes_at_depth = [len(turns) * math.prod(branch[:d]) for d in range(n_layers + 1)]
+        nodes_at_depth = [spec.n_turns * math.prod(branch[:d]) for d in range(n_layers + 1)]
         first_node = np.concatenate([[0], np.cumsum(nodes_at_depth)[:-1]])
         path_nodes = np.stack(
             [first_node[d] + p // below[d] for d in range(n_layers + 1)], axis=1
@@ -379,20 +442,9 @@ class PathTree:
         counts = self.node_pose_count[path_nodes]  # (P, 1 + n_layers)
         self.n_turn_poses = counts[:, 0].astype(np.int32)
         self.n_poses = counts.sum(axis=1).astype(np.int32)
-        L = int(self.n_poses.max())
-        index = np.full((P, L), -1, dtype=np.int32)
-        col = np.zeros(P, dtype=np.int64)
-        for d in range(n_layers + 1):
-            width = int(counts[:, d].max()) if P else 0
-            if width == 0:
-                continue
-            offs = np.arange(width)
-            valid = offs[None, :] < counts[:, d][:, None]
-            ids = self.node_pose_start[path_nodes[:, d]][:, None] + offs[None, :]
-            rows, k = np.nonzero(valid)
-            index[rows, col[rows] + k] = ids[rows, k]
-            col += counts[:, d]
-        self.path_pose_index = index
+        self.path_pose_index = _concatenated_blocks(
+            self.node_pose_start[path_nodes], counts, int(self.n_poses.max())
+        )
 
         self.turn_angle = self.node_turn[path_nodes[:, 0]]
         self.curvatures = self.node_curvature[path_nodes[:, 1:]]
@@ -400,13 +452,10 @@ class PathTree:
         self.length = self.arc_lengths.sum(axis=1)
         end_node = path_nodes[:, -1]
         last = self.node_pose_start[end_node] + self.node_pose_count[end_node] - 1
-        self.end_pose = poses[last]
+        self.end_pose = self.poses[last]
         self._cum_length = np.concatenate(
             [np.zeros((P, 1)), np.cumsum(self.arc_lengths, axis=1)], axis=1
         )
-        for value in vars(self).values():
-            if isinstance(value, np.ndarray):
-                value.flags.writeable = False
 
     # --- construction -----------------------------------------------------------------
     @classmethod

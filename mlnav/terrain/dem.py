@@ -76,47 +76,13 @@ def load_dem(
             missing or non-positive resolution, or no valid cell.
     """
     path = Path(path)
-    ext = path.suffix.lower()
-    if ext not in SUPPORTED_EXTENSIONS:
-        raise DemError(
-            f"unsupported DEM format {ext or '(no extension)'!r} for {path}; convert it to a "
-            f"GeoTIFF (.tif) or a NumPy array (.npy): supported {', '.join(SUPPORTED_EXTENSIONS)}"
-        )
-    if not path.is_file():
-        raise DemError(
-            f"DEM file {path} does not exist; check the path (relative paths resolve from "
-            f"{Path.cwd()}; under Hydra, pass an absolute path)"
-        )
-    if ext == ".npy":
-        height, file_resolution, file_nodata = _read_npy(path), None, None
-    else:
-        height, file_resolution, file_nodata = _read_geotiff(path)
-
+    height, file_resolution, file_nodata = _read_dem_file(path)
     res = _resolve_resolution(path, file_resolution, resolution)
-    height = height.astype(np.float32)
-    for value in (file_nodata, nodata):
-        if value is not None:
-            height[height == np.float32(value)] = np.nan
-    height[~np.isfinite(height)] = np.nan
-    if not np.isfinite(height).any():
-        raise DemError(
-            f"DEM {path} has no valid cells (all NaN or no-data"
-            f"{f', nodata={nodata}' if nodata is not None else ''}"
-            f"{f', file nodata={file_nodata}' if file_nodata is not None else ''}); "
-            "check the nodata value and that the file holds elevations"
-        )
-    grid = Grid(height, res, origin)
+    grid = Grid(_masked_heights(height, file_nodata, nodata, path), res, origin)
     if crop is not None:
         grid = _crop_window(grid, crop, path)
     if max_cells is not None:
-        target = res if target_resolution is None else float(target_resolution)
-        cells = grid.shape[0] * grid.shape[1] * (res / target) ** 2
-        if cells > max_cells:
-            raise DemError(
-                f"the DEM {path} is {grid.shape[1] * res:.0f} × {grid.shape[0] * res:.0f} m: "
-                f"{cells:,.0f} cells at {target} m/cell (limit {max_cells:,.0f}); "
-                "pick a window with crop=(x0, y0, width, height) in m (terrain.crop)"
-            )
+        _check_size(grid, res if target_resolution is None else target_resolution, max_cells, path)
 
     if target_resolution is not None:
         if not np.isfinite(target_resolution) or target_resolution <= 0:
@@ -129,6 +95,56 @@ def load_dem(
     if rocks is not None:
         grid = overlay_rocks(grid, rocks, seed)
     return grid
+
+
+def _read_dem_file(path: Path) -> tuple[np.ndarray, float | None, float | None]:
+    """(heights, the file's cell size or None, the file's no-data value or None)."""
+    ext = path.suffix.lower()
+    if ext not in SUPPORTED_EXTENSIONS:
+        raise DemError(
+            f"unsupported DEM format {ext or '(no extension)'!r} for {path}; convert it to a "
+            f"GeoTIFF (.tif) or a NumPy array (.npy): supported {', '.join(SUPPORTED_EXTENSIONS)}"
+        )
+    if not path.is_file():
+        raise DemError(
+            f"DEM file {path} does not exist; check the path (relative paths resolve from "
+            f"{Path.cwd()}; under Hydra, pass an absolute path)"
+        )
+    if ext == ".npy":
+        return _read_npy(path), None, None
+    return _read_geotiff(path)
+
+
+def _masked_heights(
+    height: np.ndarray, file_nodata: float | None, nodata: float | None, path: Path
+) -> np.ndarray:
+    """float32 heights with no-data values and non-finite cells as NaN; DemError if none is
+    left."""
+    height = height.astype(np.float32)
+    for value in (file_nodata, nodata):
+        if value is not None:
+            height[height == np.float32(value)] = np.nan
+    height[~np.isfinite(height)] = np.nan
+    if not np.isfinite(height).any():
+        raise DemError(
+            f"DEM {path} has no valid cells (all NaN or no-data"
+            f"{f', nodata={nodata}' if nodata is not None else ''}"
+            f"{f', file nodata={file_nodata}' if file_nodata is not None else ''}); "
+            "check the nodata value and that the file holds elevations"
+        )
+    return height
+
+
+def _check_size(grid: Grid, target: float, max_cells: float, path: Path) -> None:
+    """DemError if ``grid`` resampled to ``target`` m/cell would exceed ``max_cells`` cells."""
+    res, target = grid.resolution, float(target)
+    cells = grid.shape[0] * grid.shape[1] * (res / target) ** 2
+    if cells > max_cells:
+        raise DemError(
+            f"the DEM {path} is {grid.shape[1] * res:.0f} × {grid.shape[0] * res:.0f} m: "
+            f"{cells:,.0f} cells at {target} m/cell (limit {max_cells:,.0f}); "
+            "pick a window with crop=(x0, y0, width, height) in m (terrain.crop)"
+        )
 
 
 def _crop_window(grid: Grid, crop: tuple[float, float, float, float], path: Path) -> Grid:
