@@ -6,7 +6,8 @@ the default tree's 1,694 paths that pass from a drive start, on seeded terrains.
 Maps, per terrain (4 seeds per slope × k, 24 m, a start where ACE passes on the truth): the
 truth; the map the simulator builds (a view 2 m back fused with the view at the start); the
 same with exact heights; the same without the occlusion-bridging rule
-(``ace.occluded_bridge_cells=0``); and with session 1's noise and last-view fusion.
+(``ace.occluded_bridge_cells=0``); and with 1.7-2.5× the noise, the last view only (no
+fusion) and no bridging.
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ def main() -> None:
     valid = np.arange(tree.path_pose_index.shape[1])[None, :] < tree.n_poses[:, None]
     noisy = PerceptionConfig()
     exact = dataclasses.replace(noisy, noise_sigma0=0.0, noise_sigma_per_m2=0.0)
-    old = dataclasses.replace(noisy, noise_sigma0=0.005, noise_sigma_per_m2=2.5e-4)
+    noisier = dataclasses.replace(noisy, noise_sigma0=0.005, noise_sigma_per_m2=2.5e-4)
 
     def seen(truth, start, cfg, method, rng):
         m = empty_map(truth)
@@ -59,7 +60,7 @@ def main() -> None:
         ok = a.poses(grid, poses).passed
         return float((ok[tree.path_pose_index] | ~valid).all(axis=1).mean())
 
-    cols = ["truth", "seen", "seen, exact heights", "seen, no bridging", "seen, session-1 noise"]
+    cols = ["truth", "seen", "seen, exact heights", "seen, no bridging", "seen, noisier, last view"]
     rows, figures = [], {}
     for slope in (float(v) for v in args.slopes.split(",")):
         for k in (float(v) for v in args.k.split(",")):
@@ -79,10 +80,9 @@ def main() -> None:
                 m = seen(truth, start, exact, MAP_FUSION, np.random.default_rng(seed))
                 acc["seen, exact heights"].append(paths_pass(ace, m, poses))
                 acc["seen, no bridging"].append(paths_pass(no_bridge, new, poses))
-                m = seen(truth, start, old, "latest", np.random.default_rng(seed))
-                acc["seen, session-1 noise"].append(
-                    paths_pass(no_bridge, m, poses)  # session 1: neither rule nor fusion
-                )
+                m = seen(truth, start, noisier, "latest", np.random.default_rng(seed))
+                # neither the bridging rule nor fusion
+                acc["seen, noisier, last view"].append(paths_pass(no_bridge, m, poses))
             means = [100.0 * float(np.mean(acc[c])) if acc[c] else float("nan") for c in cols]
             rows.append([f"{slope:.0f}", f"{k:.2f}", *means])
             for c, v in zip(cols, means, strict=True):

@@ -1,9 +1,16 @@
-"""The networks' input encoding: what each of the 3 channels holds, cell by cell."""
+"""The heuristic's contract: what each of the 3 input channels holds, cell by cell, and the
+calibration offset that training and the planner share."""
 
 import numpy as np
 import pytest
 
-from mlnav.heuristic_contract import N_INPUT_CHANNELS, InputNormalization
+from mlnav.heuristic_contract import (
+    N_INPUT_CHANNELS,
+    InputNormalization,
+    calibrated_probability,
+    calibration_weight,
+    decision_logit,
+)
 
 
 def test_channels_hold_height_or_ceiling_and_the_two_masks():
@@ -30,3 +37,13 @@ def test_without_ceilings_nothing_is_occluded_and_batches_keep_their_axis():
 def test_mismatched_ceiling_is_named():
     with pytest.raises(ValueError, match="ceiling shape"):
         InputNormalization().apply(np.zeros((4, 4)), np.zeros((4, 5)))
+
+
+def test_the_decision_threshold_is_ln_w_and_calibrates_to_one_half():
+    """Class-weighted BCE with fail weight w = 4 learns odds × 4: a logit of ln 4 = 1.386 is
+    P(fail) = 0.5, a logit of 0 is odds 1/4, P = 0.2."""
+    assert decision_logit(4.0) == pytest.approx(1.3862944) and decision_logit(1.0) == 0.0
+    p = calibrated_probability(np.array([decision_logit(4.0), 0.0, 60.0, -60.0]), 4.0)
+    assert p.dtype == np.float32
+    np.testing.assert_allclose(p, [0.5, 0.2, 1.0, 0.0], atol=1e-6)
+    assert calibration_weight(4.0, "bce") == 4.0 and calibration_weight(4.0, "focal") == 1.0

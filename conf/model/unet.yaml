@@ -1,4 +1,4 @@
-# U-Net, the deployed model. build_model(name, **kwargs); in/out channels (2 inputs, 8 heading
+# U-Net, the deployed model. build_model(name, **kwargs); in/out channels (3 inputs, 8 heading
 # logits) come from mlnav.heuristic_contract, not from here, so they have one source.
 name: unet
 kwargs:

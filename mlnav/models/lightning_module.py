@@ -259,8 +259,8 @@ class HeuristicModule(L.LightningModule):
         self.save_hyperparameters()
         kwargs = dict(model_kwargs or {})
         if model_name == "unet":
-            # Checkpoints from before the U-Net's morph_kernels (session 7) lack the key and
-            # hold a plain U-Net; runs since always store it (conf/model/unet.yaml has it).
+            # A checkpoint without the key holds a U-Net without morphological features;
+            # training always stores it (conf/model/unet.yaml has it).
             kwargs.setdefault("morph_kernels", ())
         self.model = build_model(model_name, **kwargs)
         self.margin_head: nn.Conv2d | None = None

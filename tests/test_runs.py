@@ -1,0 +1,49 @@
+"""Run bookkeeping: a run folder belongs to one configuration; fingerprints and source hashes
+are stable; JSON outputs are written whole."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from mlnav.io import write_json_atomic
+from mlnav.runs import RUN_MARKER, claim_run_dir, code_version, fingerprint, source_hash
+
+
+def test_a_folder_is_claimed_for_one_configuration(tmp_path):
+    out = tmp_path / "run"
+    assert claim_run_dir(out, "aaaa") is False  # new folder: claimed, nothing to resume
+    assert json.loads((out / RUN_MARKER).read_text()) == {"fingerprint": "aaaa"}
+    (out / "trial.json").write_text("{}")
+    assert claim_run_dir(out, "aaaa") is True  # same configuration: resume
+    with pytest.raises(ValueError, match="another configuration"):
+        claim_run_dir(out, "bbbb")
+    assert (out / "trial.json").is_file()  # refused, nothing deleted
+    assert claim_run_dir(out, "bbbb", on_config_change="restart") is False
+    assert sorted(p.name for p in out.iterdir()) == [RUN_MARKER]  # the old work is gone
+    with pytest.raises(ValueError, match="on_config_change='keep' unknown"):
+        claim_run_dir(out, "bbbb", on_config_change="keep")
+
+
+def test_a_folder_with_foreign_files_is_not_claimed_silently(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(ValueError, match="another configuration"):
+        claim_run_dir(tmp_path, "aaaa")
+
+
+def test_fingerprint_ignores_key_order_and_source_hash_names_parts():
+    assert fingerprint({"a": 1, "b": [2, 3]}) == fingerprint({"b": [2, 3], "a": 1})
+    assert fingerprint({"a": 1}) != fingerprint({"a": 2}) and len(fingerprint({})) == 16
+    # Parts are sub-packages or modules of mlnav, in any order.
+    assert source_hash("ace", "grid.py") == source_hash("grid.py", "ace")
+    assert source_hash("ace") != source_hash("ace", "grid.py") != source_hash()
+    assert isinstance(code_version(), str) and code_version()
+
+
+def test_json_is_written_whole_with_numpy_values(tmp_path):
+    path = tmp_path / "sub" / "m.json"
+    write_json_atomic(path, {"n": np.int64(3), "x": np.float32(0.5), "v": np.arange(2)})
+    assert json.loads(path.read_text()) == {"n": 3, "x": 0.5, "v": [0, 1]}
+    assert [p.name for p in path.parent.iterdir()] == ["m.json"]  # no temporary file left
