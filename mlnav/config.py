@@ -44,14 +44,17 @@ def fingerprint(obj: Any) -> str:
     return hashlib.sha256(blob).hexdigest()[:16]
 
 
-def claim_run_dir(out_dir: Any, fingerprint: str, on_config_change: str = "error") -> bool:
+def claim_run_dir(
+    out_dir: Any, fingerprint: str, on_config_change: str = "error", *, key: str
+) -> bool:
     """Make ``out_dir`` the home of the run whose config hashes to ``fingerprint``.
 
     Returns True when the folder already holds work of this config (the caller resumes it).
     Work of another config is never mixed in: ``on_config_change="error"`` refuses it with a
     ValueError naming the fix; ``"restart"`` (what ``dvc repro`` passes: the stage reruns
     because its config changed) deletes the folder's contents first. An empty or new folder is
-    claimed by writing the marker file ``.mlnav-run.json``.
+    claimed by writing the marker file ``.mlnav-run.json``. ``key`` is the override that sets
+    the policy for the calling stage (e.g. ``eval.on_config_change``): errors name it.
     """
     import json
     import shutil
@@ -61,7 +64,7 @@ def claim_run_dir(out_dir: Any, fingerprint: str, on_config_change: str = "error
 
     if on_config_change not in CONFIG_CHANGE_POLICIES:
         raise ValueError(
-            f"on_config_change={on_config_change!r} unknown; use one of {CONFIG_CHANGE_POLICIES}"
+            f"{key}={on_config_change!r} unknown; use one of {', '.join(CONFIG_CHANGE_POLICIES)}"
         )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -74,12 +77,21 @@ def claim_run_dir(out_dir: Any, fingerprint: str, on_config_change: str = "error
             raise ValueError(
                 f"{out} holds the output of another configuration (fingerprint {old}, now "
                 f"{fingerprint}); delete it, choose another output folder, or pass "
-                "on_config_change=restart to discard it"
+                f"{key}=restart to discard it"
             )
         for p in out.iterdir():
             shutil.rmtree(p) if p.is_dir() and not p.is_symlink() else p.unlink()
     write_atomic(marker, json.dumps({"fingerprint": fingerprint}))
     return False
+
+
+def release_run_dir(out_dir: Any) -> None:
+    """Undo :func:`claim_run_dir` for a run that stored no work (it failed before its first
+    result): the folder is left unclaimed, so the fixed rerun, whose config differs, is not
+    refused. The caller removes its own empty sub-folders first."""
+    from pathlib import Path
+
+    (Path(out_dir) / RUN_MARKER).unlink(missing_ok=True)
 
 
 def source_hash(*parts: str) -> str:

@@ -32,7 +32,7 @@ def _evaluate(cfg: DictConfig) -> None:
 
 @hydra.main(config_path="../conf", config_name="evaluate", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    run_stage(lambda: _evaluate(cfg))
+    run_stage(lambda: _evaluate(cfg), resumable=True)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ from mlnav.cli import run_stage
 def main(cfg: DictConfig) -> None:
     from mlnav.data.generate import make_dataset
 
-    index = run_stage(lambda: make_dataset(cfg))
+    index = run_stage(lambda: make_dataset(cfg), resumable=True)
     print(
         f"{index['n_pairs']} pairs in {cfg.dataset.out_dir} "
         f"({index['pairs_generated_this_run']} generated in "

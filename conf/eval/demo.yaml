@@ -7,10 +7,12 @@ n_terrains: 3                     # per preset of terrain=suite (DEM: 1)
 terrain_size_m: 70.0              # synthetic test terrains (m); room for the drive + 10 m range
 pairs_per_terrain: 1
 pairs: null                       # explicit [[sx, sy, spsi, gx, gy], ...] instead of sampling
-min_distance_m: 30.0              # start-goal distance drawn in [min, max] (issue 5)
+min_distance_m: 30.0              # start-goal distance drawn in [min, max]
 max_distance_m: 60.0
 edge_margin_m: 6.0                # start and goal this far inside the terrain
-out_dir: reports/eval/${eval.name}
+# An ad-hoc run (a DEM, a sweep) writes here, apart from the pipeline's reports/eval/<variant>
+# (dvc.yaml passes eval.out_dir), so it never touches the pipeline's trials.
+out_dir: outputs/eval/${scale_name}/${terrain.name}/${eval.name}
 dataset_dir: data/dataset         # the training dataset (its index.json seeds are checked)
 progress: true
-on_config_change: error             # restart: discard trials of another config (dvc repro)
+on_config_change: error           # restart: discard trials of another config (dvc repro)

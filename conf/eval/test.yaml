@@ -8,7 +8,9 @@ pairs: null
 min_distance_m: 8.0
 max_distance_m: 11.0
 edge_margin_m: 5.0
-out_dir: reports/eval/${eval.name}
+# An ad-hoc run (a DEM, a sweep) writes here, apart from the pipeline's reports/eval/<variant>
+# (dvc.yaml passes eval.out_dir), so it never touches the pipeline's trials.
+out_dir: outputs/eval/${scale_name}/${terrain.name}/${eval.name}
 dataset_dir: data/dataset
 progress: true
-on_config_change: error             # restart: discard trials of another config (dvc repro)
+on_config_change: error           # restart: discard trials of another config (dvc repro)

@@ -142,8 +142,8 @@ class AceMapDataset(Dataset):
             )
         self.index: list[tuple[int, int]] = []
         for s, path in enumerate(self.shards):
-            with h5py.File(path, "r") as f:
-                self.index += [(s, i) for i in range(int(f.attrs["n_samples"]))]
+            n = int(schema.check_shard(path)["n_samples"])  # a clear error if unreadable
+            self.index += [(s, i) for i in range(n)]
         if limit is not None:
             self.index = self.index[:limit]
         self._files: dict[int, h5py.File] = {}
@@ -251,8 +251,7 @@ class AceMapDataModule(L.LightningDataModule):
         self.dataset_hash: str = index["config_hash"]
         self.resolution: float = float(index["resolution"])
         self.crop_size: int = int(index["crop_size"])
-        with h5py.File(schema.list_shards(self.root)[0], "r") as f:
-            config = json.loads(f.attrs["config"])
+        config = json.loads(schema.check_shard(schema.list_shards(self.root)[0])["config"])
         self.label_mask = footprint_mask(
             config["rover"], config.get("ace"), self.resolution, self.crop_size
         )

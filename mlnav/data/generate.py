@@ -40,6 +40,7 @@ from mlnav.data import schema
 from mlnav.grid import CEILING_LAYER, Grid, Pose, code_version
 from mlnav.sim.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
 from mlnav.terrain.synthetic import Terrain, generate_terrain, spec_from_config
+from mlnav.workers import init_worker, sigint_ignored, stop_executor
 
 
 class DatasetConfigError(ValueError):
@@ -313,6 +314,11 @@ def _init_worker(cfg: dict[str, Any], spec: DatasetSpec, config_hash: str) -> No
     _CTX = _Context(cfg, spec, config_hash)
 
 
+def _init_pool_worker(cfg: dict[str, Any], spec: DatasetSpec, config_hash: str) -> None:
+    init_worker()  # dies with the parent; Ctrl-C is the parent's to handle
+    _init_worker(cfg, spec, config_hash)
+
+
 def _run_shard(job: ShardJob, root: str) -> tuple[str, int, float]:
     """Worker: generate and write one shard; returns (path, pairs, seconds)."""
     assert _CTX is not None, "worker not initialised"
@@ -395,18 +401,19 @@ def make_dataset(cfg: Any, progress: bool = True) -> dict[str, Any]:
         with ProcessPoolExecutor(
             max_workers=spec.workers,
             mp_context=get_context("spawn"),
-            initializer=_init_worker,
+            initializer=_init_pool_worker,
             initargs=(cfg, spec, config_hash),
         ) as pool:
-            futures = [pool.submit(_run_shard, job, str(root)) for job in todo]
             try:
+                with sigint_ignored():  # the workers start here (see mlnav.workers)
+                    futures = [pool.submit(_run_shard, job, str(root)) for job in todo]
                 for fut in as_completed(futures):
                     _, n, _ = fut.result()
                     bar.update(n)
             except BaseException:
-                # Stop queued shards at once; finished ones stay, in-flight temp files are
-                # never renamed and are swept on the next run.
-                pool.shutdown(wait=True, cancel_futures=True)
+                # Stop at once (an error, or an interrupt): finished shards stay; the ones in
+                # flight leave temp files, never renamed, swept by the next run.
+                stop_executor(pool)
                 bar.close()
                 raise
     bar.close()

@@ -141,6 +141,37 @@ def write_shard(
             tmp.unlink()
 
 
+SHARD_DATASETS = ("height", "known", "ceiling", "fail", "ace_cost")
+
+
+def check_shard(path: Path) -> dict[str, Any]:
+    """The attributes of a finished shard, once it is known to be readable: the file opens, is
+    ``complete``, and every dataset holds ``n_samples`` samples whose last one reads back (a
+    truncated or half-copied file fails here, not in the middle of training). Otherwise a
+    ValueError naming the file and the command that regenerates it."""
+    path = Path(path)
+    try:
+        with h5py.File(path, "r") as f:
+            attrs = dict(f.attrs)
+            n = int(attrs.get("n_samples", -1))
+            problem = None if attrs.get("complete") and n >= 1 else "not marked complete"
+            for name in SHARD_DATASETS if problem is None else ():
+                if f[name].shape[0] != n:
+                    problem = f"{name} holds {f[name].shape[0]} samples, not {n}"
+                    break
+                f[name][n - 1]
+    except (OSError, KeyError, RuntimeError) as e:
+        problem = " ".join(str(e).split())
+    if problem is not None:
+        raise ValueError(
+            f"dataset shard {path} cannot be read ({problem}): delete it and rerun the command "
+            f"that made the dataset, `python -m pipelines.make_dataset "
+            f"dataset.out_dir={path.parent.parent} ...` (or `dvc repro dataset`); it keeps the "
+            "finished shards and regenerates the missing ones"
+        )
+    return attrs
+
+
 def shard_config_hash(path: Path) -> str | None:
     """The ``config_hash`` a shard was written with (None if unreadable)."""
     try:
@@ -161,8 +192,9 @@ def shard_is_complete(path: Path, expected_samples: int, config_hash: str) -> bo
         expected_samples,
         "config_hash",
         config_hash,
-        fix="was generated with another dataset config; delete its directory or set "
-        "dataset.out_dir to a new folder",
+        fix="was generated with another dataset config; delete its directory, set "
+        "dataset.out_dir to a new folder, or pass dataset.on_config_change=restart to "
+        "discard its shards",
     )
 
 

@@ -132,7 +132,8 @@ def train(cfg: Any) -> dict[str, Any]:
     if tcfg.get("compile"):
         compile_network(module.model)
     out.mkdir(parents=True, exist_ok=True)  # config, data and starting weights checked
-    claim_run_dir(out, fingerprint(decisive), tcfg.get("on_config_change", "error"))
+    policy = tcfg.get("on_config_change", "error")
+    claim_run_dir(out, fingerprint(decisive), policy, key="train.on_config_change")
     resume = out / "last.ckpt"
     n_params = sum(p.numel() for p in module.model.parameters())
     ckpt = ModelCheckpoint(dirpath=out, filename="best", monitor="val_loss", mode="min")

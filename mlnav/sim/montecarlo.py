@@ -22,6 +22,7 @@ import csv
 import io
 import json
 import math
+import shutil
 import time
 import zlib
 from collections.abc import Callable, Iterable, Mapping
@@ -31,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from mlnav.config import as_dict, claim_run_dir, fingerprint, source_hash
+from mlnav.config import as_dict, claim_run_dir, fingerprint, release_run_dir, source_hash
 from mlnav.grid import Grid, Pose, code_version
 from mlnav.io import file_sha256, write_atomic
 
@@ -306,14 +307,21 @@ class TrialStore:
     """``<out_dir>/trials/<trial_id>.json``: the finished trials of one run (resumable).
 
     The folder is claimed for one configuration (:func:`mlnav.config.claim_run_dir`): trials
-    of another are refused, or discarded with ``on_config_change="restart"``.
+    of another are refused, or discarded with ``eval.on_config_change=restart``. A run that
+    stores no trial gives its claim back (:meth:`release`).
     """
 
     def __init__(self, out_dir: str | Path, fingerprint: str, on_config_change: str = "error"):
         self.out_dir = Path(out_dir)
-        claim_run_dir(self.out_dir, fingerprint, on_config_change)
+        claim_run_dir(self.out_dir, fingerprint, on_config_change, key="eval.on_config_change")
         self.trials_dir = self.out_dir / "trials"
         self.trials_dir.mkdir(parents=True, exist_ok=True)
+
+    def release(self) -> None:
+        """Unclaim the folder if it holds no trial (the run failed before its first one)."""
+        if not self.done():
+            shutil.rmtree(self.trials_dir, ignore_errors=True)  # empty, or a temp file
+            release_run_dir(self.out_dir)
 
     def done(self) -> set[str]:
         return {p.stem for p in self.trials_dir.glob("*.json")}
@@ -375,6 +383,7 @@ def evaluate(
     check_disjoint_from_training(specs, cfg)
     if cfg["terrain"]["name"] == "dem":
         load_dem_truth(cfg["terrain"])  # a bad file or window fails here, before any worker
+    runner = runner or make_runner(cfg.get("runner") or {"kind": "local", "workers": 1})
     store = TrialStore(
         cfg["eval"]["out_dir"],
         config_fingerprint(cfg),
@@ -382,7 +391,6 @@ def evaluate(
     )
     done = store.done()
     todo = [s for s in specs if s.trial_id not in done]
-    runner = runner or make_runner(cfg.get("runner") or {"kind": "local", "workers": 1})
     bar = None
     if cfg["eval"].get("progress", True) and todo:
         from tqdm import tqdm
@@ -403,6 +411,11 @@ def evaluate(
                 bar.set_postfix_str(f"{row['trial_id']}: {row['outcome']}")
             if progress is not None:
                 progress(len(specs) - len(todo) + n, len(specs))
+    except BaseException:
+        # Failed before its first trial (e.g. a corrupt model file): the folder holds nothing
+        # of this config, so the fixed rerun must not find it claimed.
+        store.release()
+        raise
     finally:
         if bar is not None:
             bar.close()

@@ -15,12 +15,14 @@ from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 from mlnav.config import as_dict
+from mlnav.workers import init_worker, sigint_ignored
 
 _WORKER = None  # the pool process's TrialWorker
 
 
 def _init_worker(cfg: dict[str, Any], threads: int) -> None:
     global _WORKER
+    init_worker()  # dies with the parent; Ctrl-C is the parent's to handle
     _limit_threads(threads)
     from mlnav.sim.montecarlo import TrialWorker
 
@@ -65,7 +67,9 @@ class LocalRunner:
         # spawn: a fresh interpreter per worker (no forked ORT/OpenMP thread state)
         ctx = mp.get_context("spawn")
         n = min(self.workers, len(specs))
-        with ctx.Pool(n, initializer=_init_worker, initargs=(cfg, self.threads)) as pool:
+        with sigint_ignored():  # the workers start here (see mlnav.workers)
+            pool = ctx.Pool(n, initializer=_init_worker, initargs=(cfg, self.threads))
+        with pool:  # leaving it (done, error, interrupt) terminates the workers
             yield from pool.imap_unordered(_run_one, specs, chunksize=1)
 
 
