@@ -134,6 +134,8 @@ class AceMapDataset(Dataset):
         self.window_mask = window_mask
         self.margin_ace = margin_ace
         self.margin_cache = None if margin_cache is None else Path(margin_cache)
+        self._files: dict[int, h5py.File] = {}
+        self._pid = os.getpid()
         self.shards = schema.list_shards(self.root, split)
         if not self.shards:
             raise FileNotFoundError(
@@ -146,8 +148,6 @@ class AceMapDataset(Dataset):
             self.index += [(s, i) for i in range(n)]
         if limit is not None:
             self.index = self.index[:limit]
-        self._files: dict[int, h5py.File] = {}
-        self._pid = os.getpid()
 
     def __len__(self) -> int:
         return len(self.index)

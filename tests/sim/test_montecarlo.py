@@ -134,7 +134,7 @@ def test_a_killed_run_resumes_without_losing_or_repeating_trials(tmp_path):
     same_rows(rows, read_trials_csv(fresh.out_dir / "trials.csv"))
     # the same folder with another configuration is refused
     other = eval_cfg(tmp_path, "experiment=oracle_dagger", "eval.name=x", name="run")
-    with pytest.raises(ValueError, match="on_config_change=restart"):
+    with pytest.raises(ValueError, match="pass eval.on_config_change=restart to discard"):
         evaluate(other)
     other["eval"]["on_config_change"] = "restart"
     assert evaluate(other, LocalRunner(1)).n_run == 4  # the old trials were discarded
@@ -271,3 +271,64 @@ def test_a_new_model_file_is_a_new_configuration(tmp_path):
     assert config_fingerprint(cfg) == before
     model.write_bytes(b"weights v2")  # retrained, exported to the same path
     assert config_fingerprint(cfg) != before
+
+
+def test_a_run_that_fails_before_its_first_trial_leaves_its_folder_unclaimed(tmp_path):
+    """A corrupt model fails in the first trial; the fixed rerun (a new model file, so a new
+    configuration) must find the folder free, not "holding another configuration"."""
+    from mlnav.sim.montecarlo import TrialStore, config_fingerprint
+
+    model = tmp_path / "h.onnx"
+    model.write_bytes(b"not an onnx file")
+    cfg = eval_cfg(tmp_path, "experiment=mlnav_dagger", f"heuristic.model_path={model}")
+    with pytest.raises(ValueError, match="not a valid ONNX file"):
+        evaluate(cfg, LocalRunner(1))
+    out = tmp_path / "run"
+    assert not any(out.iterdir())  # no marker, no trials folder
+    model.write_bytes(b"re-exported weights")
+    TrialStore(out, config_fingerprint(cfg))  # the fixed configuration claims it
+
+
+def test_an_ad_hoc_run_writes_outside_the_pipelines_folder(tmp_path):
+    """reports/eval/<variant> belongs to the DVC stages (dvc.yaml passes eval.out_dir); a DEM
+    or ad-hoc run defaults to its own folder, named by scale, terrain and experiment."""
+    import yaml
+
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        for scale in ("test", "demo", "paper"):
+            for terrain in ("suite", "dem"):
+                overrides = [f"scale={scale}", f"terrain={terrain}", "experiment=mlnav_dagger"]
+                out = compose("evaluate", overrides=overrides).eval.out_dir
+                assert out == f"outputs/eval/{scale}/{terrain}/mlnav_dagger"
+    stages = yaml.safe_load((ROOT / "dvc.yaml").read_text())["stages"]
+    for name in ("evaluate_classic", "evaluate_learned"):
+        assert "eval.out_dir=reports/eval/${item}" in stages[name]["do"]["cmd"]
+
+
+def test_map_heuristics_use_the_simulators_resolution_on_a_dem(tmp_path):
+    """On a DEM, terrain.resolution is the file's (1 m); the planner's map, ACE and the
+    heuristics use terrain.target_resolution, the simulator's."""
+    from mlnav.sim.drive import build_planner
+
+    dem = tmp_path / "hill.npy"
+    write_dem(dem)
+    dem_args = ["terrain=dem", f"terrain.path={dem}", "terrain.resolution=1.0"]
+    for experiment in ("oracle_dagger", "sobel_dagger", "mlnav_dagger"):
+        cfg = eval_cfg(tmp_path, f"experiment={experiment}", *dem_args)
+        assert cfg["heuristic"]["resolution"] == cfg["terrain"]["target_resolution"] == 0.05
+    for experiment in ("oracle_dagger", "sobel_dagger"):
+        cfg = eval_cfg(tmp_path, f"experiment={experiment}", *dem_args)
+        assert build_planner(cfg, 0.05).heuristic.name == experiment.split("_")[0]
+    # The oracle drives the DEM end to end (a coarser simulator map keeps it short).
+    cfg = eval_cfg(
+        tmp_path,
+        "experiment=oracle_dagger",
+        *dem_args,
+        "terrain.target_resolution=0.1",
+        "eval.edge_margin_m=10",
+        "eval.pairs_per_terrain=1",
+        name="oracle_dem",
+    )
+    rows = read_trials_csv(evaluate(cfg, LocalRunner(1)).out_dir / "trials.csv")
+    assert len(rows) == 1 and rows[0]["terrain_class"] == "dem:hill"
+    assert rows[0]["safety_violations"] == 0 and rows[0]["cycles"] > 0
