@@ -18,16 +18,15 @@ is decided by input the network sees. Validation always uses the whole crop.
 
 With ``margin_targets`` every training sample carries a fourth array, ``margin`` (8, C, C)
 float32: ACE's signed decision margin of each label (:mod:`mlnav.ace.margin`; > 0 fails, NaN
-where no limit decides it), recomputed by ACE on the sample's own map (about 0.1 s per crop),
-windowed and transformed with the labels. It is the target of the auxiliary regression
+where no limit decides it), recomputed by ACE on the sample's own map, windowed and
+transformed with the labels. It is the target of the auxiliary regression
 ``train.margin_weight``. With ``margin_cache`` they are computed once per dataset and read
 back (:mod:`mlnav.data.margin_cache`).
 
 Windows leave a train/test-resolution gap (FixRes, Touvron et al. 2019): a net trained on
 windows meets other statistics on the whole crop (a larger unknown periphery, zero padding
 far from the labelled cells). ``full_crop_epochs`` closes it in the same run: the last N
-epochs train on whole crops, FixRes's own fix (at paper scale, 87.5 → 91.7 % validation
-accuracy in 500 whole-crop steps after 16 window epochs).
+epochs train on whole crops, FixRes's own fix.
 """
 
 from __future__ import annotations
@@ -321,8 +320,7 @@ class AceMapDataModule(L.LightningDataModule):
     def fail_fraction(self, max_samples: int = 256) -> float:
         """Share of failing labels inside the footprint mask, over up to ``max_samples``
         training samples spread evenly over the split (its shards run terrain by terrain, and
-        terrains differ: the first 64 alone gave 15 % where 256 spread give 37 % at paper
-        scale)."""
+        terrains differ: the first samples alone would stand for a few terrains only)."""
         ds = self.train_set or AceMapDataset(
             self.root, "train", self.normalization, self.label_mask
         )
@@ -359,8 +357,8 @@ class AceMapDataModule(L.LightningDataModule):
 
     def val_dataloader(self) -> DataLoader:
         """The per-epoch validation: the whole split, or ``val_subset`` pairs spread over it
-        (its shards run terrain by terrain: the first 5 % of paper-scale validation pairs are
-        a few terrains, 88 % accuracy where the whole split gives 93 %)."""
+        (its shards run terrain by terrain: the first pairs of the split are a few terrains
+        only, whose accuracy is not the split's)."""
         assert self.val_set is not None
         if self.val_subset is None:
             return self.whole_val_dataloader()

@@ -230,9 +230,9 @@ BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
 
 def warn_emulated_bf16(precision: Any, flags: set[str] | None = None) -> bool:
     """Warn (and return True) when ``precision`` asks for bfloat16 autocast on a CPU without
-    bfloat16 arithmetic (no AMX or AVX-512 BF16 flag): oneDNN then emulates it, and a
-    paper-scale U-Net step ran 7.9× slower than float32 on an AVX2-only AMD EPYC (session 15),
-    where it is 1.78× faster on an AMX CPU (session 9). Unknown flags: no warning."""
+    bfloat16 arithmetic (no AMX or AVX-512 BF16 flag): oneDNN then emulates it, many times
+    slower than float32, where AMX makes it faster (``benchmarks/bench_training.py
+    --precisions 32,bf16`` measures both). Unknown flags: no warning."""
     if "bf16" not in str(precision):
         return False
     flags = cpu_flags() if flags is None else flags

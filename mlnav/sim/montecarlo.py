@@ -368,13 +368,35 @@ class EvalSummary:
     wall_s: float
 
 
+def aggregate_of_run(cfg: Mapping[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """``aggregate.json`` of a finished run (without its ``run`` timings): per terrain class
+    and overall, with 95 % confidence intervals, and the config that decides the figures."""
+    from mlnav.sim.metrics import aggregate
+
+    return {
+        "variant": cfg["eval"]["name"],
+        "experiment": cfg.get("experiment_name"),
+        "trials": len(rows),
+        "by_class": aggregate(rows, ci=True),
+        "all": aggregate(rows, key="variant", ci=True).get(cfg["eval"]["name"], {}),
+        "config": {
+            "tree": (cfg.get("tree") or {}).get("name"),
+            "heuristic": (cfg.get("heuristic") or {}).get("kind"),
+            "alpha": cfg["planner"].get("alpha"),
+            "beta": cfg["planner"].get("beta"),
+            "min_ace_checks": (cfg.get("search") or {}).get("min_ace_checks"),
+            "fingerprint": config_fingerprint(cfg),
+            "code_version": code_version(),
+        },
+    }
+
+
 def evaluate(
     cfg: Mapping[str, Any],
     runner: Any = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> EvalSummary:
     """Run (or resume) the Monte Carlo trials of ``cfg``; write trials.csv and aggregate.json."""
-    from mlnav.sim.metrics import aggregate
     from mlnav.sim.runners import make_runner
 
     t0 = time.perf_counter()
@@ -422,22 +444,7 @@ def evaluate(
     rows = store.rows(specs)
     out = Path(cfg["eval"]["out_dir"])
     write_atomic(out / "trials.csv", rows_to_csv(rows))
-    agg = {
-        "variant": cfg["eval"]["name"],
-        "experiment": cfg.get("experiment_name"),
-        "trials": len(rows),
-        "by_class": aggregate(rows, ci=True),
-        "all": aggregate(rows, key="variant", ci=True).get(cfg["eval"]["name"], {}),
-        "config": {
-            "tree": (cfg.get("tree") or {}).get("name"),
-            "heuristic": (cfg.get("heuristic") or {}).get("kind"),
-            "alpha": cfg["planner"].get("alpha"),
-            "beta": cfg["planner"].get("beta"),
-            "min_ace_checks": (cfg.get("search") or {}).get("min_ace_checks"),
-            "fingerprint": config_fingerprint(cfg),
-            "code_version": code_version(),
-        },
-    }
+    agg = aggregate_of_run(cfg, rows)
     # This call's wall time (a resumed run's covers only the trials it ran), and the runner.
     agg["run"] = {
         "wall_s": time.perf_counter() - t0,
