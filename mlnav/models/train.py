@@ -133,7 +133,8 @@ def train(cfg: Any) -> dict[str, Any]:
     if tcfg.get("compile"):
         compile_network(module.model)
     out.mkdir(parents=True, exist_ok=True)  # config, data and starting weights checked
-    claim_run_dir(out, fingerprint(decisive), tcfg.get("on_config_change", "error"))
+    policy = tcfg.get("on_config_change", "error")
+    claim_run_dir(out, fingerprint(decisive), policy, key="train.on_config_change")
     resume = out / "last.ckpt"
     n_params = sum(p.numel() for p in module.model.parameters())
     ckpt = ModelCheckpoint(dirpath=out, filename="best", monitor="val_loss", mode="min")
@@ -230,8 +231,9 @@ BF16_CPU_FLAGS = ("amx_bf16", "avx512_bf16")
 
 def warn_emulated_bf16(precision: Any, flags: set[str] | None = None) -> bool:
     """Warn (and return True) when ``precision`` asks for bfloat16 autocast on a CPU without
-    bfloat16 arithmetic (no AMX or AVX-512 BF16 flag): oneDNN then emulates it, several
-    times slower than float32, where native bfloat16 is faster. Unknown flags: no warning."""
+    bfloat16 arithmetic (no AMX or AVX-512 BF16 flag): oneDNN then emulates it, many times
+    slower than float32, where AMX makes it faster (``benchmarks/bench_training.py
+    --precisions 32,bf16`` measures both). Unknown flags: no warning."""
     if "bf16" not in str(precision):
         return False
     flags = cpu_flags() if flags is None else flags

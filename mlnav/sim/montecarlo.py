@@ -22,6 +22,7 @@ import csv
 import io
 import json
 import math
+import shutil
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import asdict, dataclass
@@ -33,7 +34,7 @@ import numpy as np
 from mlnav.config import as_dict
 from mlnav.grid import Grid, Pose
 from mlnav.io import file_sha256, write_atomic
-from mlnav.runs import claim_run_dir, code_version, fingerprint, source_hash
+from mlnav.runs import claim_run_dir, code_version, fingerprint, release_run_dir, source_hash
 from mlnav.terrain.seeds import dataset_terrain_seed, eval_terrain_seed
 
 # The code a trial's result depends on (its hash is part of the run's fingerprint).
@@ -300,14 +301,21 @@ class TrialStore:
     """``<out_dir>/trials/<trial_id>.json``: the finished trials of one run (resumable).
 
     The folder is claimed for one configuration (:func:`mlnav.runs.claim_run_dir`): trials
-    of another are refused, or discarded with ``on_config_change="restart"``.
+    of another are refused, or discarded with ``eval.on_config_change=restart``. A run that
+    stores no trial gives its claim back (:meth:`release`).
     """
 
     def __init__(self, out_dir: str | Path, fingerprint: str, on_config_change: str = "error"):
         self.out_dir = Path(out_dir)
-        claim_run_dir(self.out_dir, fingerprint, on_config_change)
+        claim_run_dir(self.out_dir, fingerprint, on_config_change, key="eval.on_config_change")
         self.trials_dir = self.out_dir / "trials"
         self.trials_dir.mkdir(parents=True, exist_ok=True)
+
+    def release(self) -> None:
+        """Unclaim the folder if it holds no trial (the run failed before its first one)."""
+        if not self.done():
+            shutil.rmtree(self.trials_dir, ignore_errors=True)  # empty, or a temp file
+            release_run_dir(self.out_dir)
 
     def done(self) -> set[str]:
         return {p.stem for p in self.trials_dir.glob("*.json")}
@@ -354,13 +362,35 @@ class EvalSummary:
     wall_s: float
 
 
+def aggregate_of_run(cfg: Mapping[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """``aggregate.json`` of a finished run (without its ``run`` timings): per terrain class
+    and overall, with 95 % confidence intervals, and the config that decides the figures."""
+    from mlnav.sim.metrics import aggregate
+
+    return {
+        "variant": cfg["eval"]["name"],
+        "experiment": cfg.get("experiment_name"),
+        "trials": len(rows),
+        "by_class": aggregate(rows, ci=True),
+        "all": aggregate(rows, key="variant", ci=True).get(cfg["eval"]["name"], {}),
+        "config": {
+            "tree": (cfg.get("tree") or {}).get("name"),
+            "heuristic": (cfg.get("heuristic") or {}).get("kind"),
+            "alpha": cfg["planner"].get("alpha"),
+            "beta": cfg["planner"].get("beta"),
+            "min_ace_checks": (cfg.get("search") or {}).get("min_ace_checks"),
+            "fingerprint": config_fingerprint(cfg),
+            "code_version": code_version(),
+        },
+    }
+
+
 def evaluate(
     cfg: Mapping[str, Any],
     runner: Any = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> EvalSummary:
     """Run (or resume) the Monte Carlo trials of ``cfg``; write trials.csv and aggregate.json."""
-    from mlnav.sim.metrics import aggregate
     from mlnav.sim.runners import make_runner
 
     t0 = time.perf_counter()
@@ -369,6 +399,7 @@ def evaluate(
     check_disjoint_from_training(specs, cfg)
     if cfg["terrain"]["name"] == "dem":
         load_dem_truth(cfg["terrain"])  # a bad file or window fails here, before any worker
+    runner = runner or make_runner(cfg.get("runner") or {"kind": "local", "workers": 1})
     store = TrialStore(
         cfg["eval"]["out_dir"],
         config_fingerprint(cfg),
@@ -376,7 +407,6 @@ def evaluate(
     )
     done = store.done()
     todo = [s for s in specs if s.trial_id not in done]
-    runner = runner or make_runner(cfg.get("runner") or {"kind": "local", "workers": 1})
     bar = None
     if cfg["eval"].get("progress", True) and todo:
         from tqdm import tqdm
@@ -397,28 +427,18 @@ def evaluate(
                 bar.set_postfix_str(f"{row['trial_id']}: {row['outcome']}")
             if progress is not None:
                 progress(len(specs) - len(todo) + n, len(specs))
+    except BaseException:
+        # Failed before its first trial (e.g. a corrupt model file): the folder holds nothing
+        # of this config, so the fixed rerun must not find it claimed.
+        store.release()
+        raise
     finally:
         if bar is not None:
             bar.close()
     rows = store.rows(specs)
     out = Path(cfg["eval"]["out_dir"])
     write_atomic(out / "trials.csv", rows_to_csv(rows))
-    agg = {
-        "variant": cfg["eval"]["name"],
-        "experiment": cfg.get("experiment_name"),
-        "trials": len(rows),
-        "by_class": aggregate(rows, ci=True),
-        "all": aggregate(rows, key="variant", ci=True).get(cfg["eval"]["name"], {}),
-        "config": {
-            "tree": (cfg.get("tree") or {}).get("name"),
-            "heuristic": (cfg.get("heuristic") or {}).get("kind"),
-            "alpha": cfg["planner"].get("alpha"),
-            "beta": cfg["planner"].get("beta"),
-            "min_ace_checks": (cfg.get("search") or {}).get("min_ace_checks"),
-            "fingerprint": config_fingerprint(cfg),
-            "code_version": code_version(),
-        },
-    }
+    agg = aggregate_of_run(cfg, rows)
     # This call's wall time (a resumed run's covers only the trials it ran), and the runner.
     agg["run"] = {
         "wall_s": time.perf_counter() - t0,

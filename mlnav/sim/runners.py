@@ -17,6 +17,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, Protocol
 
 from mlnav.config import as_dict
+from mlnav.workers import init_worker, sigint_ignored
 
 
 class Worker(Protocol):
@@ -34,6 +35,7 @@ _WORKER: Worker | None = None  # the pool process's worker
 
 def _init_worker(cfg: dict[str, Any], threads: int, make_worker: WorkerFactory) -> None:
     global _WORKER
+    init_worker()  # dies with the parent; Ctrl-C is the parent's to handle
     _limit_threads(threads)
     _WORKER = make_worker(cfg)
 
@@ -77,7 +79,9 @@ class LocalRunner:
         ctx = mp.get_context("spawn")
         n = min(self.workers, len(specs))
         init = (cfg, self.threads, make_worker)
-        with ctx.Pool(n, initializer=_init_worker, initargs=init) as pool:
+        with sigint_ignored():  # the workers start here (see mlnav.workers)
+            pool = ctx.Pool(n, initializer=_init_worker, initargs=init)
+        with pool:  # leaving it (done, error, interrupt) terminates the workers
             yield from pool.imap_unordered(_run_one, specs, chunksize=1)
 
 
