@@ -9,28 +9,42 @@ import numpy as np
 import pytest
 
 from mlnav.io import write_json_atomic
-from mlnav.runs import RUN_MARKER, claim_run_dir, code_version, fingerprint, source_hash
+from mlnav.runs import (
+    RUN_MARKER,
+    claim_run_dir,
+    code_version,
+    fingerprint,
+    release_run_dir,
+    source_hash,
+)
 
 
-def test_a_folder_is_claimed_for_one_configuration(tmp_path):
+@pytest.mark.parametrize("key", ["eval.on_config_change", "train.on_config_change"])
+def test_another_configuration_is_refused_naming_the_stages_override(tmp_path, key):
     out = tmp_path / "run"
-    assert claim_run_dir(out, "aaaa") is False  # new folder: claimed, nothing to resume
-    assert json.loads((out / RUN_MARKER).read_text()) == {"fingerprint": "aaaa"}
-    (out / "trial.json").write_text("{}")
-    assert claim_run_dir(out, "aaaa") is True  # same configuration: resume
-    with pytest.raises(ValueError, match="another configuration"):
-        claim_run_dir(out, "bbbb")
-    assert (out / "trial.json").is_file()  # refused, nothing deleted
-    assert claim_run_dir(out, "bbbb", on_config_change="restart") is False
-    assert sorted(p.name for p in out.iterdir()) == [RUN_MARKER]  # the old work is gone
-    with pytest.raises(ValueError, match="on_config_change='keep' unknown"):
-        claim_run_dir(out, "bbbb", on_config_change="keep")
+    assert claim_run_dir(out, "aaaa", key=key) is False  # a new folder: claimed
+    (out / "result.json").write_text("{}")
+    assert claim_run_dir(out, "aaaa", key=key) is True  # the same config resumes
+    with pytest.raises(ValueError, match=f"pass {key}=restart to discard it"):
+        claim_run_dir(out, "bbbb", key=key)
+    with pytest.raises(ValueError, match=f"{key}='keep' unknown; use one of error, restart"):
+        claim_run_dir(out, "bbbb", "keep", key=key)
+    assert claim_run_dir(out, "bbbb", "restart", key=key) is False
+    assert [p.name for p in out.iterdir()] == [RUN_MARKER]  # the old result is gone
+
+
+def test_a_released_folder_is_free_for_another_configuration(tmp_path):
+    out = tmp_path / "run"
+    claim_run_dir(out, "aaaa", key="eval.on_config_change")
+    release_run_dir(out)
+    assert not any(out.iterdir())
+    assert claim_run_dir(out, "bbbb", key="eval.on_config_change") is False
 
 
 def test_a_folder_with_foreign_files_is_not_claimed_silently(tmp_path):
     (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(ValueError, match="another configuration"):
-        claim_run_dir(tmp_path, "aaaa")
+        claim_run_dir(tmp_path, "aaaa", key="eval.on_config_change")
 
 
 def test_fingerprint_ignores_key_order_and_source_hash_names_parts():
