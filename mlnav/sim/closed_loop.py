@@ -117,6 +117,17 @@ def run_trial(
     """Drive from ``start`` to ``goal`` on the true terrain ``truth``."""
     t0 = time.perf_counter()
     checker = truth_checker or TruthChecker(truth, planner.ace.rover, planner.ace.params)
+    # Every motion's truth check includes its first pose, where the rover already stands; for
+    # cycle 0 that is the start, which no search checked. A start that already breaks a limit
+    # would be reported as cycle 0's motion's violation although no plan caused it: refuse it.
+    # (sample_start_goal draws starts that pass ACE on the truth, hence are truth-safe.)
+    start_violations = checker.state(start.as_array()[None]).violations[0]
+    if start_violations:
+        raise ValueError(
+            f"start {start} already violates {start_violations} on the true terrain: the rover "
+            "cannot stand there; draw starts with mlnav.sim.drive.sample_start_goal (ACE "
+            "passes on the truth) or move the start"
+        )
     rover_map = empty_map(truth)
     if params.approach_view_m > 0:
         c, s = math.cos(start.psi), math.sin(start.psi)

@@ -46,6 +46,23 @@ class Garbage:
 PERCEPTION = PerceptionConfig()  # defaults: 10 m range, occlusion, range-dependent noise
 
 
+def standable_start(ace: Ace, truth: Grid, x: float, y: float, psi: float) -> Pose:
+    """The pose nearest (x, y) at heading ``psi`` where ACE passes on the truth (so the rover
+    can stand there, as :func:`mlnav.sim.drive.sample_start_goal` requires): (x, y) itself, else
+    the first of rings of 8 points 0.25 m, 0.5 m, ... 1.5 m out. A random terrain may put a rock
+    under a fixed start; run_trial refuses a start that already breaks a limit."""
+    cands = [(x, y)] + [
+        (x + d * np.cos(a), y + d * np.sin(a))
+        for d in np.arange(0.25, 1.51, 0.25)
+        for a in np.arange(8) * np.pi / 4
+    ]
+    poses = np.array([(cx, cy, psi) for cx, cy in cands])
+    ok = ace.poses(truth, poses).passed
+    if not ok.any():
+        raise ValueError(f"no pose within 1.5 m of ({x}, {y}) passes ACE on this terrain")
+    return Pose(*map(float, poses[int(np.argmax(ok))]))
+
+
 def make_planner(ace, heuristic, min_checks, pose_order="driving"):
     costs = PlannerCosts.from_config({"beta": 60.0})
     return Planner(
@@ -69,6 +86,11 @@ def make_planner(ace, heuristic, min_checks, pose_order="driving"):
 # Regression: the executed motion's start pose (the rover's own, never searched) once tripped
 # the simulator's ACE assertion; it now checks exactly the searched poses it executes.
 @example(seed=45, kind="random", slope=0.0, rocks=33, min_checks=0, pose_order="driving")
+# Regression: the fixed start (4, 4) put the middle-left wheel on a 0.45 m rock (true bogie 31°
+# > 20°, ACE fails it too); the truth check of cycle 0's motion, which includes the pose the
+# rover stands on, reported that as a safety violation no plan had caused. The start is now
+# drawn where ACE passes on the truth, and run_trial refuses an unsafe start.
+@example(seed=1484634, kind="random", slope=0.0, rocks=8, min_checks=0, pose_order="driving")
 def test_no_heuristic_can_cause_an_unsafe_motion(
     ace: Ace, seed, kind, slope, rocks, min_checks, pose_order
 ):
@@ -76,7 +98,7 @@ def test_no_heuristic_can_cause_an_unsafe_motion(
     truth = Grid(rough_terrain(rng, (260, 260), relief=0.06, n_rocks=rocks, slope_deg=slope), 0.05)
     oracle = OracleHeuristic(ace, crop_size=320)
     planner = make_planner(ace, Garbage(kind, rng, oracle), min_checks, pose_order)
-    start, goal = Pose(4.0, 4.0, 0.78), (9.5, 9.5)
+    start, goal = standable_start(ace, truth, 4.0, 4.0, 0.78), (9.5, 9.5)
     trial = run_trial(truth, start, goal, planner, PERCEPTION, rng, SimParams(max_cycles=8))
     # run_trial itself raises if an executed pose failed ACE on the rover's map.
     assert trial.violations == [], trial.violations
@@ -176,3 +198,22 @@ def test_a_goal_beside_the_rover_is_reached_not_circled(ace):
     # The cycles cut the paths (the first one reaching the goal) and checked only the cut part.
     c = trial.cycles[0]
     assert c.n_poses is not None and c.n_poses[c.chosen] < planner.tree.n_poses[c.chosen]
+
+
+def test_an_unsafe_start_is_refused(ace):
+    """A start that already breaks a limit on the truth is an input error, not a safety
+    violation of cycle 0's motion (which would blame a plan for where the rover was put)."""
+    import pytest
+
+    from mlnav.sim.truth import TruthChecker
+
+    height = np.zeros((240, 240), np.float32)
+    truth = Grid(height, 0.05)
+    start = Pose(6.0, 6.0, 0.0)
+    # a 0.45 m block under the middle-left wheel (body (0, +1.1845) at psi = 0)
+    r, c = truth.world_to_cell(np.array([6.0]), np.array([6.0 + 1.1845]))
+    height[int(r[0]) - 4 : int(r[0]) + 5, int(c[0]) - 4 : int(c[0]) + 5] = 0.45
+    assert "bogie" in TruthChecker(truth, ace.rover).state(start.as_array()[None]).violations[0]
+    planner = make_planner(ace, Garbage("constant", np.random.default_rng(0), None), 0)
+    with pytest.raises(ValueError, match="already violates"):
+        run_trial(truth, start, (11.0, 6.0), planner, PERCEPTION, np.random.default_rng(0))
