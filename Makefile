@@ -34,17 +34,24 @@ test: $(STAMP)
 lint: $(STAMP)
 	$(VENV)/bin/ruff check mlnav pipelines benchmarks tests
 
+# Every benchmark prints its table and writes its figures to reports/bench/<name>.json;
+# publish_benchmarks renders them into reports/benchmarks.md and docs/benchmarks.md's block.
+BENCH_OUT := reports/bench
 bench: $(STAMP)
-	$(PY) benchmarks/bench_ace.py
-	$(PY) benchmarks/bench_dataset.py
-	$(PY) benchmarks/bench_heuristic.py
-	$(PY) benchmarks/bench_planner.py
-	$(PY) benchmarks/bench_ace_slopes.py
-	$(PY) benchmarks/bench_ace_perceived.py
-	$(PY) benchmarks/bench_montecarlo.py
-	$(PY) benchmarks/bench_label_information.py  # needs data/dataset (dvc repro dataset)
-	$(PY) benchmarks/bench_pose_order.py  # needs models/heuristic.onnx (dvc repro export)
-	$(PY) benchmarks/bench_pipeline.py  # reads the outputs of the last dvc repro
+	$(PY) benchmarks/bench_ace.py --json $(BENCH_OUT)/bench_ace.json
+	$(PY) benchmarks/bench_dataset.py --json $(BENCH_OUT)/bench_dataset.json
+	$(PY) benchmarks/bench_heuristic.py --json $(BENCH_OUT)/bench_heuristic.json
+	$(PY) benchmarks/bench_planner.py --json $(BENCH_OUT)/bench_planner.json
+	$(PY) benchmarks/bench_ace_slopes.py --json $(BENCH_OUT)/bench_ace_slopes.json
+	$(PY) benchmarks/bench_ace_perceived.py --json $(BENCH_OUT)/bench_ace_perceived.json
+	$(PY) benchmarks/bench_montecarlo.py --json $(BENCH_OUT)/bench_montecarlo.json
+	# needs data/dataset (dvc repro dataset)
+	$(PY) benchmarks/bench_label_information.py --json $(BENCH_OUT)/bench_label_information.json
+	# needs models/heuristic.onnx (dvc repro export)
+	$(PY) benchmarks/bench_pose_order.py --json $(BENCH_OUT)/bench_pose_order.json
+	# reads the outputs of the last dvc repro
+	$(PY) benchmarks/bench_pipeline.py --json $(BENCH_OUT)/bench_pipeline.json
+	$(PY) -m pipelines.publish_benchmarks --bench-dir $(BENCH_OUT)
 
 clean-data:
 	rm -rf data/dataset models reports

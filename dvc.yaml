@@ -101,7 +101,8 @@ stages:
     cmd: python -m pipelines.compare models_dir=models dataset_dir=data/dataset report_dir=reports
     deps:
       - pipelines/compare.py
-      - mlnav/models/compare.py
+      - mlnav/report/table2.py
+      - mlnav/report/pictures.py
       - conf/compare.yaml
       - data/dataset
       - models/unet/best.ckpt
@@ -220,12 +221,14 @@ stages:
   report:
     cmd: >-
       python -m pipelines.report eval_dir=reports/eval models_md=reports/models.md
-      out_dir=reports 'eval_overrides=["scale=${scale}"]'
+      dataset_dir=data/dataset out_dir=reports 'eval_overrides=["scale=${scale}"]' publish=true
     deps:
       - pipelines/report.py
       - mlnav/report
       - conf/report.yaml
       - reports/models.md
+      - reports/models.csv
+      - data/dataset/index.json
       - models/heuristic.onnx
       - reports/eval/baseline/aggregate.json
       - reports/eval/baseline_dagger/aggregate.json
@@ -246,4 +249,6 @@ stages:
       - reports/results.md:
           cache: false
       - reports/figures:
+          cache: false
+      - reports/blocks:
           cache: false

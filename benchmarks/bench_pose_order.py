@@ -76,7 +76,7 @@ def main() -> None:
 
     import numpy as np
 
-    from mlnav.report.results import compose_eval_config, rerun_trial
+    from mlnav.report.examples import compose_eval_config, rerun_trial
     from mlnav.sim.montecarlo import plan_trials
 
     cfg = compose_eval_config(args.experiment, args.overrides)

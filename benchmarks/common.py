@@ -1,4 +1,9 @@
-"""Shared benchmark plumbing: a printed table and an optional --json file of the figures."""
+"""Shared benchmark plumbing: a printed table and an optional --json file of the figures.
+
+The JSON file holds the figures, the machine, the benchmark's one-line description and the
+tables it printed, so ``python -m pipelines.publish_benchmarks`` can show them as they were
+printed (``make bench`` runs it after the benchmarks).
+"""
 
 from __future__ import annotations
 
@@ -9,8 +14,13 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
+# What this run printed, for write_json: the description and every table.
+_PRINTED: dict = {"description": "", "tables": []}
+
 
 def parser(description: str) -> argparse.ArgumentParser:
+    _PRINTED["description"] = description
+    _PRINTED["tables"] = []
     ap = argparse.ArgumentParser(description=description)
     ap.add_argument("--json", type=Path, help="also write the figures to this JSON file")
     return ap
@@ -63,6 +73,7 @@ def machine() -> str:
 
 def print_table(title: str, header: list[str], rows: list[list[object]]) -> None:
     cells = [header] + [[f"{c:,.1f}" if isinstance(c, float) else str(c) for c in r] for r in rows]
+    _PRINTED["tables"].append({"title": title, "header": cells[0], "rows": cells[1:]})
     widths = [max(len(r[i]) for r in cells) for i in range(len(header))]
     print(f"\n{title}  ({machine()})")
     for i, r in enumerate(cells):
@@ -76,5 +87,6 @@ def write_json(path: Path | None, figures: dict) -> None:
         return
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps({**figures, "machine": machine()}, indent=2))
+    printed = {"description": _PRINTED["description"], "tables": _PRINTED["tables"]}
+    tmp.write_text(json.dumps({**figures, "machine": machine(), "printed": printed}, indent=2))
     tmp.replace(path)

@@ -1,12 +1,18 @@
 # python -m pipelines.report [eval_dir=reports/eval] ['eval_overrides=["scale=test"]']
 # Gathers every <eval_dir>/<variant>/aggregate.json into Table I, adds Table II (models_md),
-# bar plots and example drives: <out_dir>/results.md (figures/ beside it) and index.html.
+# bar plots and example drives: <out_dir>/results.md (figures/ beside it), index.html and the
+# generated blocks <out_dir>/blocks/<name>.md. publish=true also rewrites those blocks in the
+# documents below (dvc.yaml's report stage does), so they show the last run's figures.
 eval_dir: reports/eval
 models_md: reports/models.md
+dataset_dir: data/dataset # its index.json gives the dataset stage's run time
 out_dir: reports
 drive_examples: true      # re-drive the best, worst and a failed trial of one variant
 drive_variant: null       # null: mlnav_dagger if evaluated, else the first variant
 eval_overrides: []        # the evaluations' overrides beyond experiment= (e.g. ["scale=test"])
+publish: false            # true: publish the generated blocks into `documents`
+documents: [README.md, docs/evaluation.md, docs/models.md]  # a missing one is skipped
+drive_picture: docs/images/drive.png  # the first example drive is copied here when publishing
 threads: 1                # OpenCV threads while re-driving
 
 hydra:

@@ -108,4 +108,4 @@ hydra:
     chdir: false
   callbacks:
     compare_models:
-      _target_: mlnav.models.compare.CompareCallback
+      _target_: mlnav.report.table2.CompareCallback

@@ -1,4 +1,5 @@
-"""Compare the trained heuristics: reports/models.{md,csv}, curves and predictions (Table II).
+"""Paper Table II, the trained heuristics compared: reports/models.{md,csv}, curves and
+predictions.
 
 python -m pipelines.compare [models_dir=models] [dataset_dir=data/dataset]
 """
@@ -13,7 +14,7 @@ from mlnav.cli import run_stage
 
 @hydra.main(config_path="../conf", config_name="compare", version_base="1.3")
 def main(cfg: DictConfig) -> None:
-    from mlnav.models.compare import compare_models
+    from mlnav.report.table2 import compare_models
 
     md = run_stage(lambda: compare_models(cfg.models_dir, cfg.dataset_dir, cfg.report_dir))
     print(md.read_text())

@@ -17,7 +17,8 @@ def _drive(cfg: DictConfig) -> None:
 
     import cv2
 
-    from mlnav.sim.drive import drive_from_config, plot_drive, write_video
+    from mlnav.report.drives import plot_drive, write_video
+    from mlnav.sim.drive import drive_from_config
 
     cv2.setNumThreads(int(cfg.threads))
     trial, planner, truth, meta = drive_from_config(cfg)

@@ -448,13 +448,23 @@ CURVE_FIELDS = (
 )
 
 
+def training_log(run_dir: str | Path) -> list[dict[str, str]]:
+    """Rows of every CSV log version of a run (one per start, a resumed run adds one)."""
+    import csv
+
+    rows: list[dict[str, str]] = []
+    for f in sorted((Path(run_dir) / "logs" / "csv").glob("version_*/metrics.csv")):
+        with f.open() as fh:
+            rows += list(csv.DictReader(fh))
+    return rows
+
+
 def write_curves(out_dir: str | Path) -> Path:
     """``curves.csv``: one row per validated epoch (all CSV log versions, last value wins)."""
     import csv
     import io
 
     from mlnav.io import write_atomic
-    from mlnav.models.compare import training_log
 
     by_epoch: dict[int, dict[str, str]] = {}
     for row in training_log(out_dir):

@@ -678,7 +678,7 @@ def test_binned_auroc_matches_exact():
 
 def test_compare_writes_table_and_pictures(dataset_dir, tmp_path):
     """Two tiny models trained on the same data → reports/models.{md,csv} + 2 PNGs."""
-    from mlnav.models.compare import compare_models
+    from mlnav.report.table2 import compare_models
     from mlnav.models.train import train
 
     models = tmp_path / "models"
@@ -1173,7 +1173,7 @@ def test_refine_fits_a_refiner_that_exports_and_scores_the_whole_split(
     assert cost["poses"] == want and max(want) > 0 and cost["unet_median_ms"] > 0
     assert "µs × poses decided" in capsys.readouterr().out
     # Table II: the refined U-Net is a row of its own beside its source, each its own export
-    from mlnav.models.compare import compare_models
+    from mlnav.report.table2 import compare_models
 
     md = compare_models(tmp_path, dataset_dir, tmp_path / "reports").read_text()
     assert "| U-Net |" in md and "| U-Net + refiner |" in md and "on 2 validation crops" in md

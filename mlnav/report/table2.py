@@ -1,4 +1,4 @@
-"""Compare trained heuristics (paper Table II): ``reports/models.{md,csv}`` and two pictures.
+"""Paper Table II, the trained heuristics compared: ``reports/models.{md,csv}`` and two pictures.
 
 For every ``models/<name>/metrics.json`` trained on the same dataset: parameters, ONNX size,
 train/val pixel accuracy, balanced accuracy, AUROC, F1 of the fail class, median ONNX Runtime
@@ -8,8 +8,8 @@ dataset's validation crops taken in turn, not on noise: a refined net's cost gro
 share of poses it decides, which depends on the terrain. Pictures: validation curves of every
 model, and predictions beside labels on validation samples.
 
-Run after a multirun (:class:`CompareCallback` does it) or alone:
-``python -m pipelines.compare``.
+Run by ``python -m pipelines.compare`` (dvc.yaml's compare stage) or, after a training
+multirun, by :class:`CompareCallback` (``conf/train.yaml``'s ``hydra.callbacks``).
 """
 
 from __future__ import annotations
@@ -23,6 +23,10 @@ from typing import Any
 
 import numpy as np
 
+from mlnav.io import write_atomic
+from mlnav.models.train import read_metrics, training_log
+from mlnav.report.pictures import save_figure
+
 # Paper Table II (Daftry et al.): size (MB) and accuracy (%); train accuracy given for U-Net.
 PAPER_TABLE_II = {
     "unet": {"size_mb": 130, "val_acc": 95.1, "train_acc": 97.8},
@@ -31,14 +35,13 @@ PAPER_TABLE_II = {
     "pspnet": {"size_mb": 280, "val_acc": 85.2},
 }
 LATENCY_CROPS = 8  # validation crops the latency is measured on, in turn
+LATENCY_RUNS = 24  # timed single-thread inferences per model (after 3 warm-up runs)
 MODEL_ORDER = ("unet", "segnet", "deeplabv3plus", "pspnet")
 DISPLAY = {"unet": "U-Net", "segnet": "SegNet", "deeplabv3plus": "DeepLabV3+", "pspnet": "PSPNet"}
 
 
 def collect_runs(models_dir: str | Path, dataset_hash: str | None = None) -> list[dict[str, Any]]:
     """metrics.json of every trained model under ``models_dir`` (same dataset if given)."""
-    from mlnav.models.train import read_metrics
-
     runs = []
     for d in sorted(Path(models_dir).iterdir()) if Path(models_dir).is_dir() else []:
         if (d / "metrics.json").is_file():
@@ -61,7 +64,10 @@ def run_label(run: dict[str, Any]) -> str:
 
 
 def ort_latency_ms(
-    onnx_path: Path, crops: list[tuple[np.ndarray, np.ndarray]], threads: int = 1, runs: int = 24
+    onnx_path: Path,
+    crops: list[tuple[np.ndarray, np.ndarray]],
+    threads: int = 1,
+    runs: int = LATENCY_RUNS,
 ) -> tuple[float, float]:
     """(median, p95) ms of one inference through the planner-side loader, on ``crops``
     ((height, ceiling) pairs) taken in turn."""
@@ -146,23 +152,12 @@ def format_markdown(rows: list[dict[str, Any]], note: str) -> str:
     return out.getvalue()
 
 
-def training_log(run_dir: str | Path) -> list[dict[str, str]]:
-    """Rows of every CSV log version of a run (one per start, a resumed run adds one)."""
-    rows: list[dict[str, str]] = []
-    for f in sorted((Path(run_dir) / "logs" / "csv").glob("version_*/metrics.csv")):
-        with f.open() as fh:
-            rows += list(csv.DictReader(fh))
-    return rows
-
-
 def plot_curves(runs: list[dict[str, Any]], path: Path) -> Path:
     """Validation loss and balanced accuracy per epoch of every run."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from mlnav.report.pictures import save_figure
 
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     for r in runs:
@@ -194,7 +189,6 @@ def plot_predictions(
 
     from mlnav.data.datamodule import AceMapDataModule
     from mlnav.models.lightning_module import HeuristicModule
-    from mlnav.report.pictures import save_figure
 
     dm = AceMapDataModule(dataset_dir, augment=False)
     dm.setup("validate")
@@ -237,8 +231,34 @@ def plot_predictions(
     return save_figure(fig, path, dpi=80)
 
 
+def write_rows_csv(rows: list[dict[str, Any]], path: Path) -> Path:
+    """The table's rows (every key a column) as CSV, written to a temporary file and renamed."""
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, list(rows[0]), lineterminator="\r\n")
+    w.writeheader()
+    w.writerows(rows)
+    return write_atomic(path, buf.getvalue())
+
+
+def table_note(n_crops: int) -> str:
+    """How the table's figures are measured, with the CPU that timed them."""
+    from mlnav.hardware import describe_cpu
+
+    return (
+        f"Measured on {describe_cpu()}; pixel accuracies inside "
+        "the footprint mask (cells whose ACE windows lie in the crop), of the calibrated "
+        "P(fail) > 0.5; balanced accuracy and F1 at the balanced decision (raw logit > 0); "
+        f"ORT latency = median of {LATENCY_RUNS} single-thread runs at the deployment size "
+        f"through mlnav.planner.heuristic_onnx, on {n_crops} validation crops taken in turn (a "
+        "refiner's cost depends on the terrain); a refiner is fitted, not trained: its train "
+        "time is the fit's. "
+        "Paper sizes are TensorFlow models; ours are ONNX fp32."
+    )
+
+
 def compare_models(models_dir: str | Path, dataset_dir: str | Path, report_dir: str | Path) -> Path:
     """Write ``report_dir/models.{md,csv}``, ``model_curves.png``, ``model_predictions.png``."""
+    from mlnav.data.datamodule import spread_val_crops
     from mlnav.data.schema import read_index
 
     dataset_hash = read_index(dataset_dir)["config_hash"]
@@ -250,38 +270,43 @@ def compare_models(models_dir: str | Path, dataset_dir: str | Path, report_dir: 
         )
     report_dir = Path(report_dir)
     report_dir.mkdir(parents=True, exist_ok=True)
-    from mlnav.data.datamodule import spread_val_crops
-
     crops = spread_val_crops(dataset_dir, LATENCY_CROPS)
     with tempfile.TemporaryDirectory() as tmp:
         deploy = {r["dir"]: measure_deployment(r, Path(tmp), crops) for r in runs}
     rows = table_rows(runs, deploy)
-    keys = list(rows[0])
-    tmp_csv = report_dir / "models.csv.tmp"
-    with tmp_csv.open("w", newline="") as f:
-        w = csv.DictWriter(f, keys)
-        w.writeheader()
-        w.writerows(rows)
-    tmp_csv.replace(report_dir / "models.csv")
-    from mlnav.hardware import describe_cpu
-
-    note = (
-        f"Measured on {describe_cpu()}; pixel accuracies inside "
-        "the footprint mask (cells whose ACE windows lie in the crop), of the calibrated "
-        "P(fail) > 0.5; balanced accuracy and F1 at the balanced decision (raw logit > 0); "
-        "ORT latency = median of 24 single-thread runs at the deployment size through "
-        f"mlnav.planner.heuristic_onnx, on {len(crops)} validation crops taken in turn (a "
-        "refiner's cost depends on the terrain); a refiner is fitted, not trained: its train "
-        "time is the fit's. "
-        "Paper sizes are TensorFlow models; ours are ONNX fp32."
-    )
-    md = report_dir / "models.md"
-    tmp_md = report_dir / "models.md.tmp"
-    tmp_md.write_text(format_markdown(rows, note))
-    tmp_md.replace(md)
+    write_rows_csv(rows, report_dir / "models.csv")
+    md = write_atomic(report_dir / "models.md", format_markdown(rows, table_note(len(crops))))
     plot_curves(runs, report_dir / "model_curves.png")
     plot_predictions(runs, dataset_dir, report_dir / "model_predictions.png")
     return md
+
+
+# The README's compact Table II: these columns of models.md.
+HEADLINE_COLUMNS = (
+    "Model",
+    "Params",
+    "Size (MB) ours / paper",
+    "Val acc (%) ours / paper",
+    "Val AUROC",
+    "ORT 1-thread (ms)",
+)
+
+
+def headline_table(models_md: str):
+    """Compact Table II: the :data:`HEADLINE_COLUMNS` of the first table in ``models_md``
+    (the text :func:`format_markdown` writes); None when it holds no table."""
+    from mlnav.report.document import Table, parse_markdown
+
+    table = next((b for b in parse_markdown(models_md) if isinstance(b, Table)), None)
+    if table is None:
+        return None
+    keep = [j for j, h in enumerate(table.header) if h in HEADLINE_COLUMNS]
+    align = table.align or ["l"] * len(table.header)
+    return Table(
+        [table.header[j] for j in keep],
+        [[r[j] for j in keep] for r in table.rows],
+        [align[j] for j in keep],
+    )
 
 
 try:

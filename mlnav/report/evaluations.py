@@ -1,0 +1,138 @@
+"""The evaluated planner variants a report reads: ``<eval_dir>/<variant>/aggregate.json`` and
+``trials.csv`` (written by :func:`mlnav.sim.montecarlo.evaluate`), their names as the paper
+prints them, their order, and how their numbers are written."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+# The paper's Table I columns, in its order, then the ablations the project adds.
+PAPER_VARIANTS = (
+    "baseline",
+    "mlnav",
+    "baseline_dagger",
+    "mlnav_dagger",
+    "mlnav_dagger_bt",
+    "mlnav_dagger_dt",
+    "mlnav_dagger_vlt",
+    "oracle_dagger",
+    "sobel_dagger",
+    "mlnav_dagger_ff",
+    "oracle_dagger_ff",
+)
+VARIANT_LABELS = {
+    "baseline": "Baseline",
+    "mlnav": "MLNav",
+    "baseline_dagger": "Baseline†",
+    "mlnav_dagger": "MLNav†",
+    "mlnav_dagger_bt": "BT",
+    "mlnav_dagger_dt": "DT",
+    "mlnav_dagger_vlt": "VLT",
+    "oracle_dagger": "Oracle†",
+    "sobel_dagger": "Sobel†",
+    "mlnav_dagger_ff": "MLNav†-FF",
+    "oracle_dagger_ff": "Oracle†-FF",
+}
+CLASS_ORDER = ("benign", "complex")
+
+
+@dataclass
+class VariantRun:
+    """One variant's evaluation: ``<eval_dir>/<name>/aggregate.json`` and its trial rows."""
+
+    name: str
+    folder: Path
+    aggregate: dict[str, Any]
+    trials: list[dict[str, Any]]
+
+    @property
+    def label(self) -> str:
+        return VARIANT_LABELS.get(self.name, self.name)
+
+    @property
+    def title(self) -> str:
+        """The paper's name and the config's: "MLNav† (mlnav_dagger)"; the name alone for a
+        variant the paper does not print."""
+        return self.name if self.label == self.name else f"{self.label} ({self.name})"
+
+    @property
+    def config(self) -> dict[str, Any]:
+        return self.aggregate.get("config") or {}
+
+    def metric(self, terrain_class: str, metric: str) -> float:
+        """Mean of ``metric`` on ``terrain_class`` ("all": every class pooled); NaN if absent."""
+        return _num(self._block(terrain_class).get(metric))
+
+    def interval(self, terrain_class: str, metric: str) -> tuple[float, float]:
+        lo_hi = self._block(terrain_class).get(f"{metric}_ci") or (None, None)
+        return _num(lo_hi[0]), _num(lo_hi[1])
+
+    def _block(self, terrain_class: str) -> Mapping[str, Any]:
+        if terrain_class == "all":
+            return self.aggregate.get("all") or {}
+        return (self.aggregate.get("by_class") or {}).get(terrain_class) or {}
+
+
+def _num(v: Any) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def variant_order(names: Iterable[str]) -> list[str]:
+    """The paper's columns first, in its order, then any other run alphabetically."""
+    names = set(names)
+    return [n for n in PAPER_VARIANTS if n in names] + sorted(names - set(PAPER_VARIANTS))
+
+
+def class_order(names: Iterable[str]) -> list[str]:
+    """benign, complex, then the others (e.g. ``dem:<name>``) alphabetically."""
+    names = set(names)
+    return [c for c in CLASS_ORDER if c in names] + sorted(names - set(CLASS_ORDER))
+
+
+def load_runs(eval_dir: str | Path) -> list[VariantRun]:
+    """Every ``<eval_dir>/<variant>/`` holding an ``aggregate.json``, in :func:`variant_order`."""
+    from mlnav.sim.montecarlo import read_trials_csv
+
+    eval_dir = Path(eval_dir)
+    fix = "run python -m pipelines.evaluate first (or set eval_dir=<folder of the runs>)"
+    if not eval_dir.is_dir():
+        raise ValueError(f"no evaluation folder {eval_dir}: {fix}")
+    folders = {p.parent.name: p.parent for p in eval_dir.glob("*/aggregate.json")}
+    if not folders:
+        raise ValueError(f"{eval_dir} holds no <variant>/aggregate.json: {fix}")
+    runs = []
+    for name in variant_order(folders):
+        folder = folders[name]
+        csv = folder / "trials.csv"
+        runs.append(
+            VariantRun(
+                name,
+                folder,
+                json.loads((folder / "aggregate.json").read_text()),
+                read_trials_csv(csv) if csv.is_file() else [],
+            )
+        )
+    return runs
+
+
+def run_classes(runs: Sequence[VariantRun]) -> list[str]:
+    return class_order(c for r in runs for c in (r.aggregate.get("by_class") or {}))
+
+
+def fmt(x: float) -> str:
+    """A metric value with about three significant digits ("–" when unknown)."""
+    if x is None or not math.isfinite(x):
+        return "–"
+    if abs(x) >= 100:
+        return f"{x:.0f}"
+    return f"{x:.1f}" if abs(x) >= 10 else f"{x:.2f}"
+
+
+def ratio(a: float, b: float) -> float:
+    """a / b, NaN unless both are finite and b > 0."""
+    return a / b if math.isfinite(a) and math.isfinite(b) and b > 0 else float("nan")

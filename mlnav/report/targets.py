@@ -1,0 +1,171 @@
+"""The project's targets, measured on the evaluated variants: MLNav† against Baseline and
+Oracle† per terrain class, and the safety violations of every run.
+
+- ACE checks of MLNav† / Baseline ≤ 0.1 on complex terrain (other classes: shown only);
+- success rate of MLNav† ≥ Baseline's;
+- ACE checks of MLNav† / Oracle† ≤ 1.5;
+- safety violations summed over every variant and class = 0.
+
+The same rows for MLNav†-FF (fail-first ACE order) against Baseline and Oracle†-FF follow
+when MLNav†-FF was evaluated. A target whose variants were not evaluated (or whose numbers
+are NaN) is "n/a". Both sides of a ratio are means over the same trials (same terrains,
+starts and goals: the Monte Carlo seeds are the variant's, not the planner's).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from mlnav.report.document import Table
+from mlnav.report.evaluations import VARIANT_LABELS, VariantRun, fmt, ratio
+
+CHECKS = "ace_checks_per_cycle"
+SUCCESS = "success_rate_pct"
+
+
+@dataclass(frozen=True)
+class Target:
+    """One of the project's targets, measured: ``status`` is PASS, MISS, n/a or info."""
+
+    name: str
+    terrain_class: str
+    measured: str
+    goal: str
+    status: str
+
+
+Measure = Callable[[VariantRun, VariantRun, str], tuple[str, str]]
+
+
+def _verdict(value: float, ok: bool) -> str:
+    return "n/a" if not math.isfinite(value) else ("PASS" if ok else "MISS")
+
+
+def checks_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:
+    """(measured, status) of ACE checks MLNav / Baseline: the target is for complex terrain;
+    elsewhere the ratio is shown only ("info")."""
+    a, b = ml.metric(cls, CHECKS), base.metric(cls, CHECKS)
+    q = ratio(a, b)
+    if cls == "complex":
+        status = _verdict(q, q <= 0.1)
+    else:
+        status = "info" if math.isfinite(q) else "n/a"
+    return f"{q:.3f} = {fmt(a)} / {fmt(b)}", status
+
+
+def success_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:
+    a, b = ml.metric(cls, SUCCESS), base.metric(cls, SUCCESS)
+    return f"{fmt(a)} vs {fmt(b)}", _verdict(a - b, a >= b)
+
+
+def checks_vs_oracle(ml: VariantRun, oracle: VariantRun, cls: str) -> tuple[str, str]:
+    a, b = ml.metric(cls, CHECKS), oracle.metric(cls, CHECKS)
+    q = ratio(a, b)
+    return f"{q:.2f} = {fmt(a)} / {fmt(b)}", _verdict(q, q <= 1.5)
+
+
+def _measured(
+    by: Mapping[str, VariantRun],
+    name: str,
+    cls: str,
+    goal: str,
+    needs: tuple[str, str],
+    measure: Measure,
+) -> Target:
+    lacking = [n for n in needs if n not in by]
+    if lacking:
+        return Target(name, cls, f"no {' or '.join(lacking)} run", goal, "n/a")
+    measured, status = measure(by[needs[0]], by[needs[1]], cls)
+    return Target(name, cls, measured, goal, status)
+
+
+def pair_targets(
+    by: Mapping[str, VariantRun], ml: str, oracle: str, classes: Sequence[str]
+) -> list[Target]:
+    """The three targets of the learned variant ``ml`` on every class: against Baseline
+    (checks, success) and against ``oracle`` (checks)."""
+    ml_l, or_l = VARIANT_LABELS[ml], VARIANT_LABELS[oracle]
+    out = []
+    for cls in classes:
+        out += [
+            _measured(
+                by,
+                f"ACE checks {ml_l} / Baseline",
+                cls,
+                "≤ 0.1" if cls == "complex" else "≤ 0.1 on complex only",
+                (ml, "baseline"),
+                checks_vs_baseline,
+            ),
+            _measured(
+                by,
+                f"Success rate {ml_l} vs Baseline (%)",
+                cls,
+                "≥ Baseline",
+                (ml, "baseline"),
+                success_vs_baseline,
+            ),
+            _measured(
+                by, f"ACE checks {ml_l} / {or_l}", cls, "≤ 1.5", (ml, oracle), checks_vs_oracle
+            ),
+        ]
+    return out
+
+
+def safety_target(runs: Sequence[VariantRun], classes: Sequence[str]) -> Target:
+    total = sum(int(np.nansum([r.metric(c, "safety_violations") for c in classes])) for r in runs)
+    return Target(
+        f"Safety violations, all {len(runs)} variants",
+        "all",
+        str(total),
+        "= 0",
+        "PASS" if total == 0 else "MISS",
+    )
+
+
+def targets(runs: Sequence[VariantRun], classes: Sequence[str]) -> list[Target]:
+    """Every target (module docstring) in order: MLNav†'s, MLNav†-FF's if evaluated, safety."""
+    by = {r.name: r for r in runs}
+    pairs = [("mlnav_dagger", "oracle_dagger")]
+    if "mlnav_dagger_ff" in by:
+        pairs.append(("mlnav_dagger_ff", "oracle_dagger_ff"))
+    out = [t for ml, oracle in pairs for t in pair_targets(by, ml, oracle, classes)]
+    return [*out, safety_target(runs, classes)]
+
+
+def targets_table(tg: Sequence[Target]) -> Table:
+    """A row per target and class."""
+    return Table(
+        ["Target", "Terrain", "Measured", "Goal", "Status"],
+        [[t.name, t.terrain_class, t.measured, t.goal, t.status] for t in tg],
+        ["l", "l", "r", "l", "c"],
+    )
+
+
+def ratios_table(tg: Sequence[Target], classes: Sequence[str]) -> Table:
+    """The per-class targets compactly: a row per target, a column per class, "measured
+    **status**" in each cell (the pooled safety target is left to :func:`safety_line`)."""
+    per_class = [t for t in tg if t.terrain_class != "all"]
+    by = {(t.name, t.terrain_class): t for t in per_class}
+    rows = []
+    for name in dict.fromkeys(t.name for t in per_class):
+        goals = {t.goal for t in per_class if t.name == name}
+        goal = by[name, "complex"].goal if (name, "complex") in by else sorted(goals)[0]
+        if len(goals) > 1 and (name, "complex") in by:
+            goal += " (complex)"
+        cells = [f"{by[name, c].measured} **{by[name, c].status}**" if (name, c) in by else ""
+                 for c in classes]  # fmt: skip
+        rows.append([name, goal, *cells])
+    return Table(["Target", "Goal", *classes], rows, ["l", "l"] + ["r"] * len(classes))
+
+
+def safety_line(tg: Sequence[Target]) -> str:
+    """The pooled targets (safety violations over every run) as a sentence."""
+    return "; ".join(
+        f"{t.name}: {t.measured} (goal {t.goal}) **{t.status}**"
+        for t in tg
+        if t.terrain_class == "all"
+    )
