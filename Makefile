@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test lint bench clean-data
+.PHONY: venv demo test lint bench report-screenshot clean-data
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -52,6 +52,12 @@ bench: $(STAMP)
 	# reads the outputs of the last dvc repro
 	$(PY) benchmarks/bench_pipeline.py --json $(BENCH_OUT)/bench_pipeline.json
 	$(PY) -m pipelines.publish_benchmarks --bench-dir $(BENCH_OUT)
+
+# The HTML report as a 1400 px browser window shows it, as reports/index.png (Debian:
+# apt-get install chromium); tests/report/test_document.py checks the same width.
+report-screenshot:
+	chromium --headless --no-sandbox --disable-gpu --hide-scrollbars --window-size=1400,2000 \
+	  --screenshot=$(abspath reports/index.png) file://$(abspath reports/index.html)
 
 clean-data:
 	rm -rf data/dataset models reports
