@@ -218,6 +218,9 @@ stages:
         - reports/eval/${item}/aggregate.json:
             cache: false
 
+  # Table I, the targets, Table II and pictures: reports/results.md, index.html, blocks/.
+  # publish=true also rewrites the generated blocks of README.md and docs/*.md and the
+  # README's picture (committed documents, not outputs: commit them after a run).
   report:
     cmd: >-
       python -m pipelines.report eval_dir=reports/eval models_md=reports/models.md

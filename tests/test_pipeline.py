@@ -1,6 +1,7 @@
 """The whole DVC pipeline at scale=test on a copy of the repository: every declared output
-exists and is well-formed, a second `dvc repro` does nothing, a model config change reruns
-only what depends on it, metrics/plots/push/pull work offline."""
+exists and is well-formed, the report publishes its generated blocks into the copy's
+documents, a second `dvc repro` does nothing, a model config change reruns only what depends
+on it, metrics/plots/push/pull work offline."""
 
 import csv
 import json
@@ -101,6 +102,25 @@ def test_pipeline_outputs_exist_and_are_well_formed(pipeline_repo):
         assert variant in results
     agg = json.loads((repo / "reports/eval/mlnav_dagger/aggregate.json").read_text())
     assert agg["all"]["safety_violations"] == 0
+
+
+def test_the_report_publishes_its_blocks_into_the_copy_only(pipeline_repo):
+    """The generated blocks name the scale; every block the copy's README.md and docs/*.md
+    mark holds them; this checkout's documents are not touched (the run is on a copy)."""
+    from mlnav.report.publish import find_blocks
+
+    repo, _ = pipeline_repo
+    blocks = repo / "reports" / "blocks"
+    for name in ("headline", "table1", "targets", "table2"):
+        assert "Scale **test**" in (blocks / f"{name}.md").read_text(), name
+    for doc in [repo / "README.md", *sorted((repo / "docs").glob("*.md"))]:
+        text = doc.read_text() if doc.is_file() else ""
+        for name in find_blocks(text, str(doc)):
+            if (blocks / f"{name}.md").is_file():
+                assert (blocks / f"{name}.md").read_text().strip() in text, (doc, name)
+        if doc.is_file():
+            mine = ROOT / doc.relative_to(repo)
+            assert "Scale **test**" not in (mine.read_text() if mine.is_file() else "")
 
 
 def test_second_repro_does_nothing_and_a_model_change_reruns_only_its_dependents(pipeline_repo):

@@ -9,8 +9,8 @@ for the stage times, ``models.csv`` beside it and the dataset's ``index.json``.
 Outputs, in ``out_dir``: ``results.md`` (pictures beside it in ``figures/``), ``index.html``
 (pictures embedded) and ``blocks/<name>.md``, the generated blocks (:data:`BLOCK_NAMES`),
 each written to a temporary file and renamed. With ``publish_to`` the blocks are also
-published into those documents (:mod:`mlnav.report.publish`) and one example drive is
-copied to ``drive_picture``.
+published into those documents (:mod:`mlnav.report.publish`) and, when one had a block,
+the first example drive is copied to ``drive_picture`` (the README's picture).
 
 The page reads top down: the headline results and the targets, Table I one table per
 terrain class, Table II, pictures, and the provenance (configs, fingerprints, code) last.
@@ -365,7 +365,7 @@ def build_report(
     ``["scale=test"]``), needed to re-drive the example trials and naming the scale;
     ``drive_variant``: whose trials to draw (default ``mlnav_dagger`` if evaluated, else the
     first variant); ``dataset_dir``: the dataset whose generation time the provenance shows;
-    ``drive_picture``: where the first example drive is copied when publishing.
+    ``drive_picture``: where the first example drive is copied when a block was published.
     """
     inp = gather_inputs(eval_dir, models_md, eval_overrides, dataset_dir)
     out_dir = Path(out_dir)
@@ -393,6 +393,6 @@ def build_report(
     for name, text in generated.items():
         write_atomic(out_dir / "blocks" / f"{name}.md", text + "\n")
     published = publish_blocks(generated, publish_to)
-    if publish_to and drive_picture and images:
+    if drive_picture and images and any(published.values()):
         write_atomic(drive_picture, images[0].path.read_bytes())
     return Report(md, page, figures + [i.path for i in images], inp.targets, generated, published)

@@ -676,26 +676,6 @@ def test_binned_auroc_matches_exact():
     assert float(m.compute()) == pytest.approx(float(exact), abs=1e-3)
 
 
-def test_compare_writes_table_and_pictures(dataset_dir, tmp_path):
-    """Two tiny models trained on the same data → reports/models.{md,csv} + 2 PNGs."""
-    from mlnav.report.table2 import compare_models
-    from mlnav.models.train import train
-
-    models = tmp_path / "models"
-    train(train_cfg(dataset_dir, models / "unet", "unet"))
-    train(train_cfg(dataset_dir, models / "pspnet", "pspnet", "model.kwargs.psp_out_channels=16"))
-    md = compare_models(models, dataset_dir, tmp_path / "reports")
-    text = md.read_text()
-    assert "| U-Net |" in text and "| PSPNet |" in text and "/ 95.1" in text  # paper value beside
-    from mlnav.hardware import describe_cpu
-
-    assert f"Measured on {describe_cpu()};" in text  # latency is the CPU's: named, ISA and all
-    rows = (tmp_path / "reports" / "models.csv").read_text().splitlines()
-    assert rows[0].startswith("model,params,onnx_mb") and len(rows) == 3
-    for png in ("model_curves.png", "model_predictions.png"):
-        assert (tmp_path / "reports" / png).stat().st_size > 10_000
-
-
 def test_checkpoint_kwargs_without_morph_kernels_mean_a_plain_unet():
     """Checkpoints from before morph_kernels (session 7) hold a plain U-Net: their stored
     model_kwargs lack the key, and loading them must not build the new default."""

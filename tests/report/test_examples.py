@@ -63,13 +63,15 @@ def test_example_drives_are_the_recorded_trials(tmp_path):
         )
 
     out = tmp_path / "reports"
+    readme = tmp_path / "README.md"
+    readme.write_text("<!-- generated:begin headline -->\n<!-- generated:end headline -->\n")
     picture = tmp_path / "docs" / "images" / "drive.png"
     r = build_report(
         ev,
         tmp_path / "none.md",
         out,
         eval_overrides=["scale=test"],
-        publish_to=[tmp_path / "README.md"],
+        publish_to=[readme],
         drive_picture=picture,
     )
     md = (out / "results.md").read_text()
@@ -80,7 +82,7 @@ def test_example_drives_are_the_recorded_trials(tmp_path):
     assert "No example drives" not in md and "not deterministic" not in md
     page = (out / "index.html").read_text()
     assert page.count("data:image/png;base64,") == 4 + len(drives) == len(r.figures)
-    # publishing copies the first drive to the documents' picture
+    # publishing copies the first drive to the README's picture
     assert picture.read_bytes() == (out / "figures" / "drive_baseline_dagger_best.png").read_bytes()
 
     # without the evaluation's overrides the config is another: no drives, a note instead
