@@ -293,9 +293,10 @@ def generated_blocks(inp: Inputs) -> dict[str, str]:
     compact = table2.headline_table(text) if text else None
     headline = [
         about,
+        "Success rate (%) and ACE checks per planning cycle: our mean, the paper's (1,500 "
+        "terrains) in parentheses.",
         markdown_table(table1.headline_table(inp.runs, inp.classes)),
-        "Success rate (%) and ACE checks per planning cycle, our mean (the paper's, 1,500 "
-        "terrains). Ratios of means over the same trials, against the project's targets:",
+        "Ratios of means over the same trials, against the project's targets:",
         markdown_table(ratios_table(inp.targets, inp.classes)),
         safety_line(inp.targets) + ".",
     ]
