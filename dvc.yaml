@@ -29,6 +29,9 @@ stages:
       - mlnav/ace
       - mlnav/perception
       - mlnav/grid.py
+      - mlnav/runs.py
+      - mlnav/io.py
+      - mlnav/workers.py
       - conf/make_dataset.yaml
       - conf/dataset
       - conf/terrain/mixed.yaml
@@ -151,8 +154,13 @@ stages:
         - mlnav/planner
         - mlnav/ace
         - mlnav/terrain
+        - mlnav/perception
         - mlnav/grid.py
         - mlnav/config.py
+        - mlnav/heuristic_contract.py
+        - mlnav/runs.py
+        - mlnav/io.py
+        - mlnav/workers.py
         - conf/evaluate.yaml
         - conf/eval/${scale}.yaml
         - conf/experiment/${item}.yaml
@@ -192,8 +200,13 @@ stages:
         - mlnav/planner
         - mlnav/ace
         - mlnav/terrain
+        - mlnav/perception
         - mlnav/grid.py
         - mlnav/config.py
+        - mlnav/heuristic_contract.py
+        - mlnav/runs.py
+        - mlnav/io.py
+        - mlnav/workers.py
         - conf/evaluate.yaml
         - conf/eval/${scale}.yaml
         - conf/experiment/${item}.yaml

@@ -38,7 +38,16 @@ from mlnav.runs import claim_run_dir, code_version, fingerprint, release_run_dir
 from mlnav.terrain.seeds import dataset_terrain_seed, eval_terrain_seed
 
 # The code a trial's result depends on (its hash is part of the run's fingerprint).
-TRIAL_CODE = ("ace", "perception", "planner", "sim", "terrain", "grid.py", "config.py")
+TRIAL_CODE = (
+    "ace",
+    "perception",
+    "planner",
+    "sim",
+    "terrain",
+    "grid.py",
+    "config.py",
+    "heuristic_contract.py",
+)
 # Fields of a trial row that differ between identical runs (wall-clock timings).
 TIMING_FIELDS = ("wall_s", "planning_ms_per_cycle", "terrain_s")
 CSV_FIELDS = (
