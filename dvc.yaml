@@ -60,6 +60,7 @@ stages:
         - conf/train.yaml
         - conf/model/${item}.yaml
         - conf/scale/${scale}.yaml
+        - conf/recipe
       params:
         - scale
       outs:
@@ -78,19 +79,24 @@ stages:
             x: epoch
             y: val_acc_pixel
 
-  # The trained U-Net with a pose refiner (conf/refine.yaml): ACE's own first-stage values at
-  # the exact wheel and belly offsets, through a per-pose MLP, on the poses the U-Net is least
-  # sure of. Table II's "U-Net + refiner" row; deploy_model: unet_refined deploys it.
+  # The trained U-Net with a pose refiner (conf/refiner/<scale>.yaml): ACE's own first-stage
+  # values at the exact wheel and belly offsets, through a per-pose MLP, on the poses the U-Net
+  # is least sure of. Table II's "U-Net + refiner" row; the paper scale deploys it.
   refine:
     cmd: >-
-      python -m pipelines.refine checkpoint=models/unet/best.ckpt out_dir=models/unet_refined
-      dataset_dir=data/dataset
+      python -m pipelines.refine scale=${scale} checkpoint=models/unet/best.ckpt
+      out_dir=models/unet_refined dataset_dir=data/dataset
     deps:
       - models/unet/best.ckpt
       - data/dataset
       - pipelines/refine.py
       - mlnav/models
+      - mlnav/data/datamodule.py
       - conf/refine.yaml
+      - conf/refiner
+      - conf/scale/${scale}.yaml
+    params:
+      - scale
     outs:
       - models/unet_refined/best.ckpt
     metrics:
@@ -102,6 +108,7 @@ stages:
     deps:
       - pipelines/compare.py
       - mlnav/models/compare.py
+      - mlnav/models/runs.py
       - conf/compare.yaml
       - data/dataset
       - models/unet/best.ckpt
@@ -121,19 +128,24 @@ stages:
       - reports/model_predictions.png:
           cache: false
 
+  # The scale's deployed model (conf/scale/<scale>.yaml: deploy_model) → ONNX for the planner:
+  # the plain U-Net at test and demo scale, the refined one at paper scale. Both checkpoints
+  # are deps: DVC reads params.yaml, not the scale's Hydra config.
   export:
     cmd: >-
-      python -m pipelines.export checkpoint=models/${deploy_model}/best.ckpt
-      out=models/heuristic.onnx dataset_dir=data/dataset
+      python -m pipelines.export scale=${scale} out=models/heuristic.onnx
+      dataset_dir=data/dataset
     deps:
       - pipelines/export.py
-      - mlnav/models/export.py
+      - mlnav/models
       - mlnav/planner/heuristic_onnx.py
       - conf/export.yaml
+      - conf/scale/${scale}.yaml
       - data/dataset
-      - models/${deploy_model}/best.ckpt
+      - models/unet/best.ckpt
+      - models/unet_refined/best.ckpt
     params:
-      - deploy_model
+      - scale
     outs:
       - models/heuristic.onnx
 

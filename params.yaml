@@ -3,9 +3,6 @@
 scale: demo              # test | demo | paper (conf/scale/, conf/eval/)
 workers: 2               # processes for the dataset and the Monte Carlo runs
 models: [unet, segnet, deeplabv3plus, pspnet]   # trained and compared (paper Table II)
-# Exported to models/heuristic.onnx for the planner: a trained model's name, or unet_refined
-# (the U-Net with its pose refiner, dvc.yaml's refine stage: more accurate, slower).
-deploy_model: unet
 # Planner variants of Table I (conf/experiment/); the learned ones use the ONNX model.
 variants_classic: [baseline, baseline_dagger, oracle_dagger, sobel_dagger, oracle_dagger_ff]
 variants_learned: [mlnav, mlnav_dagger, mlnav_dagger_bt, mlnav_dagger_dt, mlnav_dagger_vlt,

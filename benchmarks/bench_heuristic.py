@@ -2,7 +2,7 @@
 eager at 1 thread, each architecture at its conf/model defaults, deployment size 320².
 
     python benchmarks/bench_heuristic.py [--json reports/bench_heuristic.json] [--runs 30]
-                                         [--models unet,pspnet] [--set resample=average]
+                                         [--models unet,pspnet] [--set 'widths=[8,16,32,64,128]']
                                          [--profile] [--onnx models/heuristic.onnx ...]
 
 One call = what the planner pays once per cycle: normalize a (320, 320) relative-height crop,
@@ -15,8 +15,8 @@ artifact a planner would deploy, measured on the machine it runs on (rows named 
 no torch column; only the architectures named by ``--models``, if given, beside them).
 ``--dataset DIR`` times the files on ``--val-crops`` validation crops of that dataset (heights
 and ceilings, spread over the split, taken in turn) in place of one random crop: a refined
-U-Net's cost (``model.kwargs.refine``) grows with the share of poses it decides, which
-depends on the terrain.
+U-Net's cost (``pipelines.refine``) grows with the share of poses it decides, which depends
+on the terrain.
 """
 
 from __future__ import annotations
@@ -112,13 +112,6 @@ def bench_model(
 
     torch.manual_seed(0)
     kwargs = {**model_config(name), **(overrides or {})}
-    if name == "unet" and kwargs.get("footprint_hidden") and "footprint_wheels" not in kwargs:
-        from mlnav.ace.ace import Ace
-        from mlnav.ace.rover import load_rover
-        from mlnav.models.train import footprint_kwargs
-
-        # what pipelines.train fills in: the default rover's wheels at this resolution
-        kwargs.update(footprint_kwargs(Ace(load_rover(), None, RESOLUTION)))
     model = build_model(name, **kwargs).eval()
     meta = HeuristicMetadata(resolution=RESOLUTION, crop_size=SIZE, model=name)
     path = export_onnx(model, workdir / f"{name}.onnx", input_size=SIZE, metadata=meta)
@@ -211,7 +204,7 @@ def main() -> None:
         ap.error("--runs must be ≥ 20 for a meaningful p95")
     bad = [item for item in args.set if "=" not in item or item.startswith("=")]
     if bad:
-        ap.error(f"--set {bad[0]!r}: expected KEY=VALUE, e.g. --set resample=average")
+        ap.error(f"--set {bad[0]!r}: expected KEY=VALUE, e.g. --set 'widths=[8,16,32,64,128]'")
     missing = [str(p) for p in args.onnx if not p.is_file()]
     if missing:
         ap.error(f"--onnx {missing[0]}: no such file; export one with pipelines.export")

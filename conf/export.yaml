@@ -1,8 +1,13 @@
-# python -m pipelines.export checkpoint=PATH out=PATH [exporter=auto|dynamo|legacy]
-#   [dataset_dir=data/dataset]   (also checks parity on validation crops)
+# python -m pipelines.export [scale=demo|paper] [checkpoint=PATH] [out=PATH]
+#   [exporter=auto|dynamo|legacy] [dataset_dir=data/dataset]   (also checks parity on its crops)
 # Checkpoint → ONNX for the planner (mlnav.planner.heuristic_onnx.OnnxHeuristic); the file is
 # written only if ONNX Runtime's logits match torch's within parity_tol.
-checkpoint: ???          # a .ckpt written by `python -m pipelines.train` (e.g. <out_dir>/best.ckpt)
+defaults:
+  - scale: demo          # names the deployed model: deploy_model (conf/scale/<scale>.yaml)
+  - _self_
+
+# a .ckpt written by pipelines.train or pipelines.refine; by default the scale's deployed model
+checkpoint: models/${deploy_model}/best.ckpt
 out: models/heuristic.onnx
 exporter: auto           # auto: dynamo, falling back to legacy (mlnav.models.export.AUTO_ORDER)
 opset: 18                # ≥ 17; 18 is the dynamo exporter's own

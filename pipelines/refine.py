@@ -1,7 +1,8 @@
-"""Fit a per-pose refiner of a trained U-Net's uncertain poses (``conf/refine.yaml``).
+"""Fit a per-pose refiner of a trained U-Net's uncertain poses (``conf/refine.yaml``, the
+refiner's settings per scale in ``conf/refiner/``).
 
 python -m pipelines.refine checkpoint=models/unet/best.ckpt out_dir=models/unet_refined \
-    dataset_dir=data/dataset
+    dataset_dir=data/dataset [scale=paper] [refiner.fraction=0.1 refiner.hidden=16 ...]
 
 Exit status 2 (message only) for a missing checkpoint, one that is not a plain U-Net, or a
 dataset other than the network's own.

@@ -11,10 +11,11 @@ dataset:
   crop_size: 320
   pairs_per_shard: 32
   workers: 2
+# Exported to models/heuristic.onnx for the planner (pipelines.export): the plain U-Net.
+deploy_model: unet
 train:
   # 8 epochs of random 160² windows (data.train_crop below): twice the steps of 4 whole-crop
-  # epochs in the same time. Session 8's make demo: U-Net 89.4 % validation accuracy in 125 s,
-  # against 78.7 % in 123 s from 4 whole-crop epochs (README, Table II at demo scale).
+  # epochs in the same time.
   max_epochs: 8
 data:
   batch_size: 8

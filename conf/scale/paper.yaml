@@ -1,6 +1,9 @@
 # @package _global_
 # The paper's dataset: 12,000 pairs on 1,500 synthetic terrains, 9,500 train / 2,500 val.
 scale_name: paper
+# Exported to models/heuristic.onnx for the planner (pipelines.export): the U-Net with its
+# pose refiner (pipelines.refine, conf/refiner/paper.yaml), trained by conf/recipe/unet_paper.yaml.
+deploy_model: unet_refined
 terrain:
   size_m: 40.0
   resolution: 0.05

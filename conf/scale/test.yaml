@@ -1,6 +1,7 @@
 # @package _global_
 # Seconds, for tests and CI: a coarser map and a handful of pairs.
 scale_name: test
+deploy_model: unet      # exported for the planner (pipelines.export)
 terrain:
   size_m: 26.0
   resolution: 0.1       # halves every side in cells; ACE windows shrink accordingly

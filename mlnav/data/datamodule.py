@@ -16,13 +16,6 @@ the compute, which is what makes paper-scale data trainable on a CPU. The window
 keeps only cells whose footprint lies inside the window too, so every label the loss sees
 is decided by input the network sees. Validation always uses the whole crop.
 
-With ``margin_targets`` every training sample carries a fourth array, ``margin`` (8, C, C)
-float32: ACE's signed decision margin of each label (:mod:`mlnav.ace.margin`; > 0 fails, NaN
-where no limit decides it), recomputed by ACE on the sample's own map (about 0.1 s per crop),
-windowed and transformed with the labels. It is the target of the auxiliary regression
-``train.margin_weight``. With ``margin_cache`` they are computed once per dataset and read
-back (:mod:`mlnav.data.margin_cache`).
-
 Windows leave a train/test-resolution gap (FixRes, Touvron et al. 2019): a net trained on
 windows meets other statistics on the whole crop (a larger unknown periphery, zero padding
 far from the labelled cells). ``full_crop_epochs`` closes it in the same run: the last N
@@ -118,22 +111,15 @@ class AceMapDataset(Dataset):
         augment: bool = False,
         limit: int | None = None,
         window_mask: np.ndarray | None = None,
-        margin_ace: Any = None,
-        margin_cache: str | Path | None = None,
     ):
         """``window_mask`` (8, W, W): the footprint mask of a W-cell window; given, every
-        sample is a random W × W window of the crop (training sub-crops). ``margin_ace``: an
-        :class:`~mlnav.ace.ace.Ace` of the dataset's rover; given, samples carry the labels'
-        decision margins as a fourth array, read from ``margin_cache`` (a folder built by
-        :func:`~mlnav.data.margin_cache.build_margin_cache`) if given."""
+        sample is a random W × W window of the crop (training sub-crops)."""
         self.root = Path(root)
         self.split = split
         self.normalization = normalization
         self.mask = mask
         self.augment = augment
         self.window_mask = window_mask
-        self.margin_ace = margin_ace
-        self.margin_cache = None if margin_cache is None else Path(margin_cache)
         self.shards = schema.list_shards(self.root, split)
         if not self.shards:
             raise FileNotFoundError(
@@ -152,19 +138,13 @@ class AceMapDataset(Dataset):
     def __len__(self) -> int:
         return len(self.index)
 
-    def _file(self, s: int, cache: bool = False) -> h5py.File:
-        """Shard ``s`` (or its margin cache file), opened once per process."""
+    def _file(self, s: int) -> h5py.File:
+        """Shard ``s``, opened once per process."""
         if os.getpid() != self._pid:  # forked into a worker: never reuse the parent's handles
             self._files, self._pid = {}, os.getpid()
-        key = (s, cache)
-        if key not in self._files:
-            path = self.shards[s]
-            if cache:
-                from mlnav.data.margin_cache import cache_file
-
-                path = cache_file(self.margin_cache, path)
-            self._files[key] = h5py.File(path, "r")
-        return self._files[key]
+        if s not in self._files:
+            self._files[s] = h5py.File(self.shards[s], "r")
+        return self._files[s]
 
     def read(self, idx: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Raw (height (C, C), ceiling (C, C), fail (8, C, C) bool) of sample ``idx``."""
@@ -175,27 +155,16 @@ class AceMapDataset(Dataset):
     def __getitem__(self, idx: int) -> tuple[torch.Tensor, ...]:
         height, ceiling, fail = self.read(idx)
         mask = self.mask
-        # Per-heading arrays that move with the labels: the labels, and their margins.
-        per_heading = [fail]
-        if self.margin_cache is not None:
-            s, i = self.index[idx]
-            per_heading.append(self._file(s, cache=True)["margin"][i].astype(np.float32))
-        elif self.margin_ace is not None:
-            from mlnav.data.margin_cache import crop_margins
-
-            per_heading.append(crop_margins(self.margin_ace, height, ceiling))
         if self.window_mask is not None:
             # Window first, then the symmetry: half the pixels to transform. The window's
             # footprint mask, like the crop's, maps onto itself under the square's symmetries.
             w = self.window_mask.shape[-1]
             r0, c0 = (int(v) for v in torch.randint(0, height.shape[-1] - w + 1, (2,)))
             win = np.s_[..., r0 : r0 + w, c0 : c0 + w]
-            height, ceiling = height[win], ceiling[win]
-            per_heading = [a[win] for a in per_heading]
+            height, ceiling, fail = height[win], ceiling[win], fail[win]
             mask = mask[win] & self.window_mask
         x = self.normalization.apply(height, ceiling)
-        y = per_heading[0].astype(np.float32)
-        extra = per_heading[1:]
+        y = fail.astype(np.float32)
         if self.augment:
             # One of the square's 8 symmetries, drawn from torch's RNG: Lightning seeds it per
             # worker, so a seeded run repeats its augmentations.
@@ -203,9 +172,7 @@ class AceMapDataset(Dataset):
             rot, flip = g % 4, g >= 4
             x, y = transform_pair(x, y, rot90=rot, flip_ns=flip)
             mask = transform_labels(mask, rot90=rot, flip_ns=flip)
-            extra = [transform_labels(a, rot90=rot, flip_ns=flip) for a in extra]
-        out = (torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(mask))
-        return out + tuple(torch.from_numpy(a) for a in extra)
+        return torch.from_numpy(x), torch.from_numpy(y), torch.from_numpy(mask)
 
     def __del__(self) -> None:
         for f in self._files.values():
@@ -230,16 +197,11 @@ class AceMapDataModule(L.LightningDataModule):
         train_crop: int | None = None,
         full_crop_from_epoch: int | None = None,
         val_subset: int | None = None,
-        margin_targets: bool = False,
-        margin_cache: str | Path | None = None,
     ):
         """``full_crop_from_epoch``: with ``train_crop``, epochs from this one on (0-based)
         train on whole crops (the trainer must reload its loaders every epoch).
         ``val_subset``: the per-epoch validation (``val_dataloader``) reads only this many
-        pairs, spread evenly over the split; :meth:`whole_val_dataloader` reads all.
-        ``margin_targets``: training samples carry their labels' decision margins (validation
-        and the BatchNorm loader do not); ``margin_cache``: a folder where they are computed
-        once, at :meth:`setup`, and read back."""
+        pairs, spread evenly over the split; :meth:`whole_val_dataloader` reads all."""
         super().__init__()
         self.root = Path(root)
         self.batch_size = batch_size
@@ -269,13 +231,6 @@ class AceMapDataModule(L.LightningDataModule):
         self.full_crop_from_epoch = full_crop_from_epoch
         # The ACE that labelled this dataset (its rover and parameters).
         self.ace = dataset_ace(config["rover"], config.get("ace"), self.resolution)
-        self.margin_ace = self.ace if margin_targets else None
-        self.margin_cache = None if margin_cache is None else Path(margin_cache)
-        if self.margin_cache is not None and self.margin_ace is None:
-            raise ValueError(
-                "data.margin_cache is set but no margins are trained: set train.margin_weight "
-                "> 0, or data.margin_cache=null"
-            )
         if val_subset is not None and int(val_subset) < 1:
             raise ValueError(
                 f"data.val_subset must be a positive number of validation pairs, got "
@@ -295,23 +250,9 @@ class AceMapDataModule(L.LightningDataModule):
             self.augment,
             self.limit_train,
             window_mask=window_mask,
-            margin_ace=self.margin_ace,
-            margin_cache=self.margin_cache,
         )
 
-    def setup(self, stage: str | None = None, progress: bool = True) -> None:
-        if self.margin_cache is not None:
-            from mlnav.data.margin_cache import build_margin_cache
-
-            # the whole split, whatever limit_train reads: a cache serves every later run
-            build_margin_cache(
-                schema.list_shards(self.root, "train"),
-                self.margin_ace,
-                self.margin_cache,
-                self.dataset_hash,
-                workers=max(1, self.num_workers),
-                progress=progress,
-            )
+    def setup(self, stage: str | None = None) -> None:
         self.train_set = self._train_split(self.window_mask)
         if self.full_crop_from_epoch is not None:
             self.full_train_set = self._train_split(None)
@@ -378,5 +319,5 @@ def spread_val_crops(dataset_dir: str | Path, n: int) -> list[tuple[np.ndarray, 
     """``n`` (height, ceiling) validation crops of the dataset, spread over its split (all of
     them if it holds fewer): what latency is timed on where the cost depends on the terrain."""
     dm = AceMapDataModule(dataset_dir, augment=False)
-    dm.setup("validate", progress=False)
+    dm.setup("validate")
     return [dm.val_set.read(i)[:2] for i in spread_indices(len(dm.val_set), n)]

@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from mlnav.models.runs import collect_runs, is_refined, training_log
+
 # Paper Table II (Daftry et al.): size (MB) and accuracy (%); train accuracy given for U-Net.
 PAPER_TABLE_II = {
     "unet": {"size_mb": 130, "val_acc": 95.1, "train_acc": 97.8},
@@ -31,27 +33,7 @@ PAPER_TABLE_II = {
     "pspnet": {"size_mb": 280, "val_acc": 85.2},
 }
 LATENCY_CROPS = 8  # validation crops the latency is measured on, in turn
-MODEL_ORDER = ("unet", "segnet", "deeplabv3plus", "pspnet")
 DISPLAY = {"unet": "U-Net", "segnet": "SegNet", "deeplabv3plus": "DeepLabV3+", "pspnet": "PSPNet"}
-
-
-def collect_runs(models_dir: str | Path, dataset_hash: str | None = None) -> list[dict[str, Any]]:
-    """metrics.json of every trained model under ``models_dir`` (same dataset if given)."""
-    from mlnav.models.train import read_metrics
-
-    runs = []
-    for d in sorted(Path(models_dir).iterdir()) if Path(models_dir).is_dir() else []:
-        if (d / "metrics.json").is_file():
-            m = read_metrics(d)
-            if dataset_hash is None or m.get("dataset_hash") == dataset_hash:
-                runs.append({**m, "dir": str(d)})
-    order = {n: i for i, n in enumerate(MODEL_ORDER)}
-    return sorted(runs, key=lambda r: (order.get(r["model"], 99), is_refined(r), r["dir"]))
-
-
-def is_refined(run: dict[str, Any]) -> bool:
-    """Whether the run is a U-Net with a pose refiner (``pipelines.refine``)."""
-    return bool((run.get("model_kwargs") or {}).get("refine"))
 
 
 def run_label(run: dict[str, Any]) -> str:
@@ -144,15 +126,6 @@ def format_markdown(rows: list[dict[str, Any]], note: str) -> str:
         )
     out.write(f"\n{note}\n")
     return out.getvalue()
-
-
-def training_log(run_dir: str | Path) -> list[dict[str, str]]:
-    """Rows of every CSV log version of a run (one per start, a resumed run adds one)."""
-    rows: list[dict[str, str]] = []
-    for f in sorted((Path(run_dir) / "logs" / "csv").glob("version_*/metrics.csv")):
-        with f.open() as fh:
-            rows += list(csv.DictReader(fh))
-    return rows
 
 
 def plot_curves(runs: list[dict[str, Any]], path: Path) -> Path:

@@ -14,7 +14,9 @@ Checkpoint contract (what :class:`mlnav.models.lightning_module.HeuristicModule`
 other keys, e.g. metric states, are ignored) and ``hyper_parameters`` holding at least
 ``model_name`` (str), ``model_kwargs`` (dict), ``normalization`` (InputNormalization JSON),
 ``resolution`` (m/cell), ``crop_size`` (cells), ``dataset_hash`` (str); optional
-``code_version`` and ``heading_convention`` (else: this checkout's / the dataset schema's).
+``code_version`` and ``heading_convention`` (else: this checkout's / the dataset schema's),
+and ``refiner`` (a refined U-Net's :class:`~mlnav.models.components.pose_refiner.PoseRefiner`
+arguments, written by ``pipelines.refine``).
 """
 
 from __future__ import annotations
@@ -57,14 +59,13 @@ REQUIRED_HPARAMS = ("model_name", "model_kwargs", "normalization", "resolution",
                     "dataset_hash")  # fmt: skip
 
 # exporter="auto": the torch.export-based (dynamo) exporter first, the TorchScript (legacy) one
-# as fallback with the reason logged. Measured (torch 2.14.1, onnxscript 0.7.2, ORT 1.32, 320×320,
-# 1 thread, the architectures' factory defaults of the day): dynamo exports all four with parity
-# ≤ 4e-6. Legacy fails pspnet (adaptive pooling to 3 and 6 bins of a 40×40 map: "output size
+# as fallback with the reason logged. Dynamo exports all four architectures within the parity
+# tolerance; legacy fails pspnet (adaptive pooling to 3 and 6 bins of a 40×40 map: "output size
 # that are not factor of input size"), and would fail segnet had it used nn.MaxUnpool2d (its
 # size check raises under tracing; mlnav's SegNet unpools with a scatter for that reason). Where
-# both work, dynamo's graph ran as fast (unet) or faster (deeplabv3plus: 52 vs 58 ms) and as
-# small or smaller (segnet 2.4 vs 14.7 MB: legacy constant-folds the unpooling's zero buffers
-# into weights). Dynamo is also the exporter torch maintains (legacy: deprecated since 2.9).
+# both work, dynamo's graph runs as fast or faster and is as small or smaller (legacy
+# constant-folds the unpooling's zero buffers into weights). Dynamo is also the exporter torch
+# maintains (legacy is deprecated).
 AUTO_ORDER = ("dynamo", "legacy")
 
 
@@ -102,6 +103,24 @@ def export_onnx(
     import onnx
 
     path = Path(path)
+    _check_export_args(exporter, opset, input_size, metadata)
+    with _eval_mode(model):
+        example = _example_input(model, input_size, batch=2 if dynamic_batch else 1)
+        _check_model_shapes(model, example)
+        proto, name = _run_exporters(model, example, opset, exporter, dynamic_batch)
+    used_opset = next((o.version for o in proto.opset_import if o.domain in ("", "ai.onnx")), None)
+    if used_opset != opset:
+        log.warning("asked for opset %d, the %s exporter wrote opset %s", opset, name, used_opset)
+    _set_metadata(proto, metadata, name, input_size, dynamic_batch)
+    onnx.checker.check_model(proto, full_check=True)
+    _save_atomic(proto, path)
+    log.debug("exported %s with %s (opset %s) to %s", metadata.model, name, used_opset, path)
+    return path
+
+
+def _check_export_args(
+    exporter: str, opset: int, input_size: int, metadata: HeuristicMetadata
+) -> None:
     if exporter not in EXPORTERS:
         raise ValueError(f"unknown exporter {exporter!r}; valid: {', '.join(EXPORTERS)}")
     if opset < 17:
@@ -111,37 +130,39 @@ def export_onnx(
             f"input_size {input_size} differs from metadata.crop_size {metadata.crop_size}: the "
             "planner feeds crops of the metadata's size; export at the deployment crop size"
         )
-    with _eval_mode(model):
-        example = _example_input(model, input_size, batch=2 if dynamic_batch else 1)
-        _check_model_shapes(model, example)
-        order = AUTO_ORDER if exporter == "auto" else (exporter,)
-        errors: list[str] = []
-        for name in order:
-            try:
-                proto = _EXPORT_FNS[name](model, example, opset, dynamic_batch)
-                break
-            except Exception as e:  # each exporter raises its own zoo of types
-                reason = f"{name}: {type(e).__name__}: {_first_line(e)}"
-                errors.append(reason)
-                if name != order[-1]:
-                    log.warning("ONNX export with %s failed, trying %s", reason, order[-1])
-        else:
-            raise ExportError(
-                f"ONNX export of {type(model).__name__} failed with every exporter tried: "
-                + "; ".join(errors)
-                + (
-                    f"; try exporter={'dynamo' if exporter == 'legacy' else 'legacy'}"
-                    if exporter != "auto"
-                    else ""
-                )
-            )
-    used_opset = next((o.version for o in proto.opset_import if o.domain in ("", "ai.onnx")), None)
-    if used_opset != opset:
-        log.warning("asked for opset %d, the %s exporter wrote opset %s", opset, name, used_opset)
+
+
+def _run_exporters(
+    model: nn.Module, example: torch.Tensor, opset: int, exporter: str, dynamic_batch: bool
+) -> tuple[Any, str]:
+    """(ONNX ModelProto, the exporter's name) of the first exporter of ``exporter`` that
+    works; ExportError naming each one's reason if none does."""
+    order = AUTO_ORDER if exporter == "auto" else (exporter,)
+    errors: list[str] = []
+    for name in order:
+        try:
+            return _EXPORT_FNS[name](model, example, opset, dynamic_batch), name
+        except Exception as e:  # each exporter raises its own zoo of types
+            reason = f"{name}: {type(e).__name__}: {_first_line(e)}"
+            errors.append(reason)
+            if name != order[-1]:
+                log.warning("ONNX export with %s failed, trying %s", reason, order[-1])
+    hint = f"; try exporter={'dynamo' if exporter == 'legacy' else 'legacy'}"
+    raise ExportError(
+        f"ONNX export of {type(model).__name__} failed with every exporter tried: "
+        + "; ".join(errors)
+        + (hint if exporter != "auto" else "")
+    )
+
+
+def _set_metadata(
+    proto: Any, metadata: HeuristicMetadata, exporter: str, input_size: int, dynamic_batch: bool
+) -> None:
+    """The file's ``metadata_props`` (``mlnav.*`` keys and ``mlnav.exporter``) and doc string."""
     props = metadata.to_props()
     if dynamic_batch:
         props[PROP_PREFIX + "output"] = output_description(metadata.crop_size, batch="B")
-    props[PROP_PREFIX + "exporter"] = name
+    props[PROP_PREFIX + "exporter"] = exporter
     del proto.metadata_props[:]
     for k, v in props.items():
         proto.metadata_props.add(key=k, value=v)
@@ -150,7 +171,12 @@ def export_onnx(
         f"({'B' if dynamic_batch else 1}, {N_INPUT_CHANNELS}, S, S), S = {input_size} cells at "
         f"{metadata.resolution} m/cell; output {props[PROP_PREFIX + 'output']}"
     )
-    onnx.checker.check_model(proto, full_check=True)
+
+
+def _save_atomic(proto: Any, path: Path) -> None:
+    """``proto`` as one self-contained file at ``path``, written whole or not at all."""
+    import onnx
+
     path.parent.mkdir(parents=True, exist_ok=True)
     # Same folder (os.replace is atomic only within one file system); not mkstemp, whose 0600
     # mode would stick to the published file.
@@ -162,8 +188,6 @@ def export_onnx(
     finally:
         if os.path.exists(tmp):
             os.unlink(tmp)
-    log.debug("exported %s with %s (opset %s) to %s", metadata.model, name, used_opset, path)
-    return path
 
 
 def _export_dynamo(model: nn.Module, example: torch.Tensor, opset: int, dynamic_batch: bool):
@@ -276,10 +300,10 @@ def random_heights(rng: np.random.Generator, n: int, size: int, resolution: floa
     (up to 14°) and fractal relief of 0.1 m rms (the terrain generator's own
     ``mlnav.terrain.fractal``), rocks up to 0.5 m and ~10 % unknown cells.
 
-    Inputs the planner can produce, not the dataset's. White noise of ±0.5 m per cell (what
-    this used to be) drives a trained net's logits to ±300, where float32 rounding alone
-    differs by 2e-4 between torch and ONNX Runtime (session 8's demo U-Net), so an absolute
-    1e-4 parity test would judge rounding, not the export.
+    Inputs the planner can produce, not the dataset's: white noise of ±0.5 m per cell would
+    drive a trained net's logits to hundreds, where float32 rounding alone differs between
+    torch and ONNX Runtime by more than the parity tolerance, so an absolute 1e-4 parity test
+    would judge rounding, not the export.
     """
     from mlnav.terrain.fractal import fractal_relief, planar_slope
 
@@ -360,7 +384,7 @@ def load_model_from_checkpoint(path: str | Path) -> tuple[nn.Module, HeuristicMe
     hyper-parameters or weights that do not fit the architecture.
     """
     from mlnav.grid import code_version
-    from mlnav.models.factory import build_model
+    from mlnav.models.factory import build_network
 
     path = Path(path)
     if not path.is_file():
@@ -400,16 +424,13 @@ def load_model_from_checkpoint(path: str | Path) -> tuple[nn.Module, HeuristicMe
             dataset_hash=str(hp["dataset_hash"]),
             code_version=str(hp.get("code_version") or code_version()),
             heading_convention=str(hp.get("heading_convention") or _dataset_heading_convention()),
-            # class-weighted BCE shifts the logits by log(pos_weight); focal loss is not a
-            # prior shift, so its logits are read as they are
-            pos_weight=float(hp.get("pos_weight") or 1.0)
-            if hp.get("loss", "bce") == "bce"
-            else 1.0,
+            # class-weighted BCE shifts the logits by log(pos_weight)
+            pos_weight=float(hp.get("pos_weight") or 1.0),
         )
     except (TypeError, ValueError) as e:
         raise ValueError(f"checkpoint {path} has unusable hyper-parameters: {e}") from e
     kwargs = dict(hp["model_kwargs"] or {})
-    model = build_model(metadata.model, **kwargs)
+    model = build_network(metadata.model, kwargs, hp.get("refiner"))
     try:
         model.load_state_dict(state, strict=True)
     except RuntimeError as e:

@@ -4,9 +4,8 @@ ACE reads the map through a few order statistics (``mlnav/ace/ace.py``, ``Filter
 the highest and lowest cell in each wheel window, the highest in each belly disk, and whether
 a window touches a cell it cannot bound. Every later check (bogie and rocker angles, belly
 clearance, roll, pitch) combines those values at the heading's wheel and belly offsets. A
-convolutional net has to build each max from ReLUs; on paper-scale validation data 85 % of the
-failing cells a 1.1 M-parameter U-Net missed failed belly clearance or the bogie limit alone,
-the two checks that are differences of such maxima (session 7's error analysis).
+convolutional net has to build each max from ReLUs, and belly clearance and the bogie limit
+are differences of such maxima.
 
 :class:`MorphFeatures` hands the net those order statistics directly, for each square window
 of ``k`` cells: the max of channel 0 over measured and occluded cells (a ceiling bounds the
@@ -14,16 +13,13 @@ terrain from above), the min over measured cells, and whether the window holds a
 unoccluded cell (ACE's unknown rule). Square windows approximate ACE's disks: the net learns
 the rest. No weights; separable max pools (1 × k then k × 1), which ONNX exports as MaxPool.
 
-**ACE's occluded-cell rules for the min** (``occluded_rules``, the U-Net's
-``morph_occluded="ace"``, session 17). By default the min reads measured cells only. ACE's
-wheel minimum (``FilteredMap``) also bounds the occluded cells under a wheel: one within a
-few cells of seen terrain is *bridged* (the seen cell's height minus the wheel's sag over the
-gap), any other is taken as at most ``hole_depth`` below the window's lowest seen cell. With
-the rules, the min is ACE's wheel minimum exactly (tested against ``FilteredMap``). In
-``benchmarks/bench_footprint_features.py`` per-pose classifiers on the exact wheel and belly
-values scored 0.7-0.8 points higher with the rules than with the measured-cells min, but a
-U-Net warm-started with them for one epoch scored as its control did (92.30 against 92.32 %,
-README session 17): a U-Net does not read the values at exact offsets.
+**ACE's occluded-cell rules for the min** (``occluded_rules``; the pose refiner's
+:class:`~mlnav.models.components.pose_refiner.AceWindowFilters`). By default the min reads
+measured cells only. ACE's wheel minimum (``FilteredMap``) also bounds the occluded cells
+under a wheel: one within a few cells of seen terrain is *bridged* (the seen cell's height
+minus the wheel's sag over the gap), any other is taken as at most ``hole_depth`` below the
+window's lowest seen cell. With the rules, the min is ACE's wheel minimum exactly (tested
+against ``FilteredMap``).
 """
 
 from __future__ import annotations
@@ -37,6 +33,8 @@ import torch.nn.functional as F
 
 # Stand-in value for "no cell of this kind" (channel 0 is clipped to ±4 units).
 _EMPTY = 1.0e3
+# The input it reads: 0 height (or ceiling where occluded), 1 known mask, 2 occluded mask.
+INPUT_CHANNELS = 3
 
 
 def _rect_max(x: torch.Tensor, rows: int, cols: int) -> torch.Tensor:
@@ -59,8 +57,8 @@ def _disk_max(x: torch.Tensor, rho: int) -> torch.Tensor:
     """Max over the cells within ``rho`` cells (Euclidean, centre included) of each cell, as
     ACE's bridging erodes with ``disk_offsets(rho)``; off-map cells never win. The disk is
     the union of the centred rectangles (2d + 1) × (2⌊√(rho² − d²)⌋ + 1), d = 0 … rho, each
-    two max pools: 2·(rho + 1) pools, where one shifted slice per disk cell cost 13 slices
-    and maxima for rho = 2."""
+    two max pools: 2·(rho + 1) pools, where one shifted slice per disk cell would cost 13
+    slices and maxima for rho = 2."""
     out = None
     for d in range(int(rho) + 1):
         part = _rect_max(x, 2 * d + 1, 2 * math.isqrt(int(rho) ** 2 - d * d) + 1)
@@ -77,7 +75,7 @@ def check_occluded_rules(bridges: Sequence, hole_depth: float) -> tuple:
     except (TypeError, ValueError) as e:
         raise ValueError(
             f"ACE's occluded-cell rules need bridges [[rho, sag], ...] and a hole depth (m): "
-            f"{e}; pipelines.train fills them from the dataset's ACE"
+            f"{e}; pipelines.refine fills them from the dataset's ACE"
         ) from e
     if any(r < 1 or s < 0 for r, s in pairs) or depth < 0:
         raise ValueError(
@@ -118,6 +116,13 @@ class MorphFeatures(nn.Module):
     @property
     def extra_channels(self) -> int:
         return 3 * len(self.kernels)
+
+    def first_channel(self, kernel: int) -> int | None:
+        """Channel of :meth:`forward`'s output where the max of the ``kernel``-cell windows
+        lies (its min and unknown flag follow), or None without such a filter."""
+        if int(kernel) not in self.kernels:
+            return None
+        return INPUT_CHANNELS + 3 * self.kernels.index(int(kernel))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if not self.kernels:

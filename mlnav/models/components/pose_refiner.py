@@ -3,14 +3,11 @@ heading's exact wheel and belly offsets, through a small learned per-pose MLP.
 
 Why. ACE decides a pose from a few order statistics of its wheel and belly windows, combined
 at the heading's wheel and belly cell offsets (``mlnav/ace/ace.py``). A per-pose MLP on those
-values predicts ACE's label far better than the U-Net does (96.5 % against 91.5 % on the same
-poses, ``benchmarks/bench_footprint_features.py``, README), but over the whole map it would
-read 33 values × 8 headings × 102,400 cells per 320² crop, 27 M values, far over the 25 ms
-budget on a CPU core. The U-Net's errors, though, sit where it is unsure: 75 % of them lie
-within 10 % of an ACE limit, and its logit there is near the decision (half of them among
-the 10 % of poses nearest it: ``benchmarks/bench_refiner_band.py``).
-So the MLP runs only on the poses whose U-Net logit lies within ``tau`` of the decision (a
-fifth of the poses at the paper's default), and decides them itself:
+values predicts ACE's label better than the U-Net does, but over the whole map it would read
+33 values × 8 headings × every cell of the crop, far over the latency budget on a CPU core.
+The U-Net's errors, though, sit where it is unsure: its logit there is near the decision. So
+the MLP runs only on the poses whose U-Net logit lies within ``tau`` of the decision, and
+decides them itself:
 
 1. **Select** (no weights): the interior poses (every window on the map) with
    |z − center| < tau, z the U-Net logit and ``center`` its decision logit (calibrated P(fail)
@@ -20,33 +17,33 @@ fifth of the poses at the paper's default), and decides them itself:
    the pose's 6 wheel and M belly offsets: wheel minima, wheel maxima and belly maxima
    relative to the mean wheel minimum (ACE is blind to a vertical shift; summed wheel by
    wheel in a fixed order, so torch and ONNX Runtime round it alike and read the same
-   features: the MLP's steep thresholds magnified ReduceMean's rounding to 2e-4), and whether any
+   features: the MLP's steep thresholds would magnify ReduceMean's rounding), and whether any
    window holds a cell ACE cannot bound. Not the U-Net's logit: the MLP's gain on it would
-   multiply the U-Net's float error between torch and ONNX Runtime (~3e-5) past the export's
-   parity tolerance (1.5e-3 in a trial), for about 0.1 point of accuracy (session 18).
-   One GatherElements reads the 12 + M values of every pose from a flat table in which a
-   window ACE cannot bound holds ``UNBOUNDED`` (session 20: ONNX Runtime's Gather of table
-   rows, 26 rows per pose, cost ~9 ns a row, GatherElements < 1 ns a value).
+   multiply the U-Net's float error between torch and ONNX Runtime past the export's parity
+   tolerance. One GatherElements reads the 12 + M values of every pose from a flat table in
+   which a window ACE cannot bound holds ``UNBOUNDED`` (ONNX Runtime gathers single values
+   far faster than table rows).
 3. **Decide**: a pose with a window ACE cannot bound fails ACE (``FAIL_UNKNOWN``) and gets
    the fail logit; for the others an MLP shared by the 8 headings (the features are in the
    rover's body frame) gives their logits, on the U-Net's scale, its standardization folded
    into its first layer. Every other pose keeps the U-Net's logit.
 
 The output jumps where a pose crosses the band's edge. A smooth blend would avoid that, but
-its slope multiplies the U-Net's own float error (torch against ONNX Runtime: ~3e-5) by
+its slope multiplies the U-Net's own float error (torch against ONNX Runtime) by
 |MLP − U-Net| / (blend width), past the export's 1e-4 parity tolerance; so the export's
 parity check skips the poses within 1e-3 of the edge (:meth:`PoseRefiner.near_edge`), where
 torch and ONNX Runtime may pick different sides, both of them valid outputs.
 
 The MLP is fitted on the U-Net's selected poses of training crops (``mlnav/models/refine.py``,
 ``python -m pipelines.refine``); the geometry is the dataset's rover and ACE
-(:func:`refiner_geometry`). The stage runs inside the U-Net's forward (``model.kwargs.refine``),
-so the checkpoint, the ONNX file, the export's parity check and the planner see one network.
+(:func:`refiner_geometry`). :class:`~mlnav.models.components.refined_unet.RefinedUNet` runs it
+after the U-Net, so the checkpoint, the ONNX file, the export's parity check and the planner
+see one network.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import torch
@@ -54,20 +51,29 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from mlnav.ace.ace import window_margins
-from mlnav.models.components.footprint import _heading_offsets
 from mlnav.models.components.morph import _EMPTY, MorphFeatures, _max_filter
 
 N_HEADINGS = 8
 N_WHEELS = 6
 FEATURE_SCALE = 10.0  # relative heights enter the MLP in 0.1 m units
 # The MLP's calibrated logit is clipped to ±this: P(fail) within 1e-13 of 0 or 1 either way,
-# and float32 keeps ~1e-6 of absolute precision there (on random-noise crops, far from its
-# training data, an unclipped MLP gave logits near 700, whose float32 rounding alone, 6e-5,
-# nearly spends the export's 1e-4 parity tolerance).
+# and float32 keeps ~1e-6 of absolute precision there (far from its training data, e.g. on
+# random-noise crops, an unclipped MLP's logits grow so large that float32 rounding alone
+# nearly spends the export's parity tolerance).
 LOGIT_BOUND = 30.0
 # Stands in the gathered table for a window holding a cell ACE cannot bound: far above any
 # relative height (channel 0 is clipped to ±4 units), so the largest gathered value tells.
 UNBOUNDED = 1.0e4
+
+
+def _heading_offsets(offsets: Sequence, name: str) -> list[list[tuple[int, int]]]:
+    """Nested (heading, n, 2) sequence → per heading, its (d_row, d_col) int pairs; a
+    ValueError naming ``name`` if it is not such nesting of ints (the callers check counts)."""
+    try:
+        out = [[(int(dr), int(dc)) for dr, dc in heading] for heading in offsets]
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{name} must be nested lists (8, n, 2) of ints: {e}") from e
+    return out
 
 
 def refiner_geometry(ace: Any) -> dict[str, Any]:
@@ -85,20 +91,20 @@ def refiner_geometry(ace: Any) -> dict[str, Any]:
 
 
 def check_max_poses(value: Any) -> int | None:
-    """``refine.max_poses``: a whole number ≥ 1 or None, or a ValueError naming the fix."""
+    """``refiner.max_poses``: a whole number ≥ 1 or None, or a ValueError naming the fix."""
     whole = isinstance(value, int) and not isinstance(value, bool)
     if value is not None and not (whole and value >= 1):
         raise ValueError(
-            f"refine.max_poses must be a whole number ≥ 1 (poses decided per crop at most) or "
+            f"refiner.max_poses must be a whole number ≥ 1 (poses decided per crop at most) or "
             f"null (no cap), got {value!r}"
         )
     return value
 
 
-# The U-Net's morph channels of the wheel window (``MorphFeatures``' max, min, unknown flag,
-# empty windows zeroed) handed to the refiner: (max, min or None where the U-Net's min does
-# not apply ACE's occluded-cell rules, flag).
-SharedMorph = tuple[torch.Tensor, torch.Tensor | None, torch.Tensor]
+# The U-Net's morph channels of the wheel window handed to the refiner (``MorphFeatures``' max
+# and unknown flag, empty windows zeroed): its min reads measured cells only, not ACE's
+# occluded-cell rules, so the refiner computes its own.
+SharedMorph = tuple[torch.Tensor, torch.Tensor]
 
 
 class AceWindowFilters(nn.Module):
@@ -139,21 +145,16 @@ class AceWindowFilters(nn.Module):
     ) -> tuple[torch.Tensor, ...]:
         """The five (B, 1, H, W) layers of :meth:`forward`, not concatenated. Where a flag
         is set the layers it covers hold a stand-in (0 or ±1e3 units), never read as a
-        height. ``shared``: the U-Net's own morph channels of the wheel window (its max and
-        unknown flag are these; its min too when it applies ACE's rules), not computed
-        again."""
-        k, kb = self.wheel.kernels[0], self.belly_window
+        height. ``shared``: the U-Net's own max and unknown flag of the wheel window, not
+        computed again."""
+        kb = self.belly_window
         if shared is None:
             top, bottom, hard_unknown = self.wheel.raw(x)[0]
         else:
-            top, bottom, hard_unknown = shared
-        if bottom is not None and shared is not None:
-            no_known = 1.0 - _max_filter(x[:, 1:2], k)  # the U-Net's min zeroes it
-        else:
-            if bottom is None:  # the U-Net's min is not ACE's: this one's own, raw
-                bottom = self.wheel.raw(x, top=False, unknown=False)[0][1]
-            # no measured cell in the wheel window: the raw min stayed at its stand-in
-            no_known = (bottom > _EMPTY / 2).to(x.dtype)
+            top, hard_unknown = shared
+            bottom = self.wheel.raw(x, top=False, unknown=False)[0][1]
+        # no measured cell in the wheel window: the raw min stayed at its stand-in
+        no_known = (bottom > _EMPTY / 2).to(x.dtype)
         if self.belly_is_wheel:
             belly, belly_unknown = top, hard_unknown
         else:
@@ -194,22 +195,26 @@ class PoseRefiner(nn.Module):
         max_poses: int | None = None,
     ) -> None:
         super().__init__()
-        wheels = _heading_offsets(wheel_offsets, "refine.wheel_offsets")
-        bellies = _heading_offsets(belly_offsets, "refine.belly_offsets")
+        wheels = _heading_offsets(wheel_offsets, "refiner.wheel_offsets")
+        bellies = _heading_offsets(belly_offsets, "refiner.belly_offsets")
         if len(wheels) != N_HEADINGS or {len(h) for h in wheels} != {N_WHEELS}:
             raise ValueError(
-                "refine.wheel_offsets must give 6 (d_row, d_col) wheel offsets for each of 8 "
+                "refiner.wheel_offsets must give 6 (d_row, d_col) wheel offsets for each of 8 "
                 "headings; pipelines.refine fills them from the dataset's rover"
             )
         if len(bellies) != N_HEADINGS or len({len(h) for h in bellies}) != 1:
             raise ValueError(
-                "refine.belly_offsets must give the same number of (d_row, d_col) belly-window "
+                "refiner.belly_offsets must give the same number of (d_row, d_col) belly-window "
                 "offsets for each of 8 headings; pipelines.refine fills them from the dataset"
             )
         if not tau > 0:
-            raise ValueError(f"refine needs tau > 0 (the band of logits it decides), got {tau}")
+            raise ValueError(
+                f"the refiner needs tau > 0 (the band of logits it decides), got {tau}"
+            )
         if hidden < 1 or layers < 1:
-            raise ValueError(f"refine needs hidden ≥ 1 and layers ≥ 1, got {hidden}, {layers}")
+            raise ValueError(
+                f"the refiner needs hidden ≥ 1 and layers ≥ 1, got {hidden}, {layers}"
+            )
         self.tau, self.center = float(tau), float(center)
         self.max_poses = check_max_poses(max_poses)
         self.filters = AceWindowFilters(
@@ -310,7 +315,7 @@ class PoseRefiner(nn.Module):
         (N,) bool, whether any window holds a cell ACE cannot bound (the values are then
         meaningless). The taps of an interior pose all lie on the map, so they are read
         unpadded, with one GatherElements on the flat table: per pose 12 + M elements, where
-        ONNX Runtime's Gather of table rows cost ~9 ns per row (26 rows per pose)."""
+        ONNX Runtime's Gather of whole table rows (26 per pose) costs far more."""
         b, _, h, w = x.shape
         table = self._table(x, shared)
         hw = h * w
@@ -414,17 +419,3 @@ class PoseRefiner(nn.Module):
         idx = self.selected(z)
         decided = self._rule_or_mlp(*self._taps(x, idx, shared))
         return z.reshape(-1).scatter(0, idx, decided).view_as(z)
-
-
-def build_refiner(refine: Mapping[str, Any] | None) -> PoseRefiner | None:
-    """``model.kwargs.refine`` (a mapping of :class:`PoseRefiner`'s arguments) → the module,
-    or None when absent."""
-    if not refine:
-        return None
-    try:
-        return PoseRefiner(**dict(refine))
-    except TypeError as e:
-        raise ValueError(
-            f"model.kwargs.refine: {e}; pipelines.refine writes this mapping (tau, hidden, "
-            "layers, the dataset's geometry)"
-        ) from e

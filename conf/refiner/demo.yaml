@@ -1,0 +1,3 @@
+# The demo scale refines with the default settings.
+defaults:
+  - default

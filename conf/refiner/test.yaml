@@ -1,0 +1,3 @@
+# The test scale refines with the default settings.
+defaults:
+  - default
