@@ -43,6 +43,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_ace_perceived.py
 	$(PY) benchmarks/bench_montecarlo.py
 	$(PY) benchmarks/bench_label_information.py  # needs data/dataset (dvc repro dataset)
+	$(PY) benchmarks/bench_training.py  # needs data/dataset (dvc repro dataset)
 	$(PY) benchmarks/bench_pose_order.py  # needs models/heuristic.onnx (dvc repro export)
 	$(PY) benchmarks/bench_pipeline.py  # reads the outputs of the last dvc repro
 

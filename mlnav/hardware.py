@@ -1,10 +1,9 @@
 """The CPU a measured time depends on: its model name and its widest vector instructions.
 
 The heuristic's latency and the training step differ by more than the targets' margins
-between CPUs of the same core count: session 14's Intel CPU (AVX-512, AMX-BF16) ran the
-deployed U-Net in 23-24 ms single-thread, session 15's AMD EPYC (AVX2 only) in 34-38 ms. So
-every benchmark table and the model comparison name the CPU and its vector ISA beside the
-core count. Linux ``/proc/cpuinfo`` only; elsewhere the platform module's name and no ISA.
+between CPUs of the same core count: ONNX Runtime's convolutions and bfloat16 arithmetic
+depend on the vector instructions (AVX2, AVX-512, AMX). So every benchmark table and the
+model comparison name the CPU and its vector ISA beside the core count. Linux ``/proc/cpuinfo`` only; elsewhere the platform module's name and no ISA.
 """
 
 from __future__ import annotations

@@ -181,43 +181,17 @@ class ModelContract:
         assert losses[-1] <= 0.1 * losses[0], losses[:: max(1, len(losses) // 10)]
 
 
-def off_init(model: nn.Module, x: torch.Tensor) -> nn.Module:
-    """``model`` in train mode with BatchNorm statistics from three passes over ``x`` and
-    every parameter moved off its initial value: nothing in a comparison trivially zero."""
-    model.train()
-    with torch.no_grad():
-        for _ in range(3):
-            model(x)
-        for p in model.parameters():
-            p.add_(0.1 * torch.randn_like(p))
-    return model
-
-
 class TestUNet(ModelContract):
     name = "unet"
     small_kwargs: ClassVar[dict[str, Any]] = {"base_channels": 8, "depth": 3}
     overfit_max_steps = 300  # reaches 10% in ~135 steps
 
-    def test_bilinear_up_mode_runs(self):
-        model = self.build(up_mode="bilinear").eval()
-        with torch.no_grad():
-            assert model(torch.zeros(2, N_INPUT_CHANNELS, 64, 64)).shape == (2, 8, 64, 64)
-
-    def test_unknown_up_mode_is_named(self):
-        with pytest.raises(ValueError, match="'transpose', 'bilinear'"):
-            self.build(up_mode="nearest")
-
-    def test_unknown_resample_is_named(self):
-        with pytest.raises(ValueError, match="'shuffle', 'average'"):
-            self.build(resample="max")
-
-    @pytest.mark.parametrize(("resample", "lossless"), [("shuffle", True), ("average", False)])
-    def test_stride_2_input_keeps_every_cell_only_when_shuffled(self, resample, lossless):
+    def test_stride_2_input_keeps_every_cell(self):
         # Two inputs with the same 2×2 block means: a one-cell peak moved within its block.
-        # Average pooling cannot tell them apart; space-to-depth can (ACE's maxima can).
+        # Average pooling could not tell them apart; space-to-depth can (ACE's maxima can).
         torch.manual_seed(0)
         # Without the morph features, whose max filters see the peak move either way.
-        model = self.build(input_stride=2, resample=resample, morph_kernels=()).eval()
+        model = self.build(input_stride=2, morph_kernels=()).eval()
         a = torch.zeros(1, N_INPUT_CHANNELS, 64, 64)
         b = a.clone()
         a[0, 0, 20, 20] = 1.0
@@ -225,13 +199,13 @@ class TestUNet(ModelContract):
         with torch.no_grad():
             ya, yb = model(a), model(b)
         assert ya.shape == (1, 8, 64, 64)
-        assert (not torch.allclose(ya, yb, atol=1e-6)) == lossless
+        assert not torch.allclose(ya, yb, atol=1e-6)
 
     def test_shuffled_head_gives_each_cell_its_own_logit(self):
         # Depth-to-space: the 4 cells of one working-grid cell come from 4 head channels, so
         # neighbouring cells' logits are not tied by interpolation. Bias one of the 4 groups:
         # exactly one cell in each 2×2 block moves.
-        model = self.build(input_stride=2, resample="shuffle").eval()
+        model = self.build(input_stride=2).eval()
         x = torch.randn(1, N_INPUT_CHANNELS, 32, 32)
         with torch.no_grad():
             before = model(x)
@@ -239,6 +213,13 @@ class TestUNet(ModelContract):
             moved = (model(x) - before).abs() > 1e-3
         assert moved[..., 1::2, 1::2].all()
         assert not moved[..., 0::2, :].any() and not moved[..., :, 0::2].any()
+
+    def test_stride_1_is_the_classic_unet(self):
+        model = self.build(input_stride=1).eval()
+        assert model.stem[0].in_channels == N_INPUT_CHANNELS + 3  # no space-to-depth
+        assert model.head.out_channels == N_OUTPUT_CHANNELS and model.required_divisor == 8
+        with torch.no_grad():
+            assert model(torch.zeros(1, N_INPUT_CHANNELS, 32, 32)).shape == (1, 8, 32, 32)
 
     def test_morph_features_add_a_stem_input_and_train(self):
         model = self.build(morph_kernels=[11]).train()
@@ -248,295 +229,26 @@ class TestUNet(ModelContract):
         loss.backward()
         assert all(p.grad is not None for p in model.parameters())
 
-    def test_context_blocks_start_as_the_plain_unet_and_train(self):
-        # Zero 1×1 outputs: grown over a trained U-Net (train.init_from) they change nothing
-        # until trained, and every block weight gets a gradient once the outputs move.
-        torch.manual_seed(0)
-        plain = self.build().eval()
-        grown = self.build(context_dilations=[3, 5]).eval()
-        missing, unexpected = grown.load_state_dict(plain.state_dict(), strict=False)
-        assert not unexpected and missing and all(k.startswith("context.") for k in missing)
-        x, y = fixed_batch()
+    def test_logits_and_morph_are_one_pass(self):
+        # What a RefinedUNet reads: the forward's logits and the morph filters' output.
+        model = self.build(morph_kernels=[5, 11]).eval()
+        x, _ = fixed_batch(n=1)
         with torch.no_grad():
-            assert torch.equal(grown(x), plain(x))
-            for block in grown.context:
-                block.body[-1].weight.normal_(0, 0.1)
-        grown.train()
-        nn.BCEWithLogitsLoss()(grown(x), y).backward()
-        assert all(p.grad.abs().sum() > 0 for p in grown.context.parameters())
+            logits, morph = model.logits_and_morph(x)
+            assert torch.equal(logits, model(x)) and torch.equal(morph, model.morph(x))
+        assert model.morph.first_channel(11) == N_INPUT_CHANNELS + 3
+        assert model.morph.first_channel(7) is None
 
-    def test_context_block_reads_its_dilation_away(self):
-        # One block of dilation d on the working grid (stride 2): an impulse at working cell
-        # (r, c) reaches the block's output at (r ± d, c ± d) and nothing farther.
-        from mlnav.models.components.unet import ContextBlock
-
-        torch.manual_seed(0)
-        block = ContextBlock(4, 5).eval()
-        nn.init.normal_(block.body[-1].weight)
-        x = torch.zeros(1, 4, 31, 31)
-        x[0, :, 15, 15] = 1.0
-        with torch.no_grad():
-            moved = (block(x) - x).abs().sum(dim=(0, 1)) > 1e-6
-        rows, cols = torch.nonzero(moved, as_tuple=True)
-        assert set(rows.tolist()) == {10, 15, 20} and set(cols.tolist()) == {10, 15, 20}
-
-    def test_bad_context_dilation_is_named(self):
-        with pytest.raises(ValueError, match="dilations must be ≥ 1"):
-            self.build(context_dilations=[0])
-
-    @pytest.mark.parametrize(
-        "kwargs",
-        [{}, {"up_mode": "bilinear"}, {"context_dilations": [2], "head_hidden": 20}],
-        ids=["transpose", "bilinear", "context+mlp-head"],
-    )
-    def test_widened_unet_computes_the_narrow_one_and_trains(self, kwargs):
-        # Random weights and BatchNorm statistics in the narrow net, so that nothing in the
-        # comparison is trivially zero; the wide one equals it in both modes, and the zero
-        # weights on its new input channels get a gradient (they can learn).
-        torch.manual_seed(0)
-        x, y = fixed_batch()
-        narrow = off_init(self.build(**kwargs), x)  # widths [8, 16, 32, 64]
-        wide = self.build(widths=[16, 16, 48, 64], **kwargs)
-        assert wide.widths == [16, 16, 48, 64]
-        assert wide.widen_from(narrow.state_dict()) == ([], [])
-        for mode in (False, True):
-            narrow.train(mode), wide.train(mode)
-            with torch.no_grad():
-                torch.testing.assert_close(wide(x), narrow(x), rtol=0, atol=1e-5)
-        # a decoder's first conv reads [upsampled, skip]: each block widened on its own
-        w = wide.ups[-1].conv[0].weight  # level 0: 2 × 16 inputs, the source's 2 × 8
-        assert torch.equal(w[:8, 16:24], narrow.ups[-1].conv[0].weight[:, 8:])
-        assert not w[:8, 8:16].any() and not w[:8, 24:].any()
-        nn.BCEWithLogitsLoss()(wide(x), y).backward()
-        assert w.grad[:8, 8:16].abs().sum() > 0
-
-    def test_widen_from_refuses_a_wider_source_and_bad_widths_are_named(self):
-        wide = self.build(widths=[16, 16, 32, 64])
-        with pytest.raises(ValueError, match="cannot widen .*no wider at any level"):
-            self.build().widen_from(wide.state_dict())
+    def test_widths_set_the_levels_and_bad_widths_are_named(self):
+        model = self.build(widths=[16, 16, 48, 64])
+        assert model.widths == [16, 16, 48, 64] and model.head.in_channels == 16
+        assert [d[1][3].out_channels for d in model.downs] == [16, 48, 64]
         with pytest.raises(ValueError, match="depth \\+ 1 = 4 positive channel counts"):
             self.build(widths=[16, 32])
 
-    @pytest.mark.parametrize("up_mode", ["transpose", "bilinear"])
-    def test_narrowed_unet_keeps_the_channels_that_carry_something(self, up_mode):
-        # A wide net whose channels outside a random subset of each group carry nothing
-        # (zero BatchNorm scale and shift; zero upsampled weights): narrowing must find the
-        # subset by the importance scores alone and then compute the wide net exactly.
-        torch.manual_seed(0)
-        x, _ = fixed_batch()
-        wide = off_init(self.build(widths=[16, 16, 48, 64], up_mode=up_mode), x)
-        want = [8, 16, 32, 64]  # self.build()'s widths
-        g = torch.Generator().manual_seed(1)
-        kept = {}
-
-        def subset(name: str, n_src: int, n: int) -> torch.Tensor:
-            kept[name] = torch.sort(torch.randperm(n_src, generator=g)[:n]).values
-            drop = torch.ones(n_src, dtype=torch.bool)
-            drop[kept[name]] = False
-            return drop
-
-        enc = [wide.stem, *(d[1] for d in wide.downs)]
-        with torch.no_grad():
-            for lvl, dc in enumerate(enc):
-                for part, bn in (("mid", dc[1]), ("out", dc[4])):
-                    drop = subset(f"enc{lvl}.{part}", wide.widths[lvl], want[lvl])
-                    bn.weight[drop], bn.bias[drop] = 0.0, 0.0
-            for k, up in enumerate(wide.ups):
-                lvl = wide.depth - 1 - k
-                n_src = wide.widths[lvl]
-                drop = subset(f"up{lvl}", n_src, want[lvl])
-                if up_mode == "transpose":
-                    up.up.weight[:, drop], up.up.bias[drop] = 0.0, 0.0
-                else:
-                    up.up[0].weight[drop], up.up[0].bias[drop] = 0.0, 0.0
-                up.conv[0].weight[:, :n_src][:, drop] = 0.0
-                for part, bn in (("mid", up.conv[1]), ("out", up.conv[4])):
-                    drop = subset(f"dec{lvl}.{part}", n_src, want[lvl])
-                    bn.weight[drop], bn.bias[drop] = 0.0, 0.0
-        narrow = self.build(up_mode=up_mode)
-        assert narrow.widths == want
-        found = narrow.narrow_from(wide.state_dict())
-        assert found == {name: idx.tolist() for name, idx in kept.items()}
-        for mode in (False, True):
-            narrow.train(mode), wide.train(mode)
-            with torch.no_grad():
-                torch.testing.assert_close(narrow(x), wide(x), rtol=0, atol=1e-5)
-
-    def test_narrow_from_refuses_a_narrower_source_and_grown_parts(self):
-        with pytest.raises(ValueError, match="narrow to widths ≤ the source's"):
-            self.build(widths=[16, 16, 32, 64]).narrow_from(self.build().state_dict())
-        with pytest.raises(ValueError, match="plain U-Net only"):
-            grown = self.build(context_dilations=[2])
-            grown.narrow_from(
-                self.build(widths=[16, 16, 32, 64], context_dilations=[2]).state_dict()
-            )
-        with pytest.raises(ValueError, match="another layout"):
-            self.build().narrow_from(
-                self.build(widths=[16, 16, 32, 64], up_mode="bilinear").state_dict()
-            )
-
-    def test_mlp_head_grown_from_a_linear_head_predicts_the_same_and_trains(self):
-        # [W, −W]·[ReLU(y); ReLU(−y)] = W·y: the grown head holds the trained linear one
-        # exactly, its free hidden units start with zero output weights and then learn.
-        plain = self.build(seed=1).eval()
-        with torch.no_grad():  # a "trained" head: nothing at its initial values
-            for p in plain.parameters():
-                p.add_(0.05 * torch.randn_like(p))
-        c = plain.head.in_channels
-        grown = self.build(seed=2, head_hidden=2 * c + 3).eval()
-        state = plain.state_dict()
-        grown.grow_head_from(state.pop("head.weight"), state.pop("head.bias"))
-        missing, unexpected = grown.load_state_dict(state, strict=False)
-        assert not unexpected and all(k.startswith(("head.", "head_mlp.")) for k in missing)
-        x, y = fixed_batch()
-        with torch.no_grad():
-            torch.testing.assert_close(grown(x), plain(x), atol=1e-5, rtol=1e-5)
-        assert torch.count_nonzero(grown.head.weight[:, 2 * c :]) == 0
-        grown.train()
-        nn.BCEWithLogitsLoss()(grown(x), y).backward()
-        assert grown.head.weight.grad[:, 2 * c :].abs().sum() > 0  # the free units move
-
-    def test_mlp_head_too_narrow_to_hold_the_linear_head_is_refused(self):
-        plain = self.build()
-        c = plain.head.in_channels
-        with pytest.raises(ValueError, match=f"give head_hidden ≥ {2 * c}"):
-            self.build(head_hidden=2 * c - 1).grow_head_from(plain.head.weight, plain.head.bias)
-        with pytest.raises(ValueError, match="set head_hidden > 0"):
-            plain.grow_head_from(plain.head.weight, plain.head.bias)
-        with pytest.raises(ValueError, match="head_hidden must be ≥ 0"):
-            self.build(head_hidden=-1)
-
-
-def _perseverance_wheels() -> list:
-    from mlnav.ace.ace import Ace
-    from mlnav.ace.rover import load_rover
-    from mlnav.models.train import footprint_kwargs
-
-    return footprint_kwargs(Ace(load_rover(), None, 0.05))["footprint_wheels"]
-
-
-class TestFootprintCorrection:
-    """The per-heading wheel-pair correction (components/footprint.py)."""
-
-    def test_features_are_the_wheel_pair_differences_at_each_headings_offsets(self):
-        from mlnav.models.components.footprint import FootprintCorrection
-
-        rng = np.random.default_rng(0)
-        wheels = rng.integers(-7, 8, (8, 6, 2)).tolist()
-        m = FootprintCorrection(wheels, stride=1, feature_channels=3, hidden=4)
-        h, w = 13, 11
-        hi, lo = rng.normal(size=(2, h, w)).astype(np.float32)
-        feats = m.features(torch.from_numpy(hi)[None, None], torch.from_numpy(lo)[None, None])
-        assert feats.shape == (8, 12, h, w)
-
-        def at(a, dr, dc):  # a[r + dr, c + dc], 0 off the map
-            out = np.zeros_like(a)
-            rs, cs = slice(max(-dr, 0), min(h - dr, h)), slice(max(-dc, 0), min(w - dc, w))
-            out[rs, cs] = a[rs.start + dr : rs.stop + dr, cs.start + dc : cs.stop + dc]
-            return out
-
-        for k in (0, 3, 7):
-            up = [at(hi, *o) for o in wheels[k]]
-            dn = [at(lo, *o) for o in wheels[k]]
-            want = []
-            for s in (0, 3):
-                f, mid, r = s, s + 1, s + 2
-                want += [
-                    up[mid] - dn[r],  # bogie
-                    up[r] - dn[mid],
-                    up[f] - (dn[mid] + dn[r]) / 2,  # rocker
-                    (up[mid] + up[r]) / 2 - dn[f],
-                ]
-            want += [
-                sum(up[:3]) / 3 - sum(dn[3:]) / 3,  # roll
-                sum(up[3:]) / 3 - sum(dn[:3]) / 3,
-                (up[0] + up[3]) / 2 - (dn[2] + dn[5]) / 2,  # pitch
-                (up[2] + up[5]) / 2 - (dn[0] + dn[3]) / 2,
-            ]
-            np.testing.assert_allclose(feats[k].numpy(), np.stack(want), atol=1e-5)
-        # On a coarser working grid the offsets are the fine ones rounded to working cells.
-        coarse = FootprintCorrection(wheels, stride=2, feature_channels=3, hidden=4)
-        assert coarse.offsets[5][2] == tuple(round(v / 2) for v in wheels[5][2])
-        # With belly windows: their max relative to the mean wheel minimum, after the 12.
-        belly = rng.integers(-7, 8, (8, 5, 2)).tolist()
-        mb = FootprintCorrection(wheels, stride=1, feature_channels=3, hidden=4, belly=belly)
-        fb = mb.features(torch.from_numpy(hi)[None, None], torch.from_numpy(lo)[None, None])
-        assert fb.shape == (8, 17, h, w)
-        np.testing.assert_allclose(fb[:, :12].numpy(), feats.numpy(), atol=1e-6)
-        for k in (1, 6):
-            ref = sum(at(lo, *o) for o in wheels[k]) / 6
-            want = np.stack([at(hi, *o) - ref for o in belly[k]])
-            np.testing.assert_allclose(fb[k, 12:].numpy(), want, atol=1e-5)
-        with pytest.raises(ValueError, match="same number"):
-            FootprintCorrection(wheels, 1, 3, 4, belly=belly[:7])
-
-    @pytest.mark.parametrize(("s", "n_belly"), [(1, 0), (2, 0), (3, 0), (2, 5)])
-    def test_fused_evaluation_form_is_the_training_form(self, s, n_belly):
-        # Every parameter and BatchNorm statistic random: the grouped convolutions of one
-        # image compute the headings-as-batch form exactly (what training runs).
-        from mlnav.models.components.footprint import FootprintCorrection
-
-        torch.manual_seed(0)
-        rng = np.random.default_rng(1)
-        wheels = rng.integers(-9, 10, (8, 6, 2)).tolist()
-        belly = rng.integers(-9, 10, (8, n_belly, 2)).tolist() if n_belly else None
-        m = FootprintCorrection(wheels, s, feature_channels=5, hidden=7, belly=belly)
-        with torch.no_grad():
-            for p in m.parameters():
-                p.normal_(0, 0.5)
-            m.norm.running_mean.normal_()
-            m.norm.running_var.uniform_(0.5, 2.0)
-        m.eval()
-        hi, lo, y = torch.randn(2, 1, 12, 10), torch.randn(2, 1, 12, 10), torch.randn(2, 5, 12, 10)
-        with torch.no_grad():
-            fused = m(hi, lo, y)
-            torch.testing.assert_close(fused, m.batch_form(hi, lo, y), atol=1e-5, rtol=1e-5)
-        assert fused.shape == (2, 8, 12 * s, 10 * s)
-
-    def test_grown_over_a_unet_it_starts_from_its_predictions_and_trains(self):
-        plain = build_model("unet", base_channels=8, depth=2).eval()
-        with torch.no_grad():
-            for p in plain.parameters():
-                p.add_(0.05 * torch.randn_like(p))
-        grown = build_model(
-            "unet",
-            base_channels=8,
-            depth=2,
-            footprint_hidden=6,
-            footprint_wheels=_perseverance_wheels(),
-        )
-        missing, unexpected = grown.load_state_dict(plain.state_dict(), strict=False)
-        assert not unexpected and missing and all(k.startswith("footprint.") for k in missing)
-        x, y = fixed_batch()
-        for mode in (False, True):  # eval (the fused form) and train (the batch form)
-            plain.train(mode), grown.train(mode)
-            with torch.no_grad():
-                torch.testing.assert_close(grown(x), plain(x), atol=1e-6, rtol=1e-6)
-        nn.BCEWithLogitsLoss()(grown(x), y).backward()
-        assert grown.footprint.out.weight.grad.abs().sum() > 0  # the zero output layer learns
-
-    def test_bad_footprint_configs_name_the_fix(self):
-        wheels = _perseverance_wheels()
-        kw = {"base_channels": 8, "depth": 2, "footprint_hidden": 4}
-        with pytest.raises(ValueError, match="pipelines.train fills them"):
-            build_model("unet", **kw)
-        with pytest.raises(ValueError, match="6 wheels for each of 8 headings"):
-            build_model("unet", **kw, footprint_wheels=wheels[:7])
-        with pytest.raises(ValueError, match="footprint_window=11 must be one of morph_kernels"):
-            build_model("unet", **kw, footprint_wheels=wheels, morph_kernels=[5])
-        with pytest.raises(ValueError, match="needs resample='shuffle'"):
-            build_model("unet", **kw, footprint_wheels=wheels, resample="average")
-        with pytest.raises(ValueError, match="footprint_belly needs footprint_belly_offsets"):
-            build_model("unet", **kw, footprint_wheels=wheels, footprint_belly=True)
-        with pytest.raises(ValueError, match="belly window is 9 cells"):
-            build_model(
-                "unet",
-                **kw,
-                footprint_wheels=wheels,
-                footprint_belly=True,
-                footprint_belly_offsets=[[[0, 0]]] * 8,
-                footprint_belly_window=9,
-            )
+    def test_removed_options_are_named_with_the_valid_ones(self):
+        with pytest.raises(ValueError, match="has no up_mode; valid: in_channels, "):
+            self.build(up_mode="bilinear")
 
 
 @pytest.mark.parametrize("s", [2, 3])
@@ -671,22 +383,6 @@ def test_disk_max_is_the_max_over_aces_disk_offsets(rho):
         tap[..., r0:r1, c0:c1] = x[..., r0 + dr : r1 + dr, c0 + dc : c1 + dc]
         want = torch.maximum(want, tap)
     assert torch.equal(_disk_max(x, rho), want)
-
-
-def test_unet_occluded_rules_need_their_values():
-    with pytest.raises(ValueError, match="unknown morph_occluded 'bridged'; valid: 'measured'"):
-        build_model("unet", base_channels=4, depth=2, morph_occluded="bridged")
-    with pytest.raises(ValueError, match="needs morph_bridges and morph_hole_depth"):
-        build_model("unet", base_channels=4, depth=2, morph_occluded="ace")
-    with pytest.raises(ValueError, match="rho ≥ 1 cell"):
-        build_model(
-            "unet",
-            base_channels=4,
-            depth=2,
-            morph_occluded="ace",
-            morph_bridges=[[0, 0.01]],
-            morph_hole_depth=0.1,
-        )
 
 
 @pytest.mark.parametrize("bad", [[4], [1], [11, 8]])

@@ -227,40 +227,12 @@ def test_unet_with_morph_features_exports_with_parity(tmp_path):
     assert not [t.shape for t in tensors if t.shape[-2:] == (S, S)]
 
 
-def test_unet_with_ace_occluded_rules_exports_with_parity(tmp_path):
-    """morph_occluded='ace' (bridging over occluded cells, the hole depth): torch's numbers in
-    ONNX on crops with occluded cells under a ceiling, and no H × W constant in the file."""
-    from onnx import numpy_helper
-
-    torch.manual_seed(0)
-    rules = {"morph_bridges": [[1, 0.014], [2, 0.038]], "morph_hole_depth": 0.1}
-    model = build_model("unet", **SMALL_KWARGS["unet"], morph_occluded="ace", **rules).eval()
-    path = export_onnx(model, tmp_path / "a.onnx", input_size=S, metadata=meta("unet"))
-    h = heights(2, seed=3)
-    rng = np.random.default_rng(4)
-    ceiling = np.where(np.isnan(h) & (rng.random(h.shape) < 0.7), 0.3, np.nan)
-    x = meta("unet").normalization.apply(h, ceiling.astype(np.float32))
-    assert x[:, 2].any()  # occluded cells present
-    assert check_parity(model, path, x) <= TOL
-    graph = onnx.load(str(path)).graph
-    tensors = [numpy_helper.to_array(t) for t in graph.initializer] + [
-        numpy_helper.to_array(a.t) for n in graph.node for a in n.attribute if a.name == "value"
-    ]
-    assert not [t.shape for t in tensors if t.shape[-2:] == (S, S)]
-
-
-def test_unet_stem_and_context_blocks_export_with_parity(tmp_path):
+def test_unet_stem_and_head_export_as_strided_convolutions(tmp_path):
     """Space-to-depth and the stem's first conv export as one strided Conv, the head's 1 × 1
     conv and depth-to-space as one ConvTranspose: no SpaceToDepth or DepthToSpace copy in the
-    graph, the first Conv reads the cells (and the morph features) directly. The
-    dilated context blocks (trained: their outputs moved off zero) and the MLP head keep
-    torch's numbers."""
+    graph, the first Conv reads the cells (and the morph features) directly."""
     torch.manual_seed(0)
-    model = build_model("unet", **SMALL_KWARGS["unet"], context_dilations=[2, 5], head_hidden=7)
-    with torch.no_grad():
-        for block in model.context:
-            block.body[-1].weight.normal_(0, 0.5)
-    model.eval()
+    model = build_model("unet", **SMALL_KWARGS["unet"]).eval()
     path = export_onnx(model, tmp_path / "s.onnx", input_size=S, metadata=meta("unet"))
     assert check_parity(model, path, meta("unet").normalization.apply(heights(2))) <= TOL
     graph = onnx.load(str(path)).graph
@@ -271,31 +243,6 @@ def test_unet_stem_and_context_blocks_export_with_parity(tmp_path):
     assert attrs["strides"] == [2, 2] and attrs["kernel_shape"] == [6, 6]
     # The head: one ConvTranspose (kernel and stride 2) beside the decoder's upsamplings.
     assert ops.count("ConvTranspose") == SMALL_KWARGS["unet"]["depth"] + 1
-
-
-@pytest.mark.parametrize("belly", [False, True])
-def test_unet_with_a_footprint_correction_exports_with_parity(tmp_path, belly):
-    """The footprint correction (trained: its output off zero) exports in its fused form:
-    grouped convolutions of one image, no batch of headings; also reading the belly windows."""
-    from mlnav.ace.ace import Ace
-    from mlnav.ace.rover import load_rover
-    from mlnav.models.train import footprint_kwargs
-
-    torch.manual_seed(0)
-    fp = footprint_kwargs(Ace(load_rover(), None, 0.05))
-    model = build_model(
-        "unet", **SMALL_KWARGS["unet"], footprint_hidden=6, footprint_belly=belly, **fp
-    )
-    assert model.footprint.n_belly == (20 if belly else 0)
-    with torch.no_grad():
-        model.footprint.out.weight.normal_(0, 0.5)
-        model.footprint.out.bias.normal_(0, 0.5)
-    model.eval()
-    path = export_onnx(model, tmp_path / "f.onnx", input_size=S, metadata=meta("unet"))
-    assert check_parity(model, path, meta("unet").normalization.apply(heights(2))) <= TOL
-    convs = [n for n in onnx.load(str(path)).graph.node if n.op_type in ("Conv", "ConvTranspose")]
-    groups = [a.i for n in convs for a in n.attribute if a.name == "group"]
-    assert groups.count(8) == 2  # the fused mix and output layers
 
 
 def test_metadata_props_keys_and_values(tiny):
@@ -502,7 +449,7 @@ def test_checkpoint_to_onnx_to_planner(tmp_path):
 
     # A fail-class weight w = 4 in the BCE multiplies the learned odds by 4: the planner-side
     # probability divides it out, sigmoid(logit - ln 4); e.g. logit 0 -> 1 / (1 + 4) = 0.2.
-    weighted = write_checkpoint(tmp_path / "w.ckpt", model, pos_weight=4.0, loss="bce")
+    weighted = write_checkpoint(tmp_path / "w.ckpt", model, pos_weight=4.0)
     export_checkpoint(weighted, tmp_path / "w.onnx", n_random=1)
     hw = OnnxHeuristic(tmp_path / "w.onnx", threads=1)
     assert hw.metadata.pos_weight == 4.0

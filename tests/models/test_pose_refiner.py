@@ -8,12 +8,9 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from mlnav.models.components.pose_refiner import (
-    FEATURE_SCALE,
-    PoseRefiner,
-    build_refiner,
-    refiner_geometry,
-)
+from mlnav.models.components.pose_refiner import FEATURE_SCALE, PoseRefiner, refiner_geometry
+from mlnav.models.components.refined_unet import RefinedUNet
+from mlnav.models.factory import build_network
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -179,35 +176,26 @@ def test_a_capped_refiner_decides_the_bands_nearest_poses_crop_by_crop(cap):
         assert bool(edge[0][band[0] & (d[0] == nearest)].all())
 
 
-@pytest.mark.parametrize("occluded", ["measured", "ace"])
 @pytest.mark.parametrize("belly_window", [3, 5])
-def test_refiner_reads_the_unets_morph_channels_as_its_own(occluded, belly_window):
+def test_refiner_reads_the_unets_morph_channels_as_its_own(belly_window):
     """A U-Net whose morph features include the wheel window hands the refiner their max and
-    unknown flag (and, under ACE's occluded-cell rules, their min): the refined logits are
-    bit for bit those of a refiner that computes every filter itself."""
-    from mlnav.models.factory import build_model
-
+    unknown flag: the refined logits are bit for bit those of a refiner that computes every
+    filter itself."""
     geometry = {**small_geometry(), "belly_window": belly_window}
     refine = {**geometry, "tau": 0.6, "center": 0.0}
     torch.manual_seed(0)
-    model = build_model(
-        "unet",
-        base_channels=4,
-        depth=2,
-        morph_kernels=[5, 3],
-        morph_occluded=occluded,
-        morph_bridges=geometry["bridges"],
-        morph_hole_depth=geometry["hole_depth"],
-        refine=refine,
-    ).eval()
-    assert model._refiner_morph == (6, occluded == "ace")  # the 3-cell block, second
+    model = build_network("unet", {"base_channels": 4, "depth": 2, "morph_kernels": [5, 3]}, refine)
+    model.eval()
+    assert isinstance(model, RefinedUNet) and model._wheel_channel == 6  # the 3-cell block
     x = torch.cat([small_input(seed) for seed in range(2)])
     with torch.no_grad():
-        z = model.logits_and_features(x)[0]
+        z = model.unet(x)
         alone = model.refiner(x, z)
         out = model(x)
     assert int(model.refiner.in_band(z).sum()) > 100
     assert torch.equal(out, alone)
+    plain = build_network("unet", {"base_channels": 4, "depth": 2, "morph_kernels": []}, refine)
+    assert plain._wheel_channel is None  # no such filter: the refiner computes its own
 
 
 def test_bad_max_poses_is_refused():
@@ -223,7 +211,6 @@ def test_refined_unet_exports_with_parity_also_when_no_pose_is_decided(tmp_path)
     from onnx import numpy_helper
 
     from mlnav.models.export import check_parity, export_onnx
-    from mlnav.models.factory import build_model
     from mlnav.models.normalization import InputNormalization
     from mlnav.planner.heuristic_onnx import HEADING_CONVENTION, HeuristicMetadata
 
@@ -241,9 +228,9 @@ def test_refined_unet_exports_with_parity_also_when_no_pose_is_decided(tmp_path)
     for center, decided, cap in ((0.0, True, None), (0.0, True, 50), (1e4, False, 50)):
         torch.manual_seed(0)
         refine = {**geometry, "tau": 0.4, "center": center, "max_poses": cap}
-        model = build_model("unet", base_channels=4, depth=2, refine=refine).eval()
+        model = build_network("unet", {"base_channels": 4, "depth": 2}, refine).eval()
         with torch.no_grad():
-            base = model.logits_and_features(torch.from_numpy(x))[0]
+            base = model.unet(torch.from_numpy(x))
             n_band = int(model.refiner.in_band(base).sum())
         assert (n_band > 0) == decided
         path = export_onnx(model, tmp_path / f"r{center}_{cap}.onnx", input_size=64, metadata=meta)
@@ -264,31 +251,8 @@ def test_bad_refiner_config_is_refused_with_the_fix():
         PoseRefiner(**geometry, tau=0.0)
     with pytest.raises(ValueError, match="6 .* wheel offsets for each of 8 headings"):
         PoseRefiner(**{**geometry, "wheel_offsets": geometry["wheel_offsets"][:7]}, tau=1.0)
-    with pytest.raises(ValueError, match="pipelines.refine writes this mapping"):
-        build_refiner({"tau": 1.0})
-    assert build_refiner(None) is None
-
-
-def test_band_benchmark_counts_the_errors_nearest_the_decision():
-    """bench_refiner_band: 128 poses, the 3 wrong ones nearest the decision (|z| 0.01-0.03);
-    a 10 % band (13 poses) holds all 3 errors and is right on 10 of its 13 poses, a 1 % band
-    (1 pose) holds 1 of 3 and is right on none."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-    from benchmarks.bench_refiner_band import band_shares
-
-    d = torch.arange(1, 129, dtype=torch.float32).view(1, 8, 4, 4) / 100  # |z| 0.01 .. 1.28
-    z = torch.where(d <= 0.03, d, -d)  # fail predicted on the 3 nearest; the labels all pass
-
-    class Net:
-        decision_logit = 0.0
-
-        def __call__(self, x):
-            return z
-
-    ds = [(torch.zeros(3, 4, 4), torch.zeros(8, 4, 4))]
-    out = band_shares(Net(), ds, [0], [0.1, 0.01], np.ones((8, 4, 4), bool))
-    assert out[0.1] == (pytest.approx(1.0), pytest.approx(10 / 13))
-    assert out[0.01] == (pytest.approx(1 / 3), pytest.approx(0.0))
+    with pytest.raises(ValueError, match="pipelines.refine writes these arguments"):
+        build_network("unet", {"base_channels": 4, "depth": 2}, {"tau": 1.0})
+    with pytest.raises(ValueError, match="a pose refiner follows a U-Net, not segnet"):
+        build_network("segnet", {"base_channels": 4, "depth": 2}, {**geometry, "tau": 1.0})
+    assert not isinstance(build_network("unet", {"base_channels": 4, "depth": 2}), RefinedUNet)

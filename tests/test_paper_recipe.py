@@ -1,0 +1,117 @@
+"""The deployed heuristic's recipe, as `dvc exp run -S scale=paper` runs it: each stage's
+command in dvc.yaml composed with Hydra at that scale, and the chain checked (what is trained,
+what is refined, what is exported), beside the demo scale's."""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+from omegaconf import OmegaConf
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = str(ROOT / "conf")
+DVC = yaml.safe_load((ROOT / "dvc.yaml").read_text())
+PARAMS = yaml.safe_load((ROOT / "params.yaml").read_text())
+
+
+def stage_command(stage: str, scale: str, item: str | None = None) -> tuple[str, list[str]]:
+    """(Hydra config name, overrides) of ``python -m pipelines.<name> ...`` in the stage's
+    command, with DVC's ``${scale}`` and ``${item}`` filled in."""
+    spec = DVC["stages"][stage]
+    cmd = (spec["do"] if "foreach" in spec else spec)["cmd"]
+    cmd = cmd.replace("${scale}", scale).replace("${item}", item or "")
+    words = shlex.split(cmd.split("&&")[0])
+    module = words[words.index("-m") + 1]
+    assert module.startswith("pipelines.")
+    return module.removeprefix("pipelines."), words[words.index("-m") + 2 :]
+
+
+def composed(stage: str, scale: str, item: str | None = None) -> dict:
+    name, overrides = stage_command(stage, scale, item)
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        cfg = compose(name, overrides=overrides)
+    return OmegaConf.to_container(cfg, resolve=True)
+
+
+def deps(stage: str, item: str | None = None) -> list[str]:
+    spec = DVC["stages"][stage]
+    listed = (spec["do"] if "foreach" in spec else spec)["deps"]
+    return [d.replace("${item}", item or "") for d in listed]
+
+
+def outs(stage: str, item: str | None = None) -> dict[str, dict]:
+    spec = DVC["stages"][stage]
+    listed = (spec["do"] if "foreach" in spec else spec)["outs"]
+    out = {}
+    for entry in listed:
+        path, opts = next(iter(entry.items())) if isinstance(entry, dict) else (entry, {})
+        out[path.replace("${item}", item or "")] = opts or {}
+    return out
+
+
+def test_paper_scale_trains_the_deployed_unet_directly_and_the_others_at_the_scale():
+    from mlnav.models.components.unet import UNet
+    from mlnav.models.factory import build_model
+
+    assert DVC["stages"]["train"]["foreach"] == "${models}"
+    assert PARAMS["models"] == ["unet", "segnet", "deeplabv3plus", "pspnet"]
+    unet = composed("train", "paper", "unet")
+    assert unet["out_dir"] == "models/unet"
+    assert unet["model"]["kwargs"]["widths"] == [8, 16, 32, 64, 128]
+    data, train = unet["data"], unet["train"]
+    assert data["train_crop"] == 160 and data["val_subset"] == 160
+    assert 0 < data["full_crop_epochs"] < train["max_epochs"]  # windows, then whole crops
+    assert train["ema_decay"] == 0.999 and train["compile"] is True
+    model = build_model("unet", **unet["model"]["kwargs"])
+    assert isinstance(model, UNet) and model.widths == [8, 16, 32, 64, 128]
+    for name in PARAMS["models"][1:]:  # the comparison's models: the scale's schedule only
+        other = composed("train", "paper", name)
+        assert other["model"]["name"] == name and "widths" not in other["model"]["kwargs"]
+        assert other["data"]["train_crop"] is None and other["train"]["ema_decay"] is None
+    # resumable: a killed run keeps its checkpoints (persist) and resumes its own config
+    _, overrides = stage_command("train", "paper", "unet")
+    assert "train.on_config_change=restart" in overrides
+    kept = outs("train", "unet")
+    assert kept["models/unet/last.ckpt"]["persist"] and kept["models/unet/best.ckpt"]["persist"]
+    assert "conf/recipe" in deps("train", "unet")
+
+
+def test_paper_scale_refines_the_trained_unet_and_exports_the_pair():
+    refine = composed("refine", "paper")
+    assert refine["checkpoint"] == "models/unet/best.ckpt"  # the train@unet output
+    assert refine["checkpoint"] in outs("train", "unet") and refine["checkpoint"] in deps("refine")
+    assert {k: refine["refiner"][k] for k in ("fraction", "hidden", "train_crops")} == {
+        "fraction": 0.1,
+        "hidden": 16,
+        "train_crops": 192,
+    }
+    assert refine["refiner"]["max_poses_per_crop"] == 60000
+    refined = f"{refine['out_dir']}/best.ckpt"
+    assert refined == "models/unet_refined/best.ckpt" and refined in outs("refine")
+    export = composed("export", "paper")
+    assert export["checkpoint"] == refined and refined in deps("export")
+    assert export["out"] == "models/heuristic.onnx" in outs("export")
+    for stage in ("evaluate_learned", "report"):
+        assert "models/heuristic.onnx" in deps(stage)
+
+
+def test_demo_scale_deploys_the_plain_unet_and_refines_it_with_the_defaults():
+    export = composed("export", "demo")
+    assert export["checkpoint"] == "models/unet/best.ckpt" in deps("export")
+    refine = composed("refine", "demo")
+    assert refine["refiner"]["fraction"] == 0.2 and refine["refiner"]["hidden"] == 32
+    unet = composed("train", "demo", "unet")
+    assert unet["model"]["kwargs"]["widths"] is None and unet["model"]["kwargs"]["base_channels"]
+    assert unet["train"]["ema_decay"] is None and not unet["train"]["compile"]
+    assert unet["data"]["full_crop_epochs"] == 0
+
+
+@pytest.mark.parametrize("scale", sorted(p.stem for p in (ROOT / "conf" / "scale").glob("*.yaml")))
+def test_every_scale_deploys_a_checkpoint_the_export_stage_depends_on(scale):
+    export = composed("export", scale)
+    assert export["checkpoint"] in deps("export"), export["checkpoint"]
+    assert f"conf/scale/{scale}.yaml" in [d.replace("${scale}", scale) for d in deps("export")]
