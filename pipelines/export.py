@@ -1,6 +1,7 @@
 """Export a trained heuristic checkpoint to ONNX for the planner, parity-checked.
 
-python -m pipelines.export checkpoint=runs/unet/best.ckpt out=models/heuristic_unet.onnx
+python -m pipelines.export [scale=demo|paper]   (the scale's deploy_model → models/heuristic.onnx)
+python -m pipelines.export checkpoint=models/unet/best.ckpt out=models/heuristic_unet.onnx
 python -m pipelines.export checkpoint=... out=... exporter=legacy dataset_dir=data/dataset
 
 Exit status 2 (message only) for a missing or unusable checkpoint, or when ONNX Runtime's

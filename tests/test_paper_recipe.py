@@ -115,3 +115,13 @@ def test_every_scale_deploys_a_checkpoint_the_export_stage_depends_on(scale):
     export = composed("export", scale)
     assert export["checkpoint"] in deps("export"), export["checkpoint"]
     assert f"conf/scale/{scale}.yaml" in [d.replace("${scale}", scale) for d in deps("export")]
+
+
+def test_every_recipe_names_a_model_and_a_scale():
+    """conf/recipe/<model>_<scale>.yaml is optional in conf/train.yaml: a misspelt name would
+    be skipped without a word, so each file must name a model and a scale that exist."""
+    models = {p.stem for p in (ROOT / "conf" / "model").glob("*.yaml")}
+    scales = {p.stem for p in (ROOT / "conf" / "scale").glob("*.yaml")}
+    recipes = sorted(p.stem for p in (ROOT / "conf" / "recipe").glob("*.yaml"))
+    assert recipes == ["unet_paper"]
+    assert all(r in {f"{m}_{s}" for m in models for s in scales} for r in recipes), recipes

@@ -32,8 +32,8 @@ SIZE_BUDGET_MB = 13.0  # fp32 weights at the conf defaults (paper's U-Net: 130 M
 
 
 # The tests are sized for a 2-core machine, but run on one thread: with 2 OpenMP threads a
-# UNet overfit took 10-70 s whenever another process shared the cores (each parallel region
-# waits for the descheduled thread), against 2.5-3.3 s on 1 thread and 2.3 s on 2 idle cores.
+# UNet overfit slows down several-fold whenever another process shares the cores (each
+# parallel region waits for the descheduled thread).
 TORCH_THREADS = 1
 
 

@@ -51,7 +51,8 @@ SMALL_KWARGS = {
 @pytest.fixture(autouse=True, scope="module")
 def one_torch_thread():
     """Torch eager on one thread here: beside another process (xdist's second worker), two
-    OpenMP threads on two cores wait on each other and a 20 ms forward can take 2 s."""
+    OpenMP threads on two cores wait on each other and a forward can take a hundred times as
+    long."""
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     yield
@@ -176,7 +177,7 @@ class TestPSPNet(ArchitectureExport):
     name = "pspnet"
 
 
-# What AUTO_ORDER's comment says of the legacy exporter (deeplabv3plus works too: 4 s, left out).
+# What AUTO_ORDER's comment says of the legacy exporter (deeplabv3plus works too: slow, left out).
 @pytest.mark.parametrize(
     "name, works",
     [
