@@ -92,7 +92,7 @@ def main() -> None:
                 with torch.autocast("cpu", torch.bfloat16, enabled=precision == "bf16"):
                     logits = module(x)
                 logits = logits.float()
-                loss = masked_loss(logits, y, mask, "bce", 4.0)
+                loss = masked_loss(logits, y, mask, pos_weight=4.0)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()

@@ -16,29 +16,6 @@ def parser(description: str) -> argparse.ArgumentParser:
     return ap
 
 
-def add_checkpoint_args(ap: argparse.ArgumentParser) -> None:
-    """``--checkpoint`` (required) and ``--dataset``: a trained heuristic and its dataset."""
-    ap.add_argument("--checkpoint", type=Path, required=True, help="a pipelines.train ckpt")
-    ap.add_argument("--dataset", type=Path, default=Path("data/dataset_paper"))
-
-
-def load_checkpoint(ap: argparse.ArgumentParser, args: argparse.Namespace):
-    """(module in eval mode, set-up AceMapDataModule) of ``add_checkpoint_args``' arguments,
-    torch on one thread; a missing checkpoint is a usage error that names the fix."""
-    if not args.checkpoint.is_file():
-        ap.error(f"--checkpoint {args.checkpoint}: no such file; train one with pipelines.train")
-    import torch
-
-    from mlnav.data.datamodule import AceMapDataModule
-    from mlnav.models.lightning_module import HeuristicModule
-
-    torch.set_num_threads(1)
-    dm = AceMapDataModule(args.dataset)
-    dm.setup("fit")
-    module = HeuristicModule.load_from_checkpoint(str(args.checkpoint), map_location="cpu")
-    return module.eval(), dm
-
-
 def best_of(fn: Callable[[], object], repeats: int = 5, min_time: float = 0.2) -> float:
     """Best wall time (s) of ``fn`` over ``repeats`` runs, each repeated to last ``min_time``."""
     best = float("inf")

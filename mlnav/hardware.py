@@ -3,7 +3,8 @@
 The heuristic's latency and the training step differ by more than the targets' margins
 between CPUs of the same core count: ONNX Runtime's convolutions and bfloat16 arithmetic
 depend on the vector instructions (AVX2, AVX-512, AMX). So every benchmark table and the
-model comparison name the CPU and its vector ISA beside the core count. Linux ``/proc/cpuinfo`` only; elsewhere the platform module's name and no ISA.
+model comparison name the CPU and its vector ISA beside the core count. Linux
+``/proc/cpuinfo`` only; elsewhere the platform module's name and no ISA.
 """
 
 from __future__ import annotations
