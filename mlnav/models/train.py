@@ -17,7 +17,7 @@ import warnings
 from pathlib import Path
 from typing import Any
 
-from mlnav.config import as_dict
+from mlnav.config import as_dict, claim_run_dir, fingerprint, source_hash
 from mlnav.hardware import cpu_flags
 
 
@@ -26,7 +26,6 @@ def train(cfg: Any) -> dict[str, Any]:
     import lightning as L
     import torch
 
-    from mlnav.config import claim_run_dir, fingerprint
     from mlnav.data.schema import write_json_atomic
 
     cfg = as_dict(cfg, "train")
@@ -88,7 +87,6 @@ _NOT_DECISIVE = {
 
 def _run_identity(cfg: dict[str, Any], dm: Any) -> dict[str, Any]:
     """What decides the weights: the model, the optimisation, the data and the code."""
-    from mlnav.config import source_hash
 
     def decisive(section: str) -> dict[str, Any]:
         return {k: v for k, v in cfg[section].items() if k not in _NOT_DECISIVE[section]}
