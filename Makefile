@@ -49,6 +49,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_montecarlo.py --json $(BENCH_OUT)/bench_montecarlo.json
 	# needs data/dataset (dvc repro dataset)
 	$(PY) benchmarks/bench_label_information.py --json $(BENCH_OUT)/bench_label_information.json
+	$(PY) benchmarks/bench_training.py --json $(BENCH_OUT)/bench_training.json
 	# needs models/heuristic.onnx (dvc repro export)
 	$(PY) benchmarks/bench_pose_order.py --json $(BENCH_OUT)/bench_pose_order.json
 	# reads the outputs of the last dvc repro

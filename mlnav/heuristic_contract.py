@@ -77,12 +77,6 @@ class InputNormalization:
 
 
 # --- calibration --------------------------------------------------------------------------
-def calibration_weight(pos_weight: float, loss: str = "bce") -> float:
-    """The w whose ln shifts a network's logits: the fail-class weight of class-weighted BCE;
-    1 for any other loss (focal loss is not a prior shift, its logits are read as they are)."""
-    return float(pos_weight) if loss == "bce" else 1.0
-
-
 def decision_logit(pos_weight: float) -> float:
     """Logit above which calibrated P(fail) > 0.5: ln of the fail-class weight ``pos_weight``
     (0 for an unweighted loss)."""
@@ -139,7 +133,7 @@ class HeuristicMetadata:
     ``normalization``: the training input transform; ``dataset_hash``: the dataset's config
     hash; ``code_version``: git commit of the training code; ``model``: architecture name;
     ``output``: description of the output tensor (filled from ``crop_size`` when empty);
-    ``pos_weight``: the w of :func:`calibration_weight` (class-weighted BCE learns the odds of
+    ``pos_weight``: the fail-class weight w (class-weighted BCE learns the odds of
     failing times w; :func:`calibrated_probability` divides it out).
     """
 

@@ -8,7 +8,6 @@ from mlnav.heuristic_contract import (
     N_INPUT_CHANNELS,
     InputNormalization,
     calibrated_probability,
-    calibration_weight,
     decision_logit,
 )
 
@@ -46,4 +45,3 @@ def test_the_decision_threshold_is_ln_w_and_calibrates_to_one_half():
     p = calibrated_probability(np.array([decision_logit(4.0), 0.0, 60.0, -60.0]), 4.0)
     assert p.dtype == np.float32
     np.testing.assert_allclose(p, [0.5, 0.2, 1.0, 0.0], atol=1e-6)
-    assert calibration_weight(4.0, "bce") == 4.0 and calibration_weight(4.0, "focal") == 1.0

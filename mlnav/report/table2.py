@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from mlnav.io import write_atomic
-from mlnav.models.train import read_metrics, training_log
+from mlnav.models.runs import collect_runs, is_refined, training_log
 from mlnav.report.pictures import save_figure
 
 # Paper Table II (Daftry et al.): size (MB) and accuracy (%); train accuracy given for U-Net.
@@ -36,25 +36,7 @@ PAPER_TABLE_II = {
 }
 LATENCY_CROPS = 8  # validation crops the latency is measured on, in turn
 LATENCY_RUNS = 24  # timed single-thread inferences per model (after 3 warm-up runs)
-MODEL_ORDER = ("unet", "segnet", "deeplabv3plus", "pspnet")
 DISPLAY = {"unet": "U-Net", "segnet": "SegNet", "deeplabv3plus": "DeepLabV3+", "pspnet": "PSPNet"}
-
-
-def collect_runs(models_dir: str | Path, dataset_hash: str | None = None) -> list[dict[str, Any]]:
-    """metrics.json of every trained model under ``models_dir`` (same dataset if given)."""
-    runs = []
-    for d in sorted(Path(models_dir).iterdir()) if Path(models_dir).is_dir() else []:
-        if (d / "metrics.json").is_file():
-            m = read_metrics(d)
-            if dataset_hash is None or m.get("dataset_hash") == dataset_hash:
-                runs.append({**m, "dir": str(d)})
-    order = {n: i for i, n in enumerate(MODEL_ORDER)}
-    return sorted(runs, key=lambda r: (order.get(r["model"], 99), is_refined(r), r["dir"]))
-
-
-def is_refined(run: dict[str, Any]) -> bool:
-    """Whether the run is a U-Net with a pose refiner (``pipelines.refine``)."""
-    return bool((run.get("model_kwargs") or {}).get("refine"))
 
 
 def run_label(run: dict[str, Any]) -> str:
