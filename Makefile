@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test lint bench report-screenshot clean-data
+.PHONY: venv demo test test-slow lint bench report-screenshot clean-data
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -23,13 +23,19 @@ venv: $(STAMP)
 
 demo: $(STAMP)
 	# The DVC pipeline (dvc.yaml) at the scale in params.yaml (demo): dataset, four networks,
-	# Table II, ONNX export, nine planner variants in Monte Carlo, report. Reruns only what
+	# Table II, ONNX export, every planner variant in Monte Carlo, report. Reruns only what
 	# changed; a killed run resumes. The stages call `python`: the venv goes first on PATH.
 	PATH="$(abspath $(VENV))/bin:$$PATH" $(VENV)/bin/dvc repro
 	@echo "report: $(abspath reports/index.html)  (Table I, Table II, drive pictures)"
 
+# The fast suite; `make test-slow` runs the few long end-to-end tests (marked slow: the DVC
+# pipeline at scale=test, the Ray backend), one test file per process so module fixtures run
+# once. CI (.ci/run) runs both.
 test: $(STAMP)
-	HF_HUB_OFFLINE=1 $(VENV)/bin/pytest -q -n 2
+	HF_HUB_OFFLINE=1 $(VENV)/bin/pytest -q -n 2 -m "not slow"
+
+test-slow: $(STAMP)
+	HF_HUB_OFFLINE=1 $(VENV)/bin/pytest -q -n 2 --dist loadfile -m slow
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check mlnav pipelines benchmarks tests

@@ -22,7 +22,17 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks.common import parser, print_table, write_json  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER_PAIRS, PAPER_TRAIN, PAPER_EPOCHS, PAPER_TRIALS = 12_000, 9_500, 60, 1_500
+PAPER_PAIRS, PAPER_TRAIN, PAPER_TRIALS = 12_000, 9_500, 1_500
+
+
+def paper_epochs(model: str) -> int:
+    """Training epochs of ``model`` at paper scale, as the pipeline composes them (the scale's
+    schedule, or the model's recipe in conf/recipe/)."""
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=[f"model={model}", "scale=paper"])
+    return int(cfg.train.max_epochs)
 
 
 def main() -> None:
@@ -46,15 +56,18 @@ def main() -> None:
 
     for m in sorted((root / "models").glob("*/metrics.json")):
         d = json.loads(m.read_text())
+        if d.get("refiner"):  # the refine stage: a fit on a trained net, not a training run
+            continue
         epochs = max(int(d["epochs"]), 1)
         per_sample_epoch = float(d["train_seconds"]) / epochs / max(int(d["n_train"]), 1)
-        paper = per_sample_epoch * PAPER_TRAIN * PAPER_EPOCHS  # one process, as measured
+        epochs_paper = paper_epochs(d["model"])
+        paper = per_sample_epoch * PAPER_TRAIN * epochs_paper  # one process, as measured
         rows.append(
             [
                 f"train {d['model']}",
                 f"{d['n_train']} samples x {epochs} epochs",
                 float(d["train_seconds"]) / 60,
-                f"{PAPER_TRAIN} x {PAPER_EPOCHS} (CPU, {d['threads']} threads)",
+                f"{PAPER_TRAIN} x {epochs_paper} (CPU, {d['threads']} threads)",
                 paper / 60,
             ]
         )

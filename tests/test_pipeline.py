@@ -13,6 +13,9 @@ from pathlib import Path
 
 import pytest
 
+# Minutes on 2 cores: `make test-slow` (CI's second line), not the fast suite.
+pytestmark = pytest.mark.slow
+
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 
@@ -93,7 +96,7 @@ def pipeline_repo(tmp_path_factory):
 def test_pipeline_outputs_exist_and_are_well_formed(pipeline_repo):
     repo, out = pipeline_repo
     outs = declared_outputs(repo)
-    assert len(outs) > 30  # 9 variants x 3 + 4 models x 4 + dataset, reports, onnx
+    assert len(outs) > 30  # 11 variants x 3 + 4 models x 4 + dataset, reports, onnx
     for path in outs:
         check_file(path)
     assert "report: reports/index.html" in out

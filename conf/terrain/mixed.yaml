@@ -4,7 +4,7 @@
 name: mixed
 size_m: 40.0          # map side (m): a dataset terrain
 resolution: 0.05      # m/cell: the paper's DEM resolution
-slope_deg: [0.0, 20.0]  # planar slope (deg); P(< 15°) = 15/20; as steep as `complex`
+slope_deg: [0.0, 20.0]  # planar slope (deg); P(< 15°) = 15/20
 slope_azimuth_deg: [0.0, 360.0]  # uphill direction, CCW from +x (east); any direction
 k: [0.02, 0.09]       # Golombek rock abundance; P(<= 0.07) = 0.05/0.07
 fractal:

@@ -113,6 +113,8 @@ class AceMapDataset(Dataset):
     ):
         """``window_mask`` (8, W, W): the footprint mask of a W-cell window; given, every
         sample is a random W × W window of the crop (training sub-crops)."""
+        self._files: dict[int, h5py.File] = {}  # first: __del__ closes them even if init fails
+        self._pid = os.getpid()
         self.root = Path(root)
         self.split = split
         self.normalization = normalization

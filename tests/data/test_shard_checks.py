@@ -29,7 +29,7 @@ def test_a_truncated_shard_is_named_with_the_fix_and_the_rerun_rewrites_it(tmp_p
         bad.write_bytes(good.read_bytes()[: good.stat().st_size // 2])  # a cut-off copy
         with pytest.raises(ValueError, match="make_dataset") as err:
             dm = AceMapDataModule(out, augment=False)
-            dm.setup("fit", progress=False)
+            dm.setup("fit")
         message = str(err.value)
         assert str(bad) in message and "delete it" in message and "dvc repro dataset" in message
         shutil.copy(good, bad)
@@ -39,5 +39,5 @@ def test_a_truncated_shard_is_named_with_the_fix_and_the_rerun_rewrites_it(tmp_p
     victim.unlink()
     assert make_dataset(cfg, progress=False)["pairs_generated_this_run"] == n_victim
     dm = AceMapDataModule(out, augment=False)
-    dm.setup("fit", progress=False)
+    dm.setup("fit")
     assert len(dm.train_set) + len(dm.val_set) == cfg["dataset"]["n_pairs"]

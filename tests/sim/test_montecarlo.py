@@ -140,6 +140,7 @@ def test_a_killed_run_resumes_without_losing_or_repeating_trials(tmp_path):
     assert evaluate(other, LocalRunner(1)).n_run == 4  # the old trials were discarded
 
 
+@pytest.mark.slow  # starts a local Ray cluster: minutes on 2 cores
 def test_backends_give_identical_trials(tmp_path):
     """In-process, a 2-process pool, a local 2-CPU Ray cluster and an existing cluster joined
     with address=auto: the same trials, the same results. (One test: Ray clusters on one

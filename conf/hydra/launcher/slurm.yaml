@@ -7,7 +7,7 @@ defaults:
   - submitit_slurm
 
 partition: null          # your cluster's partition (hydra.launcher.partition=cpu)
-timeout_min: 240         # paper scale: 1,500 trials per variant at ~2 trials/min/core on 32
+timeout_min: 240         # minutes per job; size it with benchmarks/bench_montecarlo.py (trials per minute per core)
 cpus_per_task: 32        # = runner.workers: one trial process per core
 mem_gb: 64
 nodes: 1
