@@ -104,6 +104,44 @@ def empty_map(truth: Grid) -> Grid:
     return Grid(nan, truth.resolution, truth.origin, {CEILING_LAYER: nan.copy()})
 
 
+def check_start(checker: TruthChecker, start: Pose) -> None:
+    """Refuse a start that already breaks a limit on the true terrain.
+
+    Every motion's truth check includes its first pose, where the rover already stands; for
+    cycle 0 that is the start, which no search checked, so such a start would be reported as
+    cycle 0's violation although no plan caused it. (``sample_start_goal`` draws starts that
+    pass ACE on the truth, hence are truth-safe.)
+    """
+    start_violations = checker.state(start.as_array()[None]).violations[0]
+    if start_violations:
+        raise ValueError(
+            f"start {start} already violates {start_violations} on the true terrain: the rover "
+            "cannot stand there; draw starts with mlnav.sim.drive.sample_start_goal (ACE "
+            "passes on the truth) or move the start"
+        )
+
+
+def initial_map(
+    truth: Grid,
+    start: Pose,
+    perception: PerceptionConfig,
+    rng: np.random.Generator,
+    params: SimParams,
+) -> Grid:
+    """The rover's map before its first cycle: empty, or the view from ``approach_view_m``
+    back along the start heading (the approach the rover drove)."""
+    rover_map = empty_map(truth)
+    if params.approach_view_m > 0:
+        c, s = math.cos(start.psi), math.sin(start.psi)
+        back = Pose(
+            start.x - params.approach_view_m * c, start.y - params.approach_view_m * s, start.psi
+        )
+        rover_map = fuse(
+            rover_map, perceive(truth, back, perception, rng), inplace=True, method=params.fusion
+        )
+    return rover_map
+
+
 def run_trial(
     truth: Grid,
     start: Pose,
@@ -117,26 +155,8 @@ def run_trial(
     """Drive from ``start`` to ``goal`` on the true terrain ``truth``."""
     t0 = time.perf_counter()
     checker = truth_checker or TruthChecker(truth, planner.ace.rover, planner.ace.params)
-    # Every motion's truth check includes its first pose, where the rover already stands; for
-    # cycle 0 that is the start, which no search checked. A start that already breaks a limit
-    # would be reported as cycle 0's motion's violation although no plan caused it: refuse it.
-    # (sample_start_goal draws starts that pass ACE on the truth, hence are truth-safe.)
-    start_violations = checker.state(start.as_array()[None]).violations[0]
-    if start_violations:
-        raise ValueError(
-            f"start {start} already violates {start_violations} on the true terrain: the rover "
-            "cannot stand there; draw starts with mlnav.sim.drive.sample_start_goal (ACE "
-            "passes on the truth) or move the start"
-        )
-    rover_map = empty_map(truth)
-    if params.approach_view_m > 0:
-        c, s = math.cos(start.psi), math.sin(start.psi)
-        back = Pose(
-            start.x - params.approach_view_m * c, start.y - params.approach_view_m * s, start.psi
-        )
-        rover_map = fuse(
-            rover_map, perceive(truth, back, perception, rng), inplace=True, method=params.fusion
-        )
+    check_start(checker, start)
+    rover_map = initial_map(truth, start, perception, rng, params)
     pose = start
     trail = [start.as_array()]
     result = TrialResult(
