@@ -25,6 +25,7 @@ import numpy as np
 
 from mlnav.io import write_atomic
 from mlnav.models.runs import collect_runs, is_refined, training_log
+from mlnav.report.document import Table, markdown_table
 from mlnav.report.pictures import save_figure
 
 # Paper Table II (Daftry et al.): size (MB) and accuracy (%); train accuracy given for U-Net.
@@ -115,23 +116,28 @@ def _or_dash(value: Any) -> str:
 
 
 def format_markdown(rows: list[dict[str, Any]], note: str) -> str:
-    out = io.StringIO()
-    out.write("# Heuristic models (paper Table II)\n\n")
-    out.write(
-        "| Model | Params | Size (MB) ours / paper | Train acc (%) | Val acc (%) ours / paper "
-        "| Val balanced acc (%) | Val AUROC | Val F1 (fail) | ORT 1-thread (ms) | Train (min) |\n"
-    )
-    out.write("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n")
-    for r in rows:
-        size, acc = _or_dash(r["paper_size_mb"]), _or_dash(r["paper_val_acc"])
-        out.write(
-            f"| {r['model']} | {r['params']:,} | {r['onnx_mb']:.1f} / {size} "
-            f"| {r['train_acc']:.1f} | {r['val_acc']:.1f} / {acc} "
-            f"| {r['val_balanced_acc']:.1f} | {r['val_auroc']:.3f} | {r['val_f1_fail']:.3f} "
-            f"| {r['ort1_ms']:.1f} | {r['train_minutes']:.1f} |\n"
-        )
-    out.write(f"\n{note}\n")
-    return out.getvalue()
+    """models.md: Table II in the paper's columns, then ``note``."""
+    header = [
+        "Model", "Params", "Size (MB) ours / paper", "Train acc (%)", "Val acc (%) ours / paper",
+        "Val balanced acc (%)", "Val AUROC", "Val F1 (fail)", "ORT 1-thread (ms)", "Train (min)",
+    ]  # fmt: skip
+    cells = [
+        [
+            r["model"],
+            f"{r['params']:,}",
+            f"{r['onnx_mb']:.1f} / {_or_dash(r['paper_size_mb'])}",
+            f"{r['train_acc']:.1f}",
+            f"{r['val_acc']:.1f} / {_or_dash(r['paper_val_acc'])}",
+            f"{r['val_balanced_acc']:.1f}",
+            f"{r['val_auroc']:.3f}",
+            f"{r['val_f1_fail']:.3f}",
+            f"{r['ort1_ms']:.1f}",
+            f"{r['train_minutes']:.1f}",
+        ]
+        for r in rows
+    ]
+    table = Table(header, cells, ["l"] + ["r"] * (len(header) - 1))
+    return f"# Heuristic models (paper Table II)\n\n{markdown_table(table)}\n\n{note}\n"
 
 
 def plot_curves(runs: list[dict[str, Any]], path: Path) -> Path:

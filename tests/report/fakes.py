@@ -6,6 +6,16 @@ import json
 from mlnav.sim.metrics import aggregate
 from mlnav.sim.montecarlo import json_safe, rows_to_csv
 
+# The report's sections, in order: results first, provenance last.
+REPORT_SECTIONS = [
+    "Headline",
+    "Targets",
+    "Table I: closed-loop Monte Carlo evaluation",
+    "Table II: heuristic models",
+    "Figures",
+    "Provenance",
+]
+
 MODELS_MD = """# Heuristic models (paper Table II)
 
 | Model | Params | Val acc (%) ours / paper |

@@ -13,7 +13,7 @@ from mlnav.report.document import Table, parse_markdown
 from mlnav.report.evaluations import load_runs, variant_order
 from mlnav.report.table1 import PAPER_TABLE_I
 from mlnav.report.targets import targets
-from tests.report.fakes import MODELS_MD, fake_eval_dir, trial, write_run
+from tests.report.fakes import MODELS_MD, REPORT_SECTIONS, fake_eval_dir, trial, write_run
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -118,14 +118,7 @@ def test_the_page_leads_with_the_headline_and_ends_with_the_provenance(tmp_path)
     build_report(ev, tmp_path / "models.md", tmp_path / "out", drive_examples=False)
     md = (tmp_path / "out" / "results.md").read_text()
     sections = re.findall(r"^## (.+)$", md, flags=re.M)
-    assert sections == [
-        "Headline",
-        "Targets",
-        "Table I: closed-loop Monte Carlo evaluation",
-        "Table II: heuristic models",
-        "Figures",
-        "Provenance",
-    ]
+    assert sections == REPORT_SECTIONS
     # the fingerprints are in the provenance, after everything else
     assert md.index("`fp-baseline`") > md.index("## Provenance")
 

@@ -12,7 +12,12 @@ import pytest
 
 from mlnav.report.build import build_report
 from mlnav.report.document import MAX_TABLE_COLUMNS, parse_markdown
-from tests.report.fakes import MODELS_MD, every_variant_eval_dir, models_md_of_five_models
+from tests.report.fakes import (
+    MODELS_MD,
+    REPORT_SECTIONS,
+    every_variant_eval_dir,
+    models_md_of_five_models,
+)
 
 WINDOW_PX = 1400
 
@@ -65,14 +70,7 @@ def full_page(tmp_path_factory):
 def test_the_page_leads_with_the_results_and_no_table_is_too_wide(full_page):
     outline = PageOutline()
     outline.feed(full_page.read_text())
-    assert outline.h2 == [
-        "Headline",
-        "Targets",
-        "Table I: closed-loop Monte Carlo evaluation",
-        "Table II: heuristic models",
-        "Figures",
-        "Provenance",
-    ]
+    assert outline.h2 == REPORT_SECTIONS
     # 11 variants × 8 metrics: as rows and columns of one table per class, never 2 + 11 wide
     assert outline.row_widths and max(outline.row_widths) <= MAX_TABLE_COLUMNS
     page = full_page.read_text()
