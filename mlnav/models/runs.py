@@ -13,8 +13,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-# The order of the runs in tables and pictures: the models in the paper's order.
-MODEL_ORDER = ("unet", "segnet", "deeplabv3plus", "pspnet")
+from mlnav.models.factory import MODEL_NAMES  # the paper's order: the runs' in tables
 
 
 def read_metrics(out_dir: str | Path) -> dict[str, Any]:
@@ -29,14 +28,14 @@ def is_refined(run: dict[str, Any]) -> bool:
 
 def collect_runs(models_dir: str | Path, dataset_hash: str | None = None) -> list[dict[str, Any]]:
     """metrics.json of every trained model under ``models_dir`` (same dataset if given), each
-    with its folder as ``dir``; in ``MODEL_ORDER``, a refined U-Net after the U-Net."""
+    with its folder as ``dir``; in ``MODEL_NAMES``' order, a refined U-Net after the U-Net."""
     runs = []
     for d in sorted(Path(models_dir).iterdir()) if Path(models_dir).is_dir() else []:
         if (d / "metrics.json").is_file():
             m = read_metrics(d)
             if dataset_hash is None or m.get("dataset_hash") == dataset_hash:
                 runs.append({**m, "dir": str(d)})
-    order = {n: i for i, n in enumerate(MODEL_ORDER)}
+    order = {n: i for i, n in enumerate(MODEL_NAMES)}
     return sorted(runs, key=lambda r: (order.get(r["model"], 99), is_refined(r), r["dir"]))
 
 
