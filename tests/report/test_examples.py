@@ -3,7 +3,7 @@ recorded seeds exactly as the Monte Carlo drove them, and drawn."""
 
 from pathlib import Path
 
-from hydra import compose, initialize_config_dir
+from hydra import initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from mlnav.report.build import build_report
@@ -11,6 +11,7 @@ from mlnav.report.examples import compose_eval_config, pick_examples
 from mlnav.sim.montecarlo import config_fingerprint, evaluate
 from mlnav.sim.runners import LocalRunner
 from tests.report.fakes import trial
+from tests.sim.test_montecarlo import eval_cfg
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -40,22 +41,9 @@ def test_the_examples_are_the_best_the_worst_success_and_a_safety_failure_first(
 
 def test_example_drives_are_the_recorded_trials(tmp_path):
     """Real test-scale runs; the report re-drives their trials from the seeds and draws them."""
-    from omegaconf import OmegaConf
-
     ev = tmp_path / "eval"
     for variant in ("baseline_dagger", "sobel_dagger"):
-        with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
-            cfg = compose(
-                "evaluate",
-                overrides=[
-                    "scale=test",
-                    f"experiment={variant}",
-                    f"eval.out_dir={ev / variant}",
-                    f"eval.dataset_dir={tmp_path / 'no_dataset'}",
-                    "eval.progress=false",
-                ],
-            )
-        cfg = OmegaConf.to_container(cfg, resolve=True)
+        cfg = eval_cfg(ev, f"experiment={variant}", name=variant)
         evaluate(cfg, LocalRunner(1))
         # out_dir, dataset_dir and progress do not enter the fingerprint
         assert config_fingerprint(cfg) == config_fingerprint(
