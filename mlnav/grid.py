@@ -29,6 +29,9 @@ HEADING_CONVENTION = "channel k: heading k*45 deg CCW from +x (east); rows grow 
 # upper bound on its terrain height (m); NaN elsewhere. Written by mlnav.perception, read
 # by ACE (mlnav.ace.ace.FilteredMap).
 CEILING_LAYER = "ceiling"
+# "variance": the variance (m²) of a measured cell's height (stereo noise, fused over views);
+# written by mlnav.perception, read by ACE as a vertical margin.
+VARIANCE_LAYER = "variance"
 
 # Added before flooring a continuous cell coordinate so that a point lying exactly on a cell
 # edge (up to float rounding) always falls into the same cell, whichever code path computed it.

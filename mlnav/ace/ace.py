@@ -1,16 +1,18 @@
 """ACE — Approximate Clearance Evaluation (Otsu et al., JFR 2020), vectorized.
 
 For a pose (x, y, psi) ACE bounds the rover's state over every way its wheels could rest
-inside their footprint boxes, without a settling solver, and passes the pose iff every bound
-is inside its limit (SPEC §4). Three steps:
+given what is uncertain — where each wheel is (the sweep to the next checked pose, slip,
+localization), map noise and unknown cells — without a settling solver, and passes the pose
+iff every bound is inside its limit (SPEC §4). Three steps:
 
-1. **Footprints → wheel height bounds.** Each wheel's footprint is a square window of
-   ``(2h+1)²`` cells around the cell that contains its nominal contact point; the window is
-   large enough to hold a disk of the wheel's footprint radius (contact patch at any heading
-   + a margin for suspension motion and map error) wherever the point lies inside its cell.
-   The terrain min/max in it, plus the wheel radius, bound the wheel-centre height. The belly
-   pan is covered the same way by a grid of small disks. Unknown (NaN) or off-map cells in
-   any window fail the pose: no hole filling, unknown may hide a rock.
+1. **Wheel height bounds** from the rigid-wheel rest (:mod:`mlnav.ace.footprint`): each
+   wheel's centre height lies in [z⁻, z⁺], z⁺ a non-flat dilation of the map's upper heights
+   by the wheel's profile, z⁻ the minimum over the places the wheel can be of the same rest
+   on the known lower heights. Heights are the map's ± ``noise_sigmas`` × its per-cell σ
+   (``variance`` layer); an occluded cell counts at its ceiling for upper bounds and not at
+   all for lower ones (a rigid wheel cannot sink below the known terrain it spans). Any other
+   unknown or off-map cell where a bound needs it fails the pose (``FAIL_UNKNOWN``): unknown
+   may hide a rock. The belly pan is covered by square windows of the upper heights.
 2. **Interval propagation** through the rocker-bogie kinematics in closed form
    (:func:`propagate_bounds`). Each state quantity is monotone in each wheel height over the
    mechanical range, so its bound is attained at a known corner of the 2⁶ wheel-height box:
@@ -20,10 +22,11 @@ is inside its limit (SPEC §4). Three steps:
 
 Two front ends share steps 2–3 exactly:
 
-- :meth:`Ace.poses` — any (N, 3) array of poses on a grid (the planner's path checks);
+- :meth:`Ace.poses` — any (N, 3) array of poses on a grid (the planner's path checks): each
+  wheel's kernel at the pose's own heading, gathered cell by cell;
 - :meth:`Ace.map` — the whole 8-heading ACE map of a grid, every cell centre at every
-  ψ_k = k·45°, from sliding-window min/max filters and shifted array views (no loop over
-  cells or poses). It equals :meth:`Ace.poses` at those poses (up to float32 rounding).
+  ψ_k = k·45°, from separable non-flat dilations and shifted array views (no loop over cells
+  or poses). It equals :meth:`Ace.poses` at those poses.
 
 :mod:`mlnav.ace.reference` is a plainly written one-pose-at-a-time version used by tests.
 """
@@ -31,7 +34,7 @@ Two front ends share steps 2–3 exactly:
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, fields
 from functools import cached_property
 from typing import Any, NamedTuple
@@ -39,6 +42,7 @@ from typing import Any, NamedTuple
 import cv2
 import numpy as np
 
+from mlnav.ace.footprint import Footprint, SeparableBlock, separable_blocks
 from mlnav.ace.kinematics import (
     bogie_angle,
     bogie_pivot_height,
@@ -48,10 +52,10 @@ from mlnav.ace.kinematics import (
 )
 from mlnav.ace.rover import Limits, Rover
 from mlnav.config import as_dict, check_keys
-from mlnav.grid import CEILING_LAYER, N_HEADINGS, Grid, heading_of_channel, rotate
+from mlnav.grid import CEILING_LAYER, N_HEADINGS, VARIANCE_LAYER, Grid, heading_of_channel, rotate
 
 # Bits of AceResult.fail_bits: which check failed (several may be set).
-FAIL_UNKNOWN = 1 << 0  # an unknown or off-map cell inside a wheel or belly window
+FAIL_UNKNOWN = 1 << 0  # an unknown or off-map cell where a bound needs a height
 FAIL_GEOMETRY = 1 << 1  # wheel heights admit no rocker-bogie configuration
 FAIL_ROLL = 1 << 2
 FAIL_PITCH = 1 << 3
@@ -72,25 +76,24 @@ FAIL_NAMES = {
     FAIL_WHEEL_DROP: "wheel_drop",
 }
 
-# A radius of exactly h cells needs h, not h + 1, despite float noise in radius / resolution.
-# (The cell lookup's own 1e-9-cell nudge can move a window by one cell only for points within
-# ~5e-11 m of a cell edge: physically nothing.)
-_CEIL_SLACK = 1e-9
-# Stand-in height for "no known cell" in min filters (m): any real terrain is far below.
-_NO_HEIGHT = np.float32(1e6)
+# Stand-in height (m) of a cell no bound may use: +BIG in upper heights (unknown may hide a
+# rock), -BIG in lower heights (no support). Any real terrain and any kernel value are far
+# inside ±BIG/2, so a bound beyond them flags the pose unknown.
+BIG = np.float32(1e6)
 _BLOCK_CELLS = 16384
+_POSE_CHUNK = 256
 
 
 @dataclass(frozen=True)
 class AceParams:
-    """ACE footprint and cost parameters (``conf/ace/default.yaml``), metres."""
+    """ACE margins and cost weights (``conf/ace/default.yaml``); metres, radians."""
 
-    wheel_contact_length: float = 0.25
-    wheel_margin: float = 0.04
+    sweep_margin: float = 0.025
+    pose_margin: float = 0.04
+    heading_margin: float = math.radians(2.0)
+    noise_sigmas: float = 3.0
+    lower_sample_cells: int = 1
     belly_sample_spacing: float = 0.35
-    belly_margin: float = 0.02
-    occluded_hole_depth: float = 0.10
-    occluded_bridge_cells: float = 2.0
     w_roll: float = 1.0
     w_pitch: float = 1.0
     w_tilt: float = 1.0
@@ -98,232 +101,132 @@ class AceParams:
     w_bogie: float = 0.5
     w_clearance: float = 1.0
 
+    @property
+    def wheel_shift(self) -> float:
+        """How far (m) a wheel centre may be from where a checked pose puts it."""
+        return self.sweep_margin + self.pose_margin
+
     @staticmethod
     def from_config(cfg: Mapping[str, Any] | None) -> AceParams:
         if cfg is None:
             return AceParams()
         cfg = as_dict(cfg, "ace")
         weights = as_dict(cfg.pop("cost_weights", {}) or {}, "ace.cost_weights")
+        cfg.pop("_target_", None)
+        keys = ["sweep_margin", "pose_margin", "heading_margin_deg", "noise_sigmas",
+                "lower_sample_cells", "belly_sample_spacing", "cost_weights"]  # fmt: skip
+        check_keys(cfg, keys, "ace")
         names = [f.name for f in fields(AceParams)]
-        check_keys(cfg, [n for n in names if not n.startswith("w_")] + ["cost_weights"], "ace")
         check_keys(weights, [n[2:] for n in names if n.startswith("w_")], "ace.cost_weights")
-        kw = {k: float(v) for k, v in cfg.items() if k != "_target_"}
+        kw: dict[str, Any] = {}
+        for k, v in cfg.items():
+            if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)):
+                raise ValueError(f"ace config: {k} must be a number, got {v!r}")
+            if k == "heading_margin_deg":
+                if not 0 <= v < 45:
+                    raise ValueError(f"ace config: heading_margin_deg must be in [0, 45), got {v}")
+                kw["heading_margin"] = math.radians(float(v))
+            elif k == "lower_sample_cells":
+                if int(v) != v or v < 1:
+                    raise ValueError(f"ace config: lower_sample_cells must be a whole number ≥ 1, got {v}")
+                kw[k] = int(v)
+            elif k == "belly_sample_spacing":
+                if v <= 0:
+                    raise ValueError(f"ace config: belly_sample_spacing must be positive, got {v}")
+                kw[k] = float(v)
+            else:
+                if v < 0:
+                    raise ValueError(f"ace config: {k} must be >= 0, got {v}")
+                kw[k] = float(v)
         kw.update({f"w_{k}": float(v) for k, v in weights.items()})
-        for k in ("wheel_contact_length", "belly_sample_spacing"):
-            if k in kw and kw[k] <= 0:
-                raise ValueError(f"ace config: {k} must be positive, got {kw[k]}")
-        for k in ("wheel_margin", "belly_margin", "occluded_hole_depth", "occluded_bridge_cells"):
-            if k in kw and kw[k] < 0:
-                raise ValueError(f"ace config: {k} must be >= 0, got {kw[k]}")
         return AceParams(**kw)
 
 
-def window_half_cells(radius: float, resolution: float) -> int:
-    """Half-size h (cells) of a square window that holds a disk of ``radius`` metres.
-
-    The window is centred on the cell containing the disk's centre. Per axis the disk spans
-    [p - R, p + R], whose cells run from floor((p - R)/res) >= floor(p/res) - ceil(R/res) to
-    floor((p + R)/res) <= floor(p/res) + ceil(R/res): so h = ceil(R/res) always suffices.
-    """
-    return int(math.ceil(radius / resolution - _CEIL_SLACK))
-
-
-@dataclass(frozen=True)
-class Footprint:
-    """Where ACE looks on the map: body-frame window centres and their half-sizes (cells).
-
-    The belly pan is split into ``belly_nx × belly_ny`` equal rectangles (index
-    ``ix * belly_ny + iy``); disk j, centred on rectangle j, covers it. Clearance is bounded
-    per rectangle: the pan's lowest point over rectangle j minus the terrain max in window j.
-    """
-
-    wheel_xy: np.ndarray  # (6, 2) body-frame nominal contact points
-    wheel_radius: float  # footprint disk radius (m)
-    wheel_half: int  # window half-size (cells)
-    belly_xy: np.ndarray  # (M, 2) body-frame centres of the belly rectangles / disks
-    belly_edges_x: np.ndarray  # (nx + 1,) body-frame x of the rectangles' edges
-    belly_edges_y: np.ndarray  # (ny + 1,)
-    belly_radius: float
-    belly_half: int
-    resolution: float
-
-    @property
-    def belly_nx(self) -> int:
-        return len(self.belly_edges_x) - 1
-
-    @property
-    def belly_ny(self) -> int:
-        return len(self.belly_edges_y) - 1
-
-    @staticmethod
-    def build(rover: Rover, params: AceParams, resolution: float) -> Footprint:
-        # Contact patch: wheel_width × contact_length, at any heading → its circumscribed disk.
-        wheel_r = math.hypot(rover.wheel_width / 2, params.wheel_contact_length / 2)
-        wheel_r += params.wheel_margin
-        # Belly: nx × ny equal rectangles no longer than the spacing; a disk through a
-        # rectangle's corners covers it.
-        x0, x1 = rover.belly_x_range
-        hw = rover.belly_half_width
-        nx = max(1, math.ceil((x1 - x0) / params.belly_sample_spacing - _CEIL_SLACK))
-        ny = max(1, math.ceil(2 * hw / params.belly_sample_spacing - _CEIL_SLACK))
-        ex = np.linspace(x0, x1, nx + 1)
-        ey = np.linspace(-hw, hw, ny + 1)
-        xs, ys = (ex[:-1] + ex[1:]) / 2, (ey[:-1] + ey[1:]) / 2
-        belly_xy = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
-        belly_r = math.hypot((x1 - x0) / nx / 2, hw / ny) + params.belly_margin
-        return Footprint(
-            wheel_xy=rover.wheel_xy,
-            wheel_radius=wheel_r,
-            wheel_half=window_half_cells(wheel_r, resolution),
-            belly_xy=belly_xy,
-            belly_edges_x=ex,
-            belly_edges_y=ey,
-            belly_radius=belly_r,
-            belly_half=window_half_cells(belly_r, resolution),
-            resolution=resolution,
-        )
-
-    def cell_offsets(self, points_xy: np.ndarray, psi: float) -> np.ndarray:
-        """(K, 2) integer (dr, dc) of body points from a pose at the centre of cell (0, 0).
-
-        Computed exactly as :func:`ace_poses` computes cells, so the map and the per-pose
-        front ends look at the same cells.
-        """
-        grid = Grid(np.zeros((1, 1), np.float32), self.resolution)
-        cx, cy = grid.cell_to_world(0, 0)
-        w = np.array([cx, cy]) + rotate(points_xy, psi)
-        r, c = grid.world_to_cell(w[:, 0], w[:, 1])
-        return np.stack([r, c], axis=-1)
-
-
-def window_margins(
-    wheel_off: np.ndarray, belly_off: np.ndarray, wheel_half: int, belly_half: int
-) -> tuple[int, int, int, int]:
-    """(top, bottom, left, right): how many cells each window of a pose with these (K, 2)
-    wheel and belly (d_row, d_col) offsets reaches beyond the pose's cell on each side (0 at
-    least), i.e. the map margin where some window would leave the map."""
-    wheel_off, belly_off = np.asarray(wheel_off), np.asarray(belly_off)
-
-    def reach(axis: int, sign: int) -> int:
-        return max(
-            int((wheel_half + sign * wheel_off[:, axis]).max()),
-            int((belly_half + sign * belly_off[:, axis]).max()),
-            0,
-        )
-
-    return reach(0, -1), reach(0, 1), reach(1, -1), reach(1, 1)
-
-
-def disk_offsets(radius_cells: int) -> np.ndarray:
-    """(K, 2) integer (dr, dc) with dr² + dc² ≤ radius², centre included."""
-    r = np.arange(-radius_cells, radius_cells + 1)
-    dr, dc = np.meshgrid(r, r, indexing="ij")
-    keep = dr**2 + dc**2 <= radius_cells**2
-    return np.stack([dr[keep], dc[keep]], axis=1)
-
-
-def bridge_sags(
-    max_cells: float, resolution: float, wheel_radius: float, wheel_width: float
-) -> list[tuple[int, float]]:
-    """(radius in cells, sag in m) of the wheel-bridging rule for occluded cells.
-
-    A wheel is a cylinder (radius R, width W). Where the wheel's lowest point lies over an
-    occluded cell that has a seen cell within ρ cells, that seen point lies under the cylinder
-    at most d = ρ·res + res/√2 from the lowest point (the lowest point can be anywhere in its
-    cell), so when d ≤ W/2 the cylinder rests no lower than that seen height minus the sag
-    R − √(R² − d²): a 1-cell gap sags 1.4 cm, a 2-cell gap 3.8 cm at 0.05 m. Radii whose d
-    exceeds W/2 are left to the hole-depth assumption.
-    """
-    out = []
-    for rho in range(1, int(max_cells) + 1):
-        d = rho * resolution + resolution / math.sqrt(2.0)
-        if d > wheel_width / 2 or d >= wheel_radius:
-            break
-        out.append((rho, wheel_radius - math.sqrt(wheel_radius**2 - d**2)))
-    return out
-
-
 class FilteredMap:
-    """A grid's sliding-window min/max filters, computed once and shared by many ACE calls.
+    """A grid's upper and lower heights, padded, and its belly-window maxima: computed once
+    and shared by many :meth:`Ace.poses` calls on that grid.
 
-    Layers (H, W): ``wheel_min``/``wheel_max`` terrain min/max in the wheel window centred on
-    each cell, ``belly_max`` the max in the belly-disk window; ``wheel_unknown`` and
-    ``belly_unknown`` are 1 where the window touches a cell ACE cannot bound.
-
-    Unknown cells. A cell with a ``ceiling`` layer value (occluded: the camera's sight line
-    passed over it, so the terrain there is no higher than the ceiling, see
-    :mod:`mlnav.perception`) enters the max filters at its ceiling. For the wheel min, an
-    occluded cell within a few cells of seen terrain is *bridged* (:func:`bridge_sags`: the
-    wheel cannot sink into a gap narrower than itself by more than its sag, a rigorous bound);
-    any other occluded cell is taken as at most ``occluded_hole_depth`` below the lowest known
-    cell of the window (an unseen hole deeper than that is assumed absent: documented, and
-    checked on the true terrain by the simulator). Any other unknown or off-map cell fails the
-    pose, as does a wheel window with no known cell at all.
+    ``upper`` (m): a known cell's height + kσ, an occluded cell's ceiling, +BIG elsewhere;
+    ``lower``: a known cell's height − kσ, −BIG elsewhere; both padded by ``pad`` cells of
+    ±BIG (off the map nothing is known). ``belly_max`` (H, W): the upper height's maximum over
+    the belly window centred on each cell (≥ BIG/2 where the window holds an unknown cell).
     """
 
-    def __init__(
-        self,
-        grid: Grid,
-        footprint: Footprint,
-        occluded_hole_depth: float = 0.10,
-        bridges: Sequence[tuple[int, float]] = (),
-    ):
+    def __init__(self, grid: Grid, footprint: Footprint, noise_sigmas: float):
         if not math.isclose(grid.resolution, footprint.resolution, rel_tol=1e-9):
             raise ValueError(
                 f"grid resolution {grid.resolution} m differs from the footprint's "
-                f"{footprint.resolution} m; build the Footprint for this grid's resolution"
+                f"{footprint.resolution} m; build the Ace for this grid's resolution"
             )
         self.grid = grid
         self.footprint = footprint
         height = grid.height
         known = np.isfinite(height)
+        margin = np.zeros(height.shape, np.float32)
+        variance = grid.layers.get(VARIANCE_LAYER)
+        if variance is not None and noise_sigmas > 0:
+            sigma = np.sqrt(np.where(known & np.isfinite(variance), variance, 0.0))
+            margin = (noise_sigmas * np.maximum(sigma, 0.0)).astype(np.float32)
         ceiling = grid.layers.get(CEILING_LAYER)
         occluded = ~known & np.isfinite(ceiling) if ceiling is not None else np.zeros_like(known)
-        hard_unknown = (~known & ~occluded).astype(np.uint8)
-        upper = np.where(
-            known, height, np.where(occluded, ceiling, 0.0) if ceiling is not None else 0.0
-        )
+        upper = np.where(known, height + margin, BIG)
+        if ceiling is not None:
+            upper = np.where(occluded, ceiling, upper)
         upper = upper.astype(np.float32)
-        lower = np.where(known, height, _NO_HEIGHT).astype(np.float32)
-        kw = np.ones((2 * footprint.wheel_half + 1,) * 2, np.uint8)
+        lower = np.where(known, height - margin, -BIG).astype(np.float32)
+        self.pad = footprint.reach + 2
+        p = self.pad
+        self.upper = np.pad(upper, p, constant_values=BIG)
+        self.lower = np.pad(lower, p, constant_values=-BIG)
         kb = np.ones((2 * footprint.belly_half + 1,) * 2, np.uint8)
-        # Off-map cells count as unknown: constant border 1 on the unknown masks. The height
-        # filters' border value never matters, because those windows are flagged unknown.
-        rep, one = cv2.BORDER_REPLICATE, cv2.BORDER_CONSTANT
-        wheel_min_known = cv2.erode(lower, kw, borderType=rep)
-        no_known = wheel_min_known >= _NO_HEIGHT / 2
-        wheel_min = wheel_min_known
-        if occluded.any():
-            bridged = np.full(height.shape, -np.inf, np.float32)  # best lower bound per cell
-            for rho, sag in bridges:
-                kern = np.zeros((2 * rho + 1,) * 2, np.uint8)
-                off = disk_offsets(rho) + rho
-                kern[off[:, 0], off[:, 1]] = 1
-                near = cv2.erode(lower, kern, borderType=one, borderValue=float(_NO_HEIGHT))
-                ok = occluded & (near < _NO_HEIGHT / 2)
-                bridged = np.where(ok, np.maximum(bridged, near - np.float32(sag)), bridged)
-            is_bridged = np.isfinite(bridged)
-            far = occluded & ~is_bridged
-            with_bridged = np.where(is_bridged, bridged, lower).astype(np.float32)
-            wheel_min = cv2.erode(with_bridged, kw, borderType=rep)
-            if far.any():
-                hole = np.float32(occluded_hole_depth) * cv2.dilate(
-                    far.astype(np.float32), kw, borderType=one, borderValue=0
-                )
-                wheel_min = np.minimum(wheel_min, wheel_min_known - hole)
-        self.wheel_min = np.where(no_known, 0.0, wheel_min).astype(np.float32)
-        self.wheel_max = cv2.dilate(upper, kw, borderType=rep)
-        self.belly_max = cv2.dilate(upper, kb, borderType=rep)
-        self.wheel_unknown = cv2.dilate(hard_unknown, kw, borderType=one, borderValue=1)
-        self.wheel_unknown |= no_known.astype(np.uint8)
-        self.belly_unknown = cv2.dilate(hard_unknown, kb, borderType=one, borderValue=1)
+        self.belly_max = cv2.dilate(
+            upper, kb, borderType=cv2.BORDER_CONSTANT, borderValue=float(BIG)
+        )
 
-    def lookup(self, layer: np.ndarray, r: np.ndarray, c: np.ndarray, fill: float) -> np.ndarray:
-        """``layer[r, c]`` with ``fill`` for off-map indices."""
-        h, w = layer.shape
-        inside = (r >= 0) & (r < h) & (c >= 0) & (c < w)
-        out = layer[np.clip(r, 0, h - 1), np.clip(c, 0, w - 1)]
-        return np.where(inside, out, np.asarray(fill, dtype=layer.dtype))
+    def core(self, layer: np.ndarray) -> np.ndarray:
+        """The unpadded (H, W) view of a padded layer."""
+        p = self.pad
+        return layer[p:-p, p:-p]
+
+
+def _shift_max(
+    src: np.ndarray,
+    origin: tuple[int, int],
+    shape: tuple[int, int],
+    offsets: list[tuple[int, int]],
+    values: np.ndarray | None = None,
+) -> np.ndarray:
+    """out[r, c] = max_k src[origin + (r, c) + offsets[k]] + values[k] over ``shape``."""
+    r0, c0 = origin
+    h, w = shape
+    out = None
+    tmp = np.empty(shape, np.float32) if values is not None else None
+    for k, (dr, dc) in enumerate(offsets):
+        view = src[r0 + dr : r0 + dr + h, c0 + dc : c0 + dc + w]
+        if values is not None:
+            np.add(view, values[k], out=tmp)
+            view = tmp
+        if out is None:
+            out = view.copy()
+        else:
+            np.maximum(out, view, out=out)
+    return out
+
+
+def _block_dilation(src: np.ndarray, pad: int, shape: tuple[int, int], block: SeparableBlock):
+    """max over the block's offsets q of src[p + q] + value(q), for the (H, W) cells p of a
+    source padded by ``pad``: a flat pass across the heading, then the profile along it."""
+    (br, bc), (xr, xc), (ar, ac) = block.base, block.cross, block.along
+    ja = block.along_steps
+    # The cross pass is needed on the output cells shifted by every along step.
+    ext_r = int(np.abs(ja * ar).max())
+    ext_c = int(np.abs(ja * ac).max())
+    h, w = shape
+    mid_shape = (h + 2 * ext_r, w + 2 * ext_c)
+    cross = [(br + int(i) * xr, bc + int(i) * xc) for i in block.cross_steps]
+    mid = _shift_max(src, (pad - ext_r, pad - ext_c), mid_shape, cross)
+    along = [(int(j) * ar, int(j) * ac) for j in ja]
+    return _shift_max(mid, (ext_r, ext_c), shape, along, block.along_values)
 
 
 @dataclass(frozen=True)
@@ -568,6 +471,24 @@ def _cost(
     )
 
 
+def window_margins(
+    wheel_off: np.ndarray, belly_off: np.ndarray, wheel_half: int, belly_half: int
+) -> tuple[int, int, int, int]:
+    """(top, bottom, left, right): how many cells each window of a pose with these (K, 2)
+    wheel and belly (d_row, d_col) offsets reaches beyond the pose's cell on each side (0 at
+    least), i.e. the map margin where some window would leave the map."""
+    wheel_off, belly_off = np.asarray(wheel_off), np.asarray(belly_off)
+
+    def reach(axis: int, sign: int) -> int:
+        return max(
+            int((wheel_half + sign * wheel_off[:, axis]).max()),
+            int((belly_half + sign * belly_off[:, axis]).max()),
+            0,
+        )
+
+    return reach(0, -1), reach(0, 1), reach(1, -1), reach(1, 1)
+
+
 class Ace:
     """ACE for one rover, parameter set and map resolution.
 
@@ -578,10 +499,14 @@ class Ace:
 
     def __init__(self, rover: Rover, params: AceParams | None = None, resolution: float = 0.05):
         self.rover = rover
-        self.params = params or AceParams()
-        self.footprint = Footprint.build(rover, self.params, resolution)
-        self.bridges = bridge_sags(
-            self.params.occluded_bridge_cells, resolution, rover.wheel_radius, rover.wheel_width
+        self.params = p = params or AceParams()
+        self.footprint = Footprint.build(
+            rover,
+            resolution,
+            p.wheel_shift,
+            p.heading_margin,
+            p.lower_sample_cells,
+            p.belly_sample_spacing,
         )
 
     @property
@@ -589,8 +514,8 @@ class Ace:
         return self.footprint.resolution
 
     def filtered(self, grid: Grid) -> FilteredMap:
-        """Min/max filters of ``grid``; pass the result to :meth:`poses` to reuse it."""
-        return FilteredMap(grid, self.footprint, self.params.occluded_hole_depth, self.bridges)
+        """Upper/lower heights of ``grid``; pass the result to :meth:`poses` to reuse it."""
+        return FilteredMap(grid, self.footprint, self.params.noise_sigmas)
 
     # --- (a) any poses ----------------------------------------------------------------
     def poses(
@@ -614,22 +539,41 @@ class Ace:
         """Step 1 of ACE for (N, 3) poses: wheel-centre height bounds and the belly terrain.
 
         Returns ``z_lo, z_hi`` (6, N) wheel-centre heights (m, ``WHEEL_NAMES`` order),
-        ``belly_max`` (M, N) highest terrain in each belly window, ``unknown`` (N,) bool.
+        ``belly_max`` (M, N) highest terrain in each belly window, ``unknown`` (N,) bool: a
+        window leaves the map, or a bound needed a height no cell gave.
         """
         fm = filtered if filtered is not None else self.filtered(grid)
         fp = self.footprint
         poses = np.asarray(poses, dtype=np.float64)
-        xy, psi = poses[:, None, :2], poses[:, 2:3]
-        wheels = xy + rotate(fp.wheel_xy[None], psi)  # (N, 6, 2) world
+        n = len(poses)
+        h, w = grid.shape
+        xy, psi = poses[:, None, :2], poses[:, 2]
+        wheels = xy + rotate(fp.wheel_xy[None], psi[:, None])  # (N, 6, 2) world
         wr, wc = grid.world_to_cell(wheels[..., 0], wheels[..., 1])
-        rad = np.float32(self.rover.wheel_radius)
-        z_lo = (fm.lookup(fm.wheel_min, wr, wc, 0.0) + rad).T
-        z_hi = (fm.lookup(fm.wheel_max, wr, wc, 0.0) + rad).T
-        unknown = fm.lookup(fm.wheel_unknown, wr, wc, 1).any(axis=1)
-        belly = xy + rotate(fp.belly_xy[None], psi)  # (N, M, 2)
+        belly = xy + rotate(fp.belly_xy[None], psi[:, None])  # (N, M, 2)
         br, bc = grid.world_to_cell(belly[..., 0], belly[..., 1])
-        belly_max = fm.lookup(fm.belly_max, br, bc, 0.0).T
-        unknown |= fm.lookup(fm.belly_unknown, br, bc, 1).any(axis=1)
+        rw, rb = fp.reach, fp.belly_half
+        outside = ((wr < rw) | (wr >= h - rw) | (wc < rw) | (wc >= w - rw)).any(axis=1)
+        outside |= ((br < rb) | (br >= h - rb) | (bc < rb) | (bc >= w - rb)).any(axis=1)
+        wr, wc = np.clip(wr, 0, h - 1) + fm.pad, np.clip(wc, 0, w - 1) + fm.pad
+        br, bc = np.clip(br, 0, h - 1), np.clip(bc, 0, w - 1)
+        z_lo = np.empty((6, n), np.float32)
+        z_hi = np.empty((6, n), np.float32)
+        up_r, up_c = fp.upper_offsets[:, 0], fp.upper_offsets[:, 1]
+        # Lower bound: every lattice point × every lower-kernel offset, as one offset list.
+        lo_r = fp.lower_samples[:, 0, None] + fp.lower_offsets[None, :, 0]  # (S, K')
+        lo_c = fp.lower_samples[:, 1, None] + fp.lower_offsets[None, :, 1]
+        for s0 in range(0, n, _POSE_CHUNK):
+            sl = slice(s0, min(s0 + _POSE_CHUNK, n))
+            r, c = wr[sl, :, None], wc[sl, :, None]  # (n, 6, 1)
+            up = fm.upper[r + up_r, c + up_c] + fp.upper_values(psi[sl])[:, None, :]
+            z_hi[:, sl] = up.max(axis=2).T
+            lo = fm.lower[r[..., None] + lo_r, c[..., None] + lo_c]  # (n, 6, S, K')
+            lo += fp.lower_values(psi[sl])[:, None, None, :]
+            z_lo[:, sl] = lo.max(axis=3).min(axis=2).T
+        belly_max = fm.belly_max[br, bc].T
+        unknown = outside | (z_hi >= BIG / 2).any(axis=0) | (z_lo <= -BIG / 2).any(axis=0)
+        unknown |= (belly_max >= BIG / 2).any(axis=0)
         return z_lo, z_hi, belly_max, unknown
 
     # --- (b) the whole 8-heading map ------------------------------------------------------
@@ -643,33 +587,60 @@ class Ace:
             for psi in heading_of_channel(np.arange(N_HEADINGS))
         ]
 
+    @cached_property
+    def kernel_blocks(self) -> dict[tuple[str, int], list[SeparableBlock]]:
+        """The separable blocks of the upper and lower wheel kernels of heading channels 0-3
+        (channel k + 4 shares channel k's kernel: it depends on |s| and |t| only)."""
+        fp = self.footprint
+        out = {}
+        for k in range(4):
+            psi = k * math.pi / 4
+            out["upper", k] = separable_blocks(fp.upper_offsets, fp.upper_values(psi), k)
+            out["lower", k] = separable_blocks(fp.lower_offsets, fp.lower_values(psi), k)
+        return out
+
     def interior(self, k: int, rows: int, cols: int) -> tuple[int, int, int, int]:
         """(r_lo, r_hi, c_lo, c_hi): the cells whose heading-k windows all lie on a map of
         ``rows × cols`` cells; every other pose at heading k fails as off-map."""
         wheel_off, belly_off = self.heading_offsets[k]
         fp = self.footprint
-        top, bottom, left, right = window_margins(
-            wheel_off, belly_off, fp.wheel_half, fp.belly_half
-        )
+        top, bottom, left, right = window_margins(wheel_off, belly_off, fp.reach, fp.belly_half)
         return top, rows - bottom, left, cols - right
+
+    def wheel_fields(self, fm: FilteredMap, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(z⁺, z⁻) (H, W): a wheel whose centre lies in cell (r, c) at heading channel k has
+        its centre height within [z⁻, z⁺] (m). The per-pose front end's bounds as fields."""
+        shape = fm.grid.shape
+        blocks = self.kernel_blocks
+        upper = None
+        for b in blocks["upper", k % 4]:
+            d = _block_dilation(fm.upper, fm.pad, shape, b)
+            upper = d if upper is None else np.maximum(upper, d, out=upper)
+        rest = None  # lower rest of a centre within `cover` of each cell centre
+        for b in blocks["lower", k % 4]:
+            d = _block_dilation(fm.lower, fm.pad, shape, b)
+            rest = d if rest is None else np.maximum(rest, d, out=rest)
+        kernel, anchor = _sparse_kernel(self.footprint.lower_samples)
+        lower = cv2.erode(
+            rest, kernel, anchor=anchor, borderType=cv2.BORDER_CONSTANT, borderValue=float(-BIG)
+        )
+        return upper, lower
 
     def map(
         self, grid: Grid, headings: range | list[int] | None = None, bounds: bool = True
     ) -> AceMap:
         """The 8-heading ACE map: every cell centre at every heading psi_k = k·45°.
 
-        Wheel and belly windows are shifted views of the filtered maps (one slice per window
-        and heading); the belly's unknown flag is one dilation per heading with a sparse
-        kernel of the belly-window offsets. Poses whose windows reach off the map fail as
-        unknown without being computed (as :meth:`poses` would decide them). Results are
-        (len(headings), H, W); with
-        ``bounds=False`` only ``passed``, ``cost`` and ``fail_bits`` are kept (the dataset's
-        labels), the other fields are empty arrays.
+        Wheel bounds are fields of separable non-flat dilations (:meth:`wheel_fields`, one
+        pair per heading pair k, k + 4), read at each wheel's cell offset as shifted views;
+        belly windows likewise. Poses whose windows reach off the map fail as unknown without
+        being computed (as :meth:`poses` decides them). Results are (len(headings), H, W);
+        with ``bounds=False`` only ``passed``, ``cost`` and ``fail_bits`` are kept (the
+        dataset's labels), the other fields are empty arrays.
         """
         fm = self.filtered(grid)
         h, w = grid.shape
         ks = list(range(N_HEADINGS)) if headings is None else list(headings)
-        rad = np.float32(self.rover.wheel_radius)
         kept = [f.name for f in fields(AceResult)]
         if not bounds:
             kept = ["passed", "cost", "fail_bits"]
@@ -681,20 +652,16 @@ class Ace:
             name: np.full((len(ks), h, w), fill.get(name, np.nan), dtypes.get(name, np.float32))
             for name in kept
         }
-        wunk = fm.wheel_unknown.view(bool)  # 0/1 uint8 → bool without a copy
+        belly_unknown = fm.belly_max >= BIG / 2
+        field_cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         for i, k in enumerate(ks):
-            wheel_off, belly_off = self.heading_offsets[k]
             r_lo, r_hi, c_lo, c_hi = self.interior(k, h, w)
             if r_lo >= r_hi or c_lo >= c_hi:
                 continue
-            kernel, anchor = _sparse_kernel(belly_off)
-            belly_unk = cv2.dilate(
-                fm.belly_unknown,
-                kernel,
-                anchor=anchor,
-                borderType=cv2.BORDER_CONSTANT,
-                borderValue=1,
-            ).view(bool)
+            if k % 4 not in field_cache:
+                field_cache[k % 4] = self.wheel_fields(fm, k)
+            upper, lower = field_cache[k % 4]
+            wheel_off, belly_off = self.heading_offsets[k]
             # Row blocks of ~16k cells keep the temporaries of propagate_bounds in cache.
             block = max(1, _BLOCK_CELLS // (c_hi - c_lo))
             for r0 in range(r_lo, r_hi, block):
@@ -705,9 +672,10 @@ class Ace:
                 bv = [
                     (slice(r0 + dr, r1 + dr), slice(c_lo + dc, c_hi + dc)) for dr, dc in belly_off
                 ]
-                z_lo = np.stack([fm.wheel_min[v] for v in wv]) + rad
-                z_hi = np.stack([fm.wheel_max[v] for v in wv]) + rad
-                unknown = belly_unk[r0:r1, c_lo:c_hi] | np.logical_or.reduce([wunk[v] for v in wv])
+                z_lo = np.stack([lower[v] for v in wv])
+                z_hi = np.stack([upper[v] for v in wv])
+                unknown = (z_hi >= BIG / 2).any(axis=0) | (z_lo <= -BIG / 2).any(axis=0)
+                unknown |= np.logical_or.reduce([belly_unknown[v] for v in bv])
                 res = propagate_bounds(
                     self.rover,
                     self.params,

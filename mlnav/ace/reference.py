@@ -1,9 +1,11 @@
 """ACE, one pose at a time, written plainly: the reference the vectorized code is tested on.
 
-Slow on purpose (pure Python loops over window cells). Do not use it outside tests and
-benchmarks. Wheel windows are read cell by cell; each state bound is the point kinematics
-evaluated at the corner of the wheel-height box that the monotonicity argument names, rather
-than the closed-form interval formulas of :func:`mlnav.ace.ace.propagate_bounds`.
+Slow on purpose (pure Python loops over cells). Do not use it outside tests and benchmarks.
+Each wheel's bounds follow the rigid-wheel rest of :mod:`mlnav.ace.footprint` written out cell
+by cell from the formulas (not from the footprint's kernel tables); each state bound is the
+point kinematics evaluated at the corner of the wheel-height box that the monotonicity
+argument names, rather than the closed-form interval formulas of
+:func:`mlnav.ace.ace.propagate_bounds`.
 """
 
 from __future__ import annotations
@@ -14,68 +16,118 @@ import numpy as np
 
 from mlnav.ace.ace import Ace
 from mlnav.ace.kinematics import rover_state
-from mlnav.grid import CEILING_LAYER, Grid
+from mlnav.grid import CEILING_LAYER, VARIANCE_LAYER, Grid
+
+_ROUND = 1e-9  # the footprint's rounding of offsets (m), so boundary cells read alike
 
 
-def _bridged_lower(grid: Grid, r: int, c: int, bridges) -> float | None:
-    """Lower bound on a wheel resting over occluded cell (r, c) from seen cells near it
-    (:func:`mlnav.ace.ace.bridge_sags`): the best over the bridge radii, or None."""
-    best = None
+def _heights(ace: Ace, grid: Grid, r: int, c: int) -> tuple[float | None, float | None]:
+    """(upper, lower) height of cell (r, c): a known cell ± kσ; an occluded one (ceiling,
+    None); anything else, off-map included, (None, None) — unbounded above, no support."""
     rows, cols = grid.shape
-    for rho, sag in bridges:
-        near = math.inf
-        for dr in range(-rho, rho + 1):
-            for dc in range(-rho, rho + 1):
-                rr, cc = r + dr, c + dc
-                if dr * dr + dc * dc > rho * rho or not (0 <= rr < rows and 0 <= cc < cols):
-                    continue
-                if not math.isnan(grid.height[rr, cc]):
-                    near = min(near, float(grid.height[rr, cc]))
-        if near < math.inf:
-            bound = float(np.float32(near) - np.float32(sag))
-            best = bound if best is None else max(best, bound)
-    return best
-
-
-def _window(
-    grid: Grid, x: float, y: float, half: int, hole_depth: float, bridges=()
-) -> tuple[float, float, bool]:
-    """(min, max, unbounded) of the terrain in the (2·half+1)² window around (x, y).
-
-    Occluded cells (finite ``ceiling`` layer) count at their ceiling for the max; for the min
-    a bridged one counts at its bridge bound, any other as up to ``hole_depth`` below the
-    lowest known cell; other unknown or off-map cells make the window unbounded, as does a
-    window without any known cell.
-    """
-    r0, c0 = grid.world_to_cell(np.array(x), np.array(y))
+    if not (0 <= r < rows and 0 <= c < cols):
+        return None, None
+    h = float(grid.height[r, c])
+    if not math.isnan(h):
+        var = grid.layers.get(VARIANCE_LAYER)
+        sigma = 0.0
+        if var is not None and math.isfinite(float(var[r, c])):
+            sigma = math.sqrt(max(float(var[r, c]), 0.0))
+        m = float(np.float32(ace.params.noise_sigmas * sigma))
+        return float(np.float32(h + m)), float(np.float32(h - m))
     ceiling = grid.layers.get(CEILING_LAYER)
-    lo, hi, unbounded, occluded = math.inf, -math.inf, False, False
-    bridged_lo = math.inf
+    if ceiling is not None and not math.isnan(float(ceiling[r, c])):
+        return float(ceiling[r, c]), None
+    return None, None
+
+
+def _st(dr: int, dc: int, psi: float, res: float) -> tuple[float, float]:
+    """|s|, |t| (m) of a cell offset in the frame of heading psi (multiples of 45° exact)."""
+    eighth = psi / (math.pi / 4)
+    if abs(eighth - round(eighth)) < 1e-12:
+        k = round(eighth) % 8
+        cs = [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)][k]
+        norm = math.sqrt(0.5) if k % 2 else 1.0
+        cos, sin = cs[0] * norm, cs[1] * norm
+    else:
+        cos, sin = math.cos(psi), math.sin(psi)
+    dx, dy = dc * res, dr * res
+    s = abs(dx * cos + dy * sin)
+    t = abs(-dx * sin + dy * cos)
+    return round(s / _ROUND) * _ROUND, round(t / _ROUND) * _ROUND
+
+
+def _profile(s: float, radius: float) -> float:
+    return math.sqrt(max(radius * radius - s * s, 0.0))
+
+
+def wheel_bounds(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> tuple[float, float]:
+    """(z⁻, z⁺) of a wheel centre nominally at world (x, y), heading psi: None-free floats,
+    ±inf where a needed height is unknown."""
+    fp, p = ace.footprint, ace.params
+    res, radius, half_w = fp.resolution, fp.wheel_radius, fp.wheel_width / 2
+    r0, c0 = (int(v) for v in grid.world_to_cell(np.array(x), np.array(y)))
+    rot = math.hypot(radius, half_w) * math.sin(p.heading_margin)
+    cell = 0.5 * res * (abs(math.cos(psi)) + abs(math.sin(psi)))
+    if abs(psi / (math.pi / 4) - round(psi / (math.pi / 4))) < 1e-12:
+        cell = 0.5 * res * (1.0 if round(psi / (math.pi / 4)) % 2 == 0 else math.sqrt(2.0))
+    shift = p.sweep_margin + p.pose_margin
+    reach = int(math.ceil(math.hypot(radius + shift + rot + res, half_w + shift + rot + res) / res))
+    # Upper: every sample that a centre within `shift` (and the cell) may rest on, turned by
+    # up to the heading margin, at the highest its profile allows.
+    e_up = shift + rot + cell
+    z_hi = -math.inf
+    for dr in range(-reach, reach + 1):
+        for dc in range(-reach, reach + 1):
+            s, t = _st(dr, dc, psi, res)
+            if s <= radius + e_up and t <= half_w + e_up:
+                up, _ = _heights(ace, grid, r0 + dr, c0 + dc)
+                if up is None:
+                    return -math.inf, math.inf
+                v = float(np.float32(_profile(max(s - e_up, 0.0), radius)))
+                z_hi = max(z_hi, float(np.float32(up) + np.float32(v)))
+    # Lower: the least rest over lattice points covering every place the centre can be.
+    step = p.lower_sample_cells * res
+    cover = step / math.sqrt(2.0)
+    e_lo = cover + rot
+    lattice = (shift + res / math.sqrt(2.0) + cover) / step
+    n = int(math.floor(lattice + 1e-9))
+    z_lo = math.inf
+    for i in range(-n, n + 1):
+        for j in range(-n, n + 1):
+            if i * i + j * j > lattice * lattice + 1e-9:
+                continue
+            rr, cc = r0 + i * p.lower_sample_cells, c0 + j * p.lower_sample_cells
+            rest = -math.inf
+            for dr in range(-reach, reach + 1):
+                for dc in range(-reach, reach + 1):
+                    s, t = _st(dr, dc, psi, res)
+                    if s + e_lo <= radius and t + e_lo <= half_w:
+                        _, lo = _heights(ace, grid, rr + dr, cc + dc)
+                        if lo is not None:
+                            v = float(np.float32(_profile(s + e_lo, radius)))
+                            rest = max(rest, float(np.float32(lo) + np.float32(v)))
+            z_lo = min(z_lo, rest)
+    return z_lo, z_hi
+
+
+def _belly_max(grid: Grid, x: float, y: float, half: int) -> float | None:
+    """Highest upper height in the (2·half+1)² window around (x, y), None if unbounded."""
+    r0, c0 = (int(v) for v in grid.world_to_cell(np.array(x), np.array(y)))
+    best = -math.inf
+    ceiling = grid.layers.get(CEILING_LAYER)
     rows, cols = grid.shape
-    for r in range(int(r0) - half, int(r0) + half + 1):
-        for c in range(int(c0) - half, int(c0) + half + 1):
+    for r in range(r0 - half, r0 + half + 1):
+        for c in range(c0 - half, c0 + half + 1):
             if not (0 <= r < rows and 0 <= c < cols):
-                unbounded = True
-            elif not math.isnan(grid.height[r, c]):
-                v = float(grid.height[r, c])
-                lo, hi = min(lo, v), max(hi, v)
-            elif ceiling is not None and not math.isnan(ceiling[r, c]):
-                hi = max(hi, float(ceiling[r, c]))
-                bound = _bridged_lower(grid, r, c, bridges)
-                if bound is None:
-                    occluded = True
-                else:
-                    bridged_lo = min(bridged_lo, bound)
-            else:
-                unbounded = True
-    if lo == math.inf:
-        unbounded = True
-        return lo, hi, unbounded
-    known_lo = lo
-    lo = min(lo, bridged_lo)
-    if occluded:
-        lo = min(lo, known_lo - hole_depth)
-    return lo, hi, unbounded
+                return None
+            h = float(grid.height[r, c])
+            if math.isnan(h):
+                if ceiling is None or math.isnan(float(ceiling[r, c])):
+                    return None
+                h = float(ceiling[r, c])
+            best = max(best, h)
+    return best
 
 
 def _clearance(
@@ -118,18 +170,30 @@ def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> 
     def world(bx: float, by: float) -> tuple[float, float]:
         return x + c * bx - s * by, y + s * bx + c * by
 
-    hole = ace.params.occluded_hole_depth
-    lo, hi, unknown = [], [], False
+    rows, cols = grid.shape
+    unknown = False
+    lo, hi = [], []
     for bx, by in fp.wheel_xy:
-        a, b, u = _window(grid, *world(bx, by), fp.wheel_half, hole, ace.bridges)
-        lo.append(a + rover.wheel_radius)
-        hi.append(b + rover.wheel_radius)
-        unknown |= u
+        wx, wy = world(bx, by)
+        r, cc = (int(v) for v in grid.world_to_cell(np.array(wx), np.array(wy)))
+        if not (fp.reach <= r < rows - fp.reach and fp.reach <= cc < cols - fp.reach):
+            unknown = True
+            continue
+        a, b = wheel_bounds(ace, grid, wx, wy, psi)
+        unknown |= not (math.isfinite(a) and math.isfinite(b))
+        lo.append(a)
+        hi.append(b)
     belly_max = []  # per belly rectangle, footprint.belly_xy order
     for bx, by in fp.belly_xy:
-        _, b, u = _window(grid, *world(bx, by), fp.belly_half, math.inf)
-        belly_max.append(b)
-        unknown |= u
+        wx, wy = world(bx, by)
+        r, cc = (int(v) for v in grid.world_to_cell(np.array(wx), np.array(wy)))
+        h = fp.belly_half
+        if not (h <= r < rows - h and h <= cc < cols - h):
+            unknown = True
+            continue
+        m = _belly_max(grid, wx, wy, fp.belly_half)
+        unknown |= m is None
+        belly_max.append(m)
     if unknown:
         return {"passed": False, "unknown": True}
 

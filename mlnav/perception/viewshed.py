@@ -49,11 +49,10 @@ from typing import Any
 import cv2
 import numpy as np
 
-from mlnav.grid import CEILING_LAYER, Grid, Pose, wrap_angle
+from mlnav.grid import CEILING_LAYER, VARIANCE_LAYER, Grid, Pose, wrap_angle
 from mlnav.perception.sensor import PerceptionConfig
 
 RANGE_LAYER = "range"
-VARIANCE_LAYER = "variance"
 
 # Polar sampling density relative to the map resolution. A range step of half a cell and an
 # angular step of one cell of arc at max_range keep shadow edges right to within about a cell
