@@ -80,6 +80,11 @@ FAIL_NAMES = {
 # rock), -BIG in lower heights (no support). Any real terrain and any kernel value are far
 # inside ±BIG/2, so a bound beyond them flags the pose unknown.
 BIG = np.float32(1e6)
+# The mechanical range over which every state quantity is monotone in each wheel height (the
+# corners argument of propagate_bounds): height differences along the bogie (middle-rear) and
+# rocker (front-bogie pivot) links up to this fraction of the link, ±30° of link rotation,
+# beyond every bogie and rocker limit. Boxes reaching past it fail as FAIL_GEOMETRY.
+MONOTONE_LINK_RATIO = 0.5
 _BLOCK_CELLS = 16384
 _POSE_CHUNK = 256
 
@@ -373,8 +378,11 @@ def _attitude_bounds(rover: Rover, zl: np.ndarray, zh: np.ndarray) -> _Attitude:
         rover, m_lo, r_hi
     )
     bogie = np.maximum(beta_hi - (kd0 - kb0), (kd0 - kb0) - beta_lo).max(axis=0)
-    geometry = (np.maximum(r_hi - m_lo, m_hi - r_lo) > rover.l_mr).any(axis=0)
-    geometry |= (np.maximum(zb_hi - f_lo, f_hi - zb_lo) > rover.l_fb).any(axis=0)
+    # Outside the mechanical range the angles are not monotone in the heights (a bogie past
+    # 90° lowers its pivot as its rear wheel rises): such boxes fail as geometry.
+    u = MONOTONE_LINK_RATIO
+    geometry = (np.maximum(r_hi - m_lo, m_hi - r_lo) > u * rover.l_mr).any(axis=0)
+    geometry |= (np.maximum(zb_hi - f_lo, f_hi - zb_lo) > u * rover.l_fb).any(axis=0)
 
     pitch_min = kd0 - 0.5 * (kd_hi[0] + kd_hi[1])
     pitch_max = kd0 - 0.5 * (kd_lo[0] + kd_lo[1])

@@ -14,8 +14,8 @@ import math
 
 import numpy as np
 
-from mlnav.ace.ace import Ace
-from mlnav.ace.kinematics import rover_state
+from mlnav.ace.ace import MONOTONE_LINK_RATIO, Ace
+from mlnav.ace.kinematics import bogie_pivot_height, rover_state
 from mlnav.grid import CEILING_LAYER, VARIANCE_LAYER, Grid
 
 _ROUND = 1e-9  # the footprint's rounding of offsets (m), so boundary cells read alike
@@ -222,8 +222,16 @@ def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> 
     clearance = _clearance(ace, belly_max, mean_zd_lo, (pitch_min, pitch_max), (roll_lo, roll_hi))
     wheel_drop = max(h - l for h, l in zip(hi, lo, strict=True))
 
-    # The extreme height differences along each link (R-M, B-F, both signs) sit at these corners.
-    geometry = any(bool(state(p, p).link_overstretched) for p in ("--+", "-+-", "-++", "+--"))
+    # The mechanical range: the extreme height differences along each link (R-M, B-F, both
+    # signs) sit at these corners; past half a link the corner argument does not hold.
+    geometry = False
+    for p in ("--+", "-+-", "-++", "+--"):
+        z = [(hi if sign == "+" else lo)[i] for i, sign in enumerate(p + p)]
+        for side in (0, 3):
+            zf, zm, zr = z[side], z[side + 1], z[side + 2]
+            zb = float(bogie_pivot_height(rover, np.array(zm), np.array(zr)))
+            geometry |= abs(zr - zm) > MONOTONE_LINK_RATIO * rover.l_mr
+            geometry |= abs(zb - zf) > MONOTONE_LINK_RATIO * rover.l_fb
     passed = (
         not geometry
         and roll <= lim.roll

@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from mlnav.ace.ace import FAIL_CLEARANCE, FAIL_UNKNOWN, Ace, AceParams, window_half_cells
+from mlnav.ace.ace import FAIL_CLEARANCE, FAIL_UNKNOWN, Ace, AceParams
+from mlnav.ace.footprint import profile, window_half_cells
 from mlnav.ace.reference import ace_pose_reference
 from mlnav.grid import Grid, heading_of_channel
 from tests.conftest import random_poses, rough_terrain
@@ -29,44 +30,56 @@ def test_window_half_cells_covers_the_disk():
 
 def test_flat_ground_passes_with_nominal_values(ace):
     grid = Grid(np.zeros((120, 120), np.float32), RES)
+    rad = ace.rover.wheel_radius
     for k in range(8):
-        res = ace.poses(grid, centre_pose(grid, heading_of_channel(k)))
+        pose = centre_pose(grid, heading_of_channel(k))
+        res = ace.poses(grid, pose)
         assert res.passed[0]
+        # Only the lower bound's covering radius and the heading margin widen the intervals:
+        # a centre up to e' = 0.035 + 0.011 m off a lattice point rests at least at
+        # sqrt(R² - e'²) = 0.259 m, 4 mm under the nominal 0.263 m: ±0.15° of attitude.
+        z_lo, z_hi, _, _ = ace.wheel_height_bounds(grid, pose)
+        e = ace.footprint.cover + ace.footprint.rotation
+        np.testing.assert_allclose(z_hi, rad, atol=1e-6)
+        np.testing.assert_allclose(z_lo, profile(e, rad), atol=1e-6)
         for q in (res.roll_min, res.roll_max, res.pitch_min, res.pitch_max, res.rocker, res.bogie):
-            assert q[0] == pytest.approx(0.0, abs=1e-6)
-        assert res.clearance[0] == pytest.approx(ace.rover.belly_height, abs=1e-6)
-        assert res.cost[0] == pytest.approx(0.0, abs=1e-9)
+            assert abs(q[0]) < math.radians(0.35)
+        assert ace.rover.belly_height - 0.01 < res.clearance[0] <= ace.rover.belly_height
+        assert res.cost[0] < 1e-3
     amap = ace.map(grid)
     # Away from the border (off-map counts as unknown) every pose at every heading passes.
-    assert amap.passed[:, 40:80, 40:80].all()
+    assert amap.passed[:, 45:75, 45:75].all()
     assert not amap.passed[:, :5, :].any()
 
 
-@pytest.mark.parametrize("alpha_deg", [5.0, 10.0])
+@pytest.mark.parametrize("alpha_deg", [5.0, 10.0, 18.0])
 def test_tilted_plane_reads_slope(ace, alpha_deg):
     """A plane rising towards +x (east).
 
     north ^   heading 0 (east) climbs it: pitch ≈ +α
           |   heading 2 (north) crosses it, left side (west) low: roll ≈ -α
           +--> east (uphill)
+
+    Rigid wheels on a plane all rest R/cos α above it, so the true state is the plane's
+    (pitch asin(tan α)·…, test_kinematics); the bounds are centred on it and only as wide as
+    the margins' reach along the slope: ≈ 2 × (shift + cell + lattice) × tan α of each wheel's
+    height, i.e. under ±0.25 α.
     """
     t = math.tan(math.radians(alpha_deg))
-    cols = np.arange(120) * RES
-    grid = Grid(np.tile(t * cols, (120, 1)).astype(np.float32), RES)
+    cols = np.arange(160) * RES
+    grid = Grid(np.tile(t * cols, (160, 1)).astype(np.float32), RES)
     res = ace.poses(grid, centre_pose(grid, 0.0))
-    mid = math.degrees((res.pitch_min[0] + res.pitch_max[0]) / 2)
-    # The true pitch lies inside the bounds; the bounds are widened by each wheel window's
-    # height range (±5 cells × tan α) and centred on asin(tan α) (test_kinematics).
-    assert math.degrees(res.pitch_min[0]) <= alpha_deg <= math.degrees(res.pitch_max[0])
-    assert mid == pytest.approx(math.degrees(math.asin(t)), abs=0.1)
-    # Left and right windows are bounded independently: each zD spans the window's height
-    # range, 10 cells × 0.05 m × tan α = 0.5·tan α, so roll ∈ ±asin(0.5·tan α / 2.2014).
-    assert res.roll_max[0] == pytest.approx(math.asin(0.5 * t / 2.2014), rel=2e-3)
-    assert res.roll_min[0] == pytest.approx(-res.roll_max[0], abs=1e-6)
+    lo, hi = math.degrees(res.pitch_min[0]), math.degrees(res.pitch_max[0])
+    assert lo <= math.degrees(math.asin(t)) <= hi
+    assert (lo + hi) / 2 == pytest.approx(math.degrees(math.asin(t)), abs=0.05 * alpha_deg)
+    assert hi - lo < 0.35 * alpha_deg
+    assert res.roll_max[0] == pytest.approx(-res.roll_min[0], abs=1e-6)
+    assert res.roll_max[0] < math.radians(0.15 * alpha_deg + 0.2)
     res = ace.poses(grid, centre_pose(grid, math.pi / 2))
-    mid_roll = math.degrees((res.roll_min[0] + res.roll_max[0]) / 2)
-    assert mid_roll == pytest.approx(-math.degrees(math.asin(t)), abs=0.3)
-    assert math.degrees(res.roll_min[0]) <= -alpha_deg
+    lo, hi = math.degrees(res.roll_min[0]), math.degrees(res.roll_max[0])
+    assert lo <= -alpha_deg * 0.98 and hi >= -alpha_deg * 1.02
+    assert hi - lo < 0.35 * alpha_deg
+    assert res.passed[0]
 
 
 def test_steep_plane_fails_pitch(ace):
@@ -91,18 +104,22 @@ def belly_block(height: float) -> Grid:
 
 def test_block_under_belly_fails_only_above_clearance(ace):
     lim = ace.rover.limits.min_clearance  # 0.20 m; flat-ground belly height 0.60 m
+    flat = belly_block(0.0)
+    c_flat = float(ace.poses(flat, centre_pose(flat)).clearance[0])  # 0.60 m less 4 mm
     low = belly_block(0.30)  # clearance 0.60 - 0.30 = 0.30 m ≥ 0.20 m: pass
     res = ace.poses(low, centre_pose(low))
-    assert res.passed[0] and res.clearance[0] == pytest.approx(0.30, abs=1e-5)
+    # The pan's lowest point over the block's rectangles lies between its flat-ground low
+    # point (an edge rectangle's corner at the worst pitch and roll) and the nominal 0.60 m.
+    assert res.passed[0] and c_flat - 0.30 - 1e-5 <= res.clearance[0] <= 0.30
     high = belly_block(0.45)  # clearance 0.15 m < 0.20 m: fail, for clearance only
     res = ace.poses(high, centre_pose(high))
     assert not res.passed[0]
     assert res.fail_bits[0] == FAIL_CLEARANCE
-    assert res.clearance[0] == pytest.approx(0.15, abs=1e-5) and res.clearance[0] < lim
-    # The block sits between the wheels: the wheels' bounds stay flat.
-    assert res.pitch[0] == pytest.approx(0.0, abs=1e-6) and res.roll[0] == pytest.approx(
-        0.0, abs=1e-6
-    )
+    assert c_flat - 0.45 - 1e-5 <= res.clearance[0] <= 0.15 and res.clearance[0] < lim
+    # The block sits between the wheels: the wheels' bounds stay those of flat ground.
+    flat_res = ace.poses(flat, centre_pose(flat))
+    assert res.pitch[0] == pytest.approx(flat_res.pitch[0], abs=1e-6)
+    assert res.roll[0] == pytest.approx(flat_res.roll[0], abs=1e-6)
 
 
 def test_unknown_cells(ace):
@@ -185,15 +202,26 @@ def test_per_pose_equals_plain_reference(ace, seed):
 
 def test_ace_params_validation():
     with pytest.raises(
-        ValueError, match=r"unknown key\(s\) ace.wheel_margn; valid keys: .*wheel_margin"
+        ValueError, match=r"unknown key\(s\) ace.pose_margn; valid keys: .*pose_margin"
     ):
-        AceParams.from_config({"wheel_margn": 0.1})
+        AceParams.from_config({"pose_margn": 0.1})
     with pytest.raises(ValueError, match=r"ace.cost_weights.rol\b"):
         AceParams.from_config({"cost_weights": {"rol": 1.0}})
-    with pytest.raises(ValueError, match="wheel_margin"):
-        AceParams.from_config({"wheel_margin": -0.1})
-    p = AceParams.from_config({"wheel_margin": 0.02, "cost_weights": {"roll": 2.0}})
-    assert p.wheel_margin == 0.02 and p.w_roll == 2.0
+    with pytest.raises(ValueError, match="pose_margin"):
+        AceParams.from_config({"pose_margin": -0.1})
+    with pytest.raises(ValueError, match="lower_sample_cells"):
+        AceParams.from_config({"lower_sample_cells": 1.5})
+    with pytest.raises(ValueError, match="heading_margin_deg"):
+        AceParams.from_config({"heading_margin_deg": 90})
+    p = AceParams.from_config(
+        {"pose_margin": 0.02, "heading_margin_deg": 3.0, "cost_weights": {"roll": 2.0}}
+    )
+    assert p.pose_margin == 0.02 and p.w_roll == 2.0
+    assert p.heading_margin == pytest.approx(math.radians(3.0))
+    assert p.wheel_shift == pytest.approx(0.02 + p.sweep_margin)
+    with pytest.raises(ValueError, match="lower_sample_cells"):  # no sample surely under it
+        Ace(__import__("mlnav.ace.rover", fromlist=["x"]).load_rover(),
+            AceParams(lower_sample_cells=5), RES)  # fmt: skip
 
 
 def test_poses_shape_and_resolution_errors(ace):
@@ -211,7 +239,9 @@ def test_config_file_matches_dataclass_defaults():
 
     cfg = OmegaConf.to_container(OmegaConf.load(CONF_DIR / "ace" / "default.yaml"))
     assert AceParams.from_config(cfg) == AceParams()
-    assert Ace(__import__("mlnav.ace.rover", fromlist=["x"]).load_rover()).footprint.wheel_half == 5
+    # Every window of a wheel lies within 9 cells of its cell: a 0.275 m upper footprint
+    # half-length (R + shift + cell + rotation) and its 0.18 m half-width, diagonally.
+    assert Ace(__import__("mlnav.ace.rover", fromlist=["x"]).load_rover()).footprint.reach == 9
 
 
 def test_occluded_cells_are_bounded_by_their_ceiling(ace):
@@ -225,6 +255,7 @@ def test_occluded_cells_are_bounded_by_their_ceiling(ace):
     h = np.zeros((120, 120), np.float32)
     grid = Grid(h, RES)
     pose = centre_pose(grid)
+    flat_lo, _, _, _ = ace.wheel_height_bounds(grid, pose)
     x, y = pose[0, 0] + ace.rover.x_front, pose[0, 1] + ace.rover.y_front
     r, c = (int(v) for v in grid.world_to_cell(np.array(x), np.array(y)))
     h = h.copy()
@@ -238,28 +269,83 @@ def test_occluded_cells_are_bounded_by_their_ceiling(ace):
         Grid(h, RES, layers={"ceiling": ceiling}), pose
     )
     rad = ace.rover.wheel_radius
-    # front-left wheel: max = ceiling 0.05; min: the one-cell gap is bridged, the wheel
-    # (R 0.263 m) sags at most R - sqrt(R^2 - d^2), d = 1 cell + half a cell diagonal
-    # = 0.05 + 0.0354 = 0.0854 m: 0.263 - 0.2487 = 0.0143 m below the seen rim at 0
-    d = RES + RES / math.sqrt(2)
-    sag = rad - math.sqrt(rad**2 - d**2)
-    assert sag == pytest.approx(0.0143, abs=1e-4)
-    assert z_hi[0, 0] == pytest.approx(0.05 + rad) and z_lo[0, 0] == pytest.approx(-sag + rad)
+    # front-left wheel: at most on the ceiling, 0.05 + R; at least on the known cells around
+    # the gap: a rigid wheel cannot sink below the known terrain it spans, so the lower bound
+    # is flat ground's.
+    assert z_hi[0, 0] == pytest.approx(0.05 + rad) and z_lo[0, 0] == pytest.approx(flat_lo[0, 0])
     # other wheels untouched
-    assert z_hi[1, 0] == pytest.approx(rad) and z_lo[1, 0] == pytest.approx(rad)
-    # a 7 × 7-cell hole (0.35 m) is wider than the wheel can bridge: its inner cells take the
-    # hole-depth rule, lowest known (0) - 0.10
+    assert z_hi[1, 0] == pytest.approx(rad) and z_lo[1, 0] == pytest.approx(flat_lo[1, 0])
+    # A 7 × 7-cell hole (0.35 m) under it: the wheel still spans known ground fore and aft
+    # (its footprint is 0.53 m long), at |s| ≥ 0.175 m, whose profile holds the centre at
+    # least sqrt(R² - (0.175 + e')²) above it.
     wide, wide_ceiling = h.copy(), ceiling.copy()
     wide[r - 3 : r + 4, c - 3 : c + 4] = np.nan
     wide_ceiling[r - 3 : r + 4, c - 3 : c + 4] = 0.05
-    z_lo, _, _, _ = ace.wheel_height_bounds(Grid(wide, RES, layers={"ceiling": wide_ceiling}), pose)
-    assert z_lo[0, 0] == pytest.approx(-0.10 + rad)
-    # without bridging every occluded cell takes the hole depth
-    no_bridge = Ace(ace.rover, dataclasses.replace(ace.params, occluded_bridge_cells=0), RES)
-    z_lo, _, _, _ = no_bridge.wheel_height_bounds(Grid(h, RES, layers={"ceiling": ceiling}), pose)
-    assert z_lo[0, 0] == pytest.approx(-0.10 + rad)
+    z_lo, _, _, unknown = ace.wheel_height_bounds(
+        Grid(wide, RES, layers={"ceiling": wide_ceiling}), pose
+    )
+    assert not unknown[0]
+    assert 0.05 < z_lo[0, 0] < rad - 0.05
     ceiling[r, c] = 1.0  # a ceiling that admits a 1 m rock: the wheel could be on it
     assert not ace.poses(Grid(h, RES, layers={"ceiling": ceiling}), pose).passed[0]
+
+
+def test_footprint_covers_the_wheel_at_every_heading(ace):
+    """A 30 cm block near the corner of the front-left wheel's footprint at heading 45°.
+
+    The block sits 0.06 m east and 0.29 m north of the wheel centre: 0.247 m along the heading
+    and 0.163 m across it, inside the 0.263 × 0.165 m half-footprint (a square window aligned
+    with the map would miss it). The rigid wheel rests on it at 0.30 + sqrt(R² - 0.247²).
+    """
+    h = np.zeros((160, 160), np.float32)
+    grid = Grid(h, RES)
+    pose = centre_pose(grid, math.pi / 4)
+    fl = pose[0, :2] + np.array(
+        [math.cos(math.pi / 4) * ace.rover.x_front - math.sin(math.pi / 4) * ace.rover.y_front,
+         math.sin(math.pi / 4) * ace.rover.x_front + math.cos(math.pi / 4) * ace.rover.y_front]
+    )  # fmt: skip
+    # The cell centre nearest the footprint corner, (0.06, 0.29) m from the wheel centre.
+    def offset(rc):
+        bx, by = grid.cell_to_world(*rc)
+        ds, dt = np.array([bx, by]) - fl
+        c45 = math.cos(math.pi / 4)
+        return (ds + dt) * c45, (dt - ds) * c45  # along, across heading 45°
+
+    r0, c0 = (int(v) for v in grid.world_to_cell(np.array(fl[0] + 0.06), np.array(fl[1] + 0.29)))
+    cells = [(r0 + i, c0 + j) for i in range(-2, 3) for j in range(-2, 3)]
+    inside = [
+        rc
+        for rc in cells
+        if abs(offset(rc)[0]) <= ace.rover.wheel_radius
+        and abs(offset(rc)[1]) <= ace.rover.wheel_width / 2
+    ]
+    r, c = max(inside, key=lambda rc: offset(rc)[0] + offset(rc)[1])
+    s, t = offset((r, c))
+    assert s > 0.2 and t > 0.12  # near the corner of the footprint
+    h[r, c] = 0.30
+    true_z = 0.30 + float(profile(s, ace.rover.wheel_radius))
+    z_lo, z_hi, _, _ = ace.wheel_height_bounds(grid, pose)
+    assert z_hi[0, 0] >= true_z
+    assert z_hi[0, 0] > ace.rover.wheel_radius + 0.05  # the bound sees the block
+    res = ace.poses(grid, pose)
+    assert res.pitch_max[0] > math.radians(1.0) and res.roll_max[0] > math.radians(1.0)
+
+
+def test_map_noise_widens_the_bounds_by_k_sigma(ace):
+    """A map whose cells carry a height variance σ²: each bound moves by noise_sigmas·σ."""
+    h = np.zeros((120, 120), np.float32)
+    sigma = 0.01
+    var = np.full_like(h, sigma**2)
+    pose = centre_pose(Grid(h, RES))
+    lo0, hi0, belly0, _ = ace.wheel_height_bounds(Grid(h, RES), pose)
+    lo, hi, belly, _ = ace.wheel_height_bounds(Grid(h, RES, layers={"variance": var}), pose)
+    k = ace.params.noise_sigmas
+    np.testing.assert_allclose(hi, hi0 + k * sigma, atol=1e-6)
+    np.testing.assert_allclose(lo, lo0 - k * sigma, atol=1e-6)
+    np.testing.assert_allclose(belly, belly0 + k * sigma, atol=1e-6)
+    exact = Ace(ace.rover, dataclasses.replace(ace.params, noise_sigmas=0.0), RES)
+    lo, hi, _, _ = exact.wheel_height_bounds(Grid(h, RES, layers={"variance": var}), pose)
+    np.testing.assert_allclose(hi, hi0, atol=1e-7)
 
 
 def test_plane_belly_clearance_is_bounded_per_rectangle(ace):

@@ -68,7 +68,7 @@ def test_conservative_on_random_terrains_1e5_samples(ace):
             ),
             0.05,
         )
-        poses = random_poses(rng, grid, 1200, 1.7)
+        poses = random_poses(rng, grid, 1800, 1.7)
         z_lo, z_hi, belly_max, unknown = ace.wheel_height_bounds(grid, poses)
         res = ace.poses(grid, poses)
         keep = ~unknown & ((res.fail_bits & FAIL_GEOMETRY) == 0)
