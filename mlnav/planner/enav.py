@@ -21,6 +21,9 @@ checks of each order. With ``min_ace_checks`` 0 the chosen path does not depend 
 (a path passes iff all its poses pass), so a † drive is the same in either order and only its
 checks differ.
 
+A path that passed becomes the choice only if the planner's ``vet`` also passes it: the motion
+the rover would execute of it, verified at the truth's spacing (``Planner``).
+
 Safety does not depend on the ranking or the pose order: a path is chosen only if every one of
 its poses passed ACE on the rover's map. A ranking or risk, however wrong, can only cost more
 checks.
@@ -35,6 +38,9 @@ import numpy as np
 
 # check_fn(pose_ids (K,) int) -> (passed (K,) bool, cost (K,) float): ACE of unique tree poses.
 CheckFn = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+# vet_fn(path) -> bool: whether a path whose poses all passed may be chosen (the planner's
+# verification of the motion it would execute, at the truth's spacing).
+VetFn = Callable[[int], bool]
 
 POSE_ORDERS = ("driving", "risk")
 
@@ -214,6 +220,7 @@ def enav_search(
     n_unique_poses: int,
     params: SearchParams = SearchParams(),
     pose_risk: np.ndarray | None = None,
+    vet: VetFn | None = None,
 ) -> PlanResult:
     """Greedy ACE search over ``order`` (path indices, best first); see the module docstring.
 
@@ -226,6 +233,8 @@ def enav_search(
         n_unique_poses: size of the per-cycle cache (the tree's number of unique poses).
         pose_risk: (U,) predicted failure of each unique pose, used when
             ``params.pose_order == "risk"`` (None: driving order).
+        vet: asked of a passing path before it becomes the best so far; a path it refuses
+            counts as failed (None: every passing path may be chosen).
     """
     order = np.asarray(order, dtype=np.int64)
     risk = None
@@ -265,6 +274,9 @@ def enav_search(
         checks += new
         path_passed = bool((state[ids] == 1).all())
         ace_cost = float(cost[ids].sum()) if path_passed else np.inf
+        if path_passed and c_goal[p] + ace_cost < best_value and vet is not None:
+            path_passed = vet(p)
+            ace_cost = ace_cost if path_passed else np.inf
         log.add(p, path_passed, ace_cost, new)
         rank += 1
         if path_passed and c_goal[p] + ace_cost < best_value:
@@ -282,6 +294,7 @@ def enav_search_reference(
     check_one: Callable[[int], tuple[bool, float]],
     params: SearchParams = SearchParams(),
     pose_risk: np.ndarray | None = None,
+    vet: VetFn | None = None,
 ) -> PlanResult:
     """The same search written plainly: one pose at a time, a dict as the cache (tests only)."""
     fail_first = params.pose_order == "risk" and pose_risk is not None
@@ -317,6 +330,8 @@ def enav_search_reference(
             total += c
         checks += new
         ace_cost = total if ok else float("inf")
+        if ok and vet is not None and c_goal[p] + ace_cost < best_value and not vet(p):
+            ok, ace_cost = False, float("inf")
         evaluated.append(PathOutcome(p, rank, ok, ace_cost, new))
         if ok and c_goal[p] + ace_cost < best_value:
             best, best_value = p, float(c_goal[p] + ace_cost)

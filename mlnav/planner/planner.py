@@ -5,7 +5,8 @@
          → heuristic failure scores (one inference) → C_proxy   ┴→ C_total → order
          → ENav search: greedy ACE on the rover's map, per-cycle pose cache (inside a path
            in driving order, or fail-first by the heuristic with ``search.pose_order=risk``)
-         → chosen path (every pose passed ACE) or none
+         → chosen path (every pose passed ACE, and so did the motion the rover would execute
+           of it, verified every EXECUTION_CHECK_STEP_M / _RAD) or none
 
 A heuristic that returns garbage (NaN, inf, a constant) is detected by ``total_cost``: the
 cycle falls back to C_goal ordering and says so in its log. It cannot make the rover take a
@@ -14,17 +15,26 @@ path that failed ACE; it can only make the search longer.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from mlnav.ace.ace import Ace
-from mlnav.grid import Grid, Pose
+from mlnav.grid import Grid, Pose, wrap_angle
 from mlnav.planner.costs import CostContext, PlannerCosts
 from mlnav.planner.enav import PlanResult, SearchParams, enav_search
 from mlnav.planner.global_planner import CostToGoMap
 from mlnav.planner.tree import PathCut, PathTree
+
+
+# The search checks poses every 0.25 m (conf/tree); the motion the rover executes is verified
+# at the truth check's spacing before it is chosen: every wheel moves at most 5 cm and the
+# heading at most 2° between verified poses, so every pose driven through lies within
+# ace.sweep_margin (half a step) of one (conf/ace/default.yaml).
+EXECUTION_CHECK_STEP_M = 0.05
+EXECUTION_CHECK_STEP_RAD = math.radians(2.0)
 
 
 @dataclass
@@ -39,6 +49,8 @@ class CycleLog:
     timings_ms: dict[str, float] = field(default_factory=dict)
     # (P,) poses per path as this cycle cut them at the goal circle; None: no path reached it
     n_poses: np.ndarray | None = None
+    execution_checks: int = 0  # ACE poses of the executed-motion verification
+    vetoed: int = 0  # passing paths whose executed motion failed the verification
 
     @property
     def chosen(self) -> int | None:
@@ -71,6 +83,8 @@ class Planner:
         self.costs = costs
         self.heuristic = heuristic
         self.search = search or SearchParams()
+        # Largest distance of a wheel from the rover's centre: a turn moves it farthest.
+        self._wheel_reach = float(np.hypot(*ace.rover.wheel_xy.T).max())
 
     def plan(
         self,
@@ -79,12 +93,14 @@ class Planner:
         goal_xy: tuple[float, float],
         cost_to_go: CostToGoMap | None = None,
         goal_radius_m: float = 0.0,
+        execute_m: float = 1.0,
     ) -> CycleLog:
         """Plan on the rover's map ``grid`` from ``pose`` towards ``goal_xy``.
 
         With ``goal_radius_m`` > 0 (the simulator's: the drive ends inside that circle) every
         path is cut after its first pose inside the circle: costed, ACE-checked and executed
-        only up to there (:meth:`~mlnav.planner.tree.PathTree.cut_at`)."""
+        only up to there (:meth:`~mlnav.planner.tree.PathTree.cut_at`). A path is chosen only
+        if its first ``execute_m`` (and its turn) also pass at the verification spacing."""
         t = {}
         t0 = time.perf_counter()
         tree = self.tree
@@ -120,6 +136,20 @@ class Planner:
         risk = None
         if self.search.pose_order == "risk" and scores is not None and not total.fallback:
             risk = scores
+        verified: dict[tuple[int, ...], bool] = {}
+        tally = {"checks": 0, "vetoed": 0}
+
+        def vet(path: int) -> bool:
+            # Paths sharing their turn and first arc execute the same motion: verified once.
+            key = tuple(self.executed_pose_ids_of(path, cut, execute_m).tolist())
+            if key not in verified:
+                motion = self.executed_motion(pose, path, execute_m, cut)
+                ok = bool(self.ace.poses(grid, motion, filtered=filtered).passed.all())
+                verified[key] = ok
+                tally["checks"] += len(motion)
+            tally["vetoed"] += not verified[key]
+            return verified[key]
+
         result = enav_search(
             order,
             cut.path_pose_index,
@@ -129,6 +159,7 @@ class Planner:
             len(tree.poses),
             self.search,
             pose_risk=risk,
+            vet=vet,
         )
         t4 = time.perf_counter()
         t["ace_search"] = (t4 - t3) * 1e3
@@ -142,8 +173,10 @@ class Planner:
             total.reason if total.fallback else None,
             t,
             cut.n_poses if cut.any_reached else None,
+            execution_checks=tally["checks"],
+            vetoed=tally["vetoed"],
         )
-        self._last_check = (log, filtered)
+        self._last_check = (log, filtered, cut)
         return log
 
     def cost_context(
@@ -174,29 +207,72 @@ class Planner:
             reached_goal=cut.reached if cut.any_reached else None,
         )
 
-    def executed_pose_ids(self, cycle: CycleLog, distance_m: float) -> np.ndarray:
-        """Tree pose indices of what executing the cycle's chosen path for ``distance_m``
-        covers: its turn poses and its arc poses up to that distance, within the path as the
-        cycle cut it at the goal — the poses the search checked."""
-        tree, path = self.tree, cycle.chosen
-        ids = cycle.path_pose_ids(tree, path)
+    def executed_pose_ids_of(self, path: int, cut: PathCut, distance_m: float) -> np.ndarray:
+        """Tree pose indices that executing ``path`` (as ``cut`` cut it at the goal) for
+        ``distance_m`` covers: its turn poses and its arc poses up to that distance."""
+        tree = self.tree
+        ids = tree.path_pose_index[path, : cut.n_poses[path]]
         n_turn = tree.n_turn_poses[path]
         driven = ids[n_turn:]
         return np.concatenate(
             [ids[:n_turn], driven[tree.pose_distance[driven] <= distance_m + 1e-9]]
         )
 
+    def executed_pose_ids(self, cycle: CycleLog, distance_m: float) -> np.ndarray:
+        """Tree pose indices of what executing the cycle's chosen path for ``distance_m``
+        covers: its turn poses and its arc poses up to that distance, within the path as the
+        cycle cut it at the goal — the poses the search checked."""
+        return self.executed_pose_ids_of(cycle.chosen, self._cut_of(cycle), distance_m)
+
+    def _cut_of(self, cycle: CycleLog) -> PathCut:
+        last = getattr(self, "_last_check", None)
+        if last is not None and last[0] is cycle:
+            return last[2]
+        tree = self.tree
+        cut = tree.cut_at()
+        if cycle.n_poses is not None:
+            cut = PathCut(**{**cut.__dict__, "n_poses": cycle.n_poses})
+        return cut
+
+    def executed_motion(
+        self, pose: Pose, path: int, distance_m: float, cut: PathCut | None = None
+    ) -> np.ndarray:
+        """World poses (K, 3) of executing ``path`` from ``pose``: its turn in place, then
+        the first ``distance_m`` of driving (stopping where ``cut`` ends the path), at most
+        EXECUTION_CHECK_STEP_M of wheel motion and EXECUTION_CHECK_STEP_RAD of heading apart."""
+        tree = self.tree
+        turn = float(wrap_angle(tree.turn_angle[path]))
+        step = min(EXECUTION_CHECK_STEP_RAD, EXECUTION_CHECK_STEP_M / self._wheel_reach)
+        n_turn = int(math.ceil(abs(turn) / step - 1e-9))
+        headings = turn * np.arange(1, n_turn + 1) / max(n_turn, 1)
+        turning = np.stack([np.zeros(n_turn), np.zeros(n_turn), headings], axis=1)
+        length = float(tree.length[path])
+        if cut is not None and cut.n_poses[path] < tree.n_poses[path]:
+            last = tree.path_pose_index[path, cut.n_poses[path] - 1]
+            length = float(tree.pose_distance[last])
+        d = min(distance_m, length)
+        # Driving: the arc turns the rover, so a wheel at reach ρ moves ds·(1 + ρ|κ|) per ds.
+        kappa = float(np.abs(tree.curvatures[path]).max()) if d > 0 else 0.0
+        ds = EXECUTION_CHECK_STEP_M / (1.0 + self._wheel_reach * kappa)
+        ds = min(ds, EXECUTION_CHECK_STEP_RAD / kappa) if kappa > 0 else ds
+        n_drive = int(math.ceil(d / ds - 1e-9))
+        s = d * np.arange(0, n_drive + 1) / max(n_drive, 1)
+        driving = tree.pose_along(path, s) if d > 0 else np.empty((0, 3))
+        body = np.concatenate([turning, driving])
+        return tree.to_world(pose, body)
+
     def verify_executed(self, cycle: CycleLog, grid: Grid, distance_m: float) -> bool:
-        """Re-check with ACE, independently of the search's cache, every searched pose that
-        executing the cycle's chosen path for ``distance_m`` covers (defence in depth)."""
+        """Re-check with ACE, independently of the search's cache, the motion that executing
+        the cycle's chosen path for ``distance_m`` drives through, at the verification spacing
+        (defence in depth)."""
         if cycle.chosen is None:
             return False
         last = getattr(self, "_last_check", None)
         # The cycle's own filters if this is the cycle just planned (the map has not changed).
         same = last is not None and last[0] is cycle and last[1].grid is grid
         filtered = last[1] if same else self.ace.filtered(grid)
-        poses = cycle.poses_world[self.executed_pose_ids(cycle, distance_m)]
-        return bool(self.ace.poses(grid, poses, filtered=filtered).passed.all())
+        motion = self.executed_motion(cycle.pose, cycle.chosen, distance_m, self._cut_of(cycle))
+        return bool(self.ace.poses(grid, motion, filtered=filtered).passed.all())
 
     def motion(self, pose: Pose, path: int, distance_m: float) -> np.ndarray:
         """World poses the rover passes through executing ``path``: its turn in place, then

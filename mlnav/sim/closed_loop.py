@@ -88,6 +88,11 @@ class TrialResult:
             "overthink_rate_pct": 100.0 * float((checks > OVERTHINK_CHECKS).mean())
             if checks.size
             else float("nan"),
+            "execution_checks_per_cycle": float(
+                np.mean([c.execution_checks for c in self.cycles])
+            )
+            if self.cycles
+            else float("nan"),
             "paths_evaluated_per_cycle": float(evaluated.mean())
             if evaluated.size
             else float("nan"),
@@ -175,7 +180,9 @@ def run_trial(
             rover_map, perceive(truth, pose, perception, rng), inplace=True, method=params.fusion
         )
         cost_to_go = CostToGoMap.build(rover_map, goal, planner.costs.global_planner)
-        cycle = planner.plan(rover_map, pose, goal, cost_to_go, params.goal_radius_m)
+        cycle = planner.plan(
+            rover_map, pose, goal, cost_to_go, params.goal_radius_m, params.execute_m
+        )
         result.cycles.append(cycle)
         if cycle.chosen is None:
             stuck += 1
