@@ -22,19 +22,16 @@ belly:
   half_width: 0.55
   height: 0.60
 
-# ACE limits. Sources: Curiosity flight limits (pitch/roll ±15°, tilt 30°, bogie 17°,
-# differential 7°); ENav's first tilt limit on Mars was 16°. ACE's bounds are the worst case
-# over each wheel's footprint window (±0.25 m): on a plane of slope α they spread by about
-# ±0.5 m·tan α / 1.7 m, i.e. ±4° at 14°, and belly clearance loses 0.3-0.4 m at 14°. Limits
-# that the *true* state may reach are therefore set towards the top of that range, so that
-# ACE still passes most of benign terrain (slope < 15°, CFA ≤ 7 %): measured on k = 5 %
-# terrains, 89 % of poses pass at 8°, 49-66 % at 14°, < 12 % at 17°.
+# ACE limits. Sources: Curiosity's public flight limits (pitch/roll ±15°, tilt 30°, bogie 17°,
+# differential 7°); ENav's first tilt limit on Mars was 16°. The rocker and bogie limits are
+# Curiosity's. Pitch and roll are allowed up to 25°, between the ±15° attitude limit and the 30°
+# tilt limit, so that the paper's complex slopes (15-25°) are drivable where the rocks allow.
 limits:
   roll_deg: 25.0        # between Curiosity's ±15° attitude limit and its 30° tilt limit
   pitch_deg: 25.0
   tilt_deg: 30.0        # Curiosity's tilt limit
-  rocker_deg: 10.0      # differential: Curiosity 7°, widened for ACE's window spread
-  bogie_deg: 20.0       # Curiosity 17°, widened for the same reason
+  rocker_deg: 7.0       # Curiosity's differential limit
+  bogie_deg: 17.0       # Curiosity's bogie limit
   min_clearance: 0.20   # belly pan over terrain (m): rocks up to ~0.4 m pass on flat ground
   max_wheel_drop: null  # optional (m): z+ - z- within one wheel box; null = not checked
 

@@ -1,12 +1,13 @@
 # Benign terrain (paper, Sec. V-B: slope < 15° and rock abundance CFA k <= 7 %).
-# Every range is drawn once per terrain from its seed (mlnav.terrain.synthetic); the ranges
-# sit inside the benign box, so every terrain of this preset is classified "benign".
+# Every range is drawn once per terrain from its seed (mlnav.terrain.synthetic); the (slope, k)
+# pair is redrawn until it is benign (the box's edge at 15° is excluded).
 name: benign
 size_m: 40.0          # map side (m): a dataset terrain, room for several 6 m planning horizons
 resolution: 0.05      # m/cell: the paper's DEM resolution
-slope_deg: [0.0, 12.0]  # planar slope (deg); 3° below the 15° class boundary
+slope_deg: [0.0, 15.0]  # planar slope (deg), up to the class boundary
 slope_azimuth_deg: [0.0, 360.0]  # uphill direction, CCW from +x (east); any direction
 k: [0.02, 0.07]       # Golombek rock abundance; 0.02 = smooth plains, 0.07 = class boundary
+terrain_class: benign
 fractal:
   enabled: true
   rms_height_m: 0.03  # ≈ 2° rms slope over 1 m baselines: smooth plains

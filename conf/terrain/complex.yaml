@@ -1,19 +1,16 @@
-# Complex terrain (paper, Sec. V-B: steeper than 15° or rockier than CFA 7 %).
-# k is drawn above the 7 % boundary, so every terrain of this preset is classified "complex"
-# by its rocks. Slopes stay at or below 12°: ACE's bounds spread by ±0.25 m·tan α per wheel
-# window, and on the true terrain almost no 6 m path passes past ~14° once rocks are added
-# (benchmarks/bench_ace_slopes.py), so steeper "complex" terrains would only
-# measure ACE's conservativeness, the same for every variant. Use slope_deg=[15,20] for them.
+# Complex terrain (paper, Sec. V-B: steeper than 15° or rockier than CFA 7 %). Slope and k are
+# drawn uniformly over the box below and redrawn until the pair is complex: a mixture of steep
+# terrains (15-25°, about half of them) and gentler rock fields (k 7-20 %, Jezero-like).
 name: complex
 size_m: 40.0          # map side (m): a dataset terrain; use size_m=70 for long drives
 resolution: 0.05      # m/cell: the paper's DEM resolution
-slope_deg: [0.0, 12.0]  # planar slope (deg), as benign: the class comes from the rocks
+slope_deg: [0.0, 25.0]  # planar slope (deg); complex past 15°
 slope_azimuth_deg: [0.0, 360.0]  # uphill direction, CCW from +x (east); any direction
-k: [0.07, 0.13]        # Golombek rock abundance, above the 7 % class boundary; Jezero 15-20 %
+k: [0.02, 0.20]        # Golombek rock abundance; complex past 7 %; Jezero 15-20 %
+terrain_class: complex
 fractal:
   enabled: true
-  rms_height_m: 0.03  # as benign: the class is slope and rocks (paper); measured, 0.04-0.05 m
-                      # of relief alone left ACE no passing path at any drive start tried
+  rms_height_m: 0.03  # as benign: the class is slope and rocks (paper)
   hurst: 0.8          # Hurst exponent of Martian topography at metre scales is ≈ 0.7-0.9
   rolloff_wavelength_m: 5.0  # flat spectrum above 5 m, so the map-scale tilt is the plane's
 rocks:                # per-rock ranges below are drawn independently for every rock

@@ -1,16 +1,15 @@
-# Mixed terrain: slope and k drawn independently so that about half of the terrains are
-# benign (slope < 15° and k <= 7 %) and half complex, for datasets and Monte Carlo runs that
-# report both classes. P(benign) = P(slope < 15) * P(k <= 0.07) = 15/20 * 0.05/0.07 ≈ 0.54.
+# Mixed terrain: slope and k drawn independently over both classes' ranges (slopes to 25°,
+# rocks to 14 %), for datasets and Monte Carlo runs that report both classes.
+# P(benign) = P(slope < 15) * P(k <= 0.07) = 15/25 * 0.05/0.12 = 0.25.
 name: mixed
 size_m: 40.0          # map side (m): a dataset terrain
 resolution: 0.05      # m/cell: the paper's DEM resolution
-slope_deg: [0.0, 20.0]  # planar slope (deg); P(< 15°) = 15/20
+slope_deg: [0.0, 25.0]  # planar slope (deg); P(< 15°) = 15/25
 slope_azimuth_deg: [0.0, 360.0]  # uphill direction, CCW from +x (east); any direction
-k: [0.02, 0.09]       # Golombek rock abundance; P(<= 0.07) = 0.05/0.07
+k: [0.02, 0.14]       # Golombek rock abundance; P(<= 0.07) = 0.05/0.12
 fractal:
   enabled: true
-  rms_height_m: 0.03  # as benign: the class is slope and rocks (paper); measured, 0.04-0.05 m
-                      # of relief alone left ACE no passing path at any drive start tried
+  rms_height_m: 0.03  # as benign: the class is slope and rocks (paper)
   hurst: 0.8          # Hurst exponent of Martian topography at metre scales is ≈ 0.7-0.9
   rolloff_wavelength_m: 5.0  # flat spectrum above 5 m, so the map-scale tilt is the plane's
 rocks:                # per-rock ranges below are drawn independently for every rock

@@ -87,6 +87,9 @@ class TerrainSpec:
     slope_deg: Range = (0.0, 0.0)  # planar slope (deg)
     slope_azimuth_deg: Range = (0.0, 360.0)  # uphill direction, CCW from +x (deg)
     k: Range = (0.05, 0.05)  # Golombek rock abundance (total CFA)
+    # "benign" | "complex": (slope, k) are drawn from their ranges until the pair falls in
+    # this class of the paper (complex: steeper OR rockier); None: any pair.
+    terrain_class: str | None = None
     fractal: FractalParams = field(default_factory=FractalParams)
     rocks: RockParams = field(default_factory=RockParams)
     craters: CraterParams = field(default_factory=CraterParams)
@@ -143,6 +146,23 @@ def _draw(value: Range | float, stream: Callable[[str], np.random.Generator], na
     return float(stream(name).uniform(lo, hi))
 
 
+def _draw_class(spec: TerrainSpec, stream: Callable[[str], np.random.Generator]):
+    """(slope_deg, k) drawn from the spec's ranges, until they fall in ``spec.terrain_class``
+    (rejection sampling: the class's share of the ranges' box, uniformly)."""
+    if spec.terrain_class is None:
+        return _draw(spec.slope_deg, stream, "slope_deg"), _draw(spec.k, stream, "k")
+    rng_s, rng_k = stream("slope_deg"), stream("k")
+    for _ in range(10_000):
+        slope = float(rng_s.uniform(*spec.slope_deg))
+        k = float(rng_k.uniform(*spec.k))
+        if terrain_class(slope, k) == spec.terrain_class:
+            return slope, k
+    raise ValueError(
+        f"terrain {spec.name!r}: slope_deg {spec.slope_deg} and k {spec.k} (almost) never give "
+        f"a {spec.terrain_class} terrain; widen the ranges or drop terrain_class"
+    )
+
+
 def generate_terrain(spec: TerrainSpec, seed: int) -> Terrain:
     """Draw one terrain of family ``spec`` from ``seed`` (a non-negative int), reproducibly.
 
@@ -159,9 +179,8 @@ def generate_terrain(spec: TerrainSpec, seed: int) -> Terrain:
     shape = (n, n)
     size = n * res  # the map side actually covered by whole cells
 
-    slope = _draw(spec.slope_deg, stream, "slope_deg")
+    slope, k = _draw_class(spec, stream)
     azimuth = _draw(spec.slope_azimuth_deg, stream, "slope_azimuth_deg") % 360.0
-    k = _draw(spec.k, stream, "k")
 
     base = planar_slope(shape, res, slope, azimuth)
     rms, hurst = 0.0, 0.0
@@ -261,8 +280,14 @@ def spec_from_config(cfg: Any) -> TerrainSpec:
     name = cfg.get("name", d.name)
     if not isinstance(name, str) or not name:
         raise ValueError(f"terrain.name must be a non-empty string, got {name!r}")
+    wanted = cfg.get("terrain_class", d.terrain_class)
+    if wanted not in (None, "benign", "complex"):
+        raise ValueError(
+            f"terrain.terrain_class must be benign, complex or null, got {wanted!r}"
+        )
     return TerrainSpec(
         name=name,
+        terrain_class=wanted,
         size_m=size_m,
         resolution=resolution,
         slope_deg=_range(
