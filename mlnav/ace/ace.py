@@ -567,17 +567,23 @@ class Ace:
         br, bc = np.clip(br, 0, h - 1), np.clip(bc, 0, w - 1)
         z_lo = np.empty((6, n), np.float32)
         z_hi = np.empty((6, n), np.float32)
-        up_r, up_c = fp.upper_offsets[:, 0], fp.upper_offsets[:, 1]
-        # Lower bound: every lattice point × every lower-kernel offset, as one offset list.
-        lo_r = fp.lower_samples[:, 0, None] + fp.lower_offsets[None, :, 0]  # (S, K')
-        lo_c = fp.lower_samples[:, 1, None] + fp.lower_offsets[None, :, 1]
+        width = fm.upper.shape[1]
+        flat_up = fp.upper_offsets[:, 0] * width + fp.upper_offsets[:, 1]
+        # Lower bound: the cells every lattice point's kernel reads, gathered once per wheel,
+        # then each (lattice point, kernel offset) pair as an index into that patch.
+        pairs = fp.lower_samples[:, None, :] + fp.lower_offsets[None, :, :]  # (S, K', 2)
+        patch, where = np.unique(pairs.reshape(-1, 2), axis=0, return_inverse=True)
+        where = where.reshape(pairs.shape[:2])
+        flat_patch = patch[:, 0] * width + patch[:, 1]
+        upper, lower = fm.upper.ravel(), fm.lower.ravel()
+        base = wr * width + wc  # (N, 6) flat index of each wheel's cell in the padded layers
         for s0 in range(0, n, _POSE_CHUNK):
             sl = slice(s0, min(s0 + _POSE_CHUNK, n))
-            r, c = wr[sl, :, None], wc[sl, :, None]  # (n, 6, 1)
-            up = fm.upper[r + up_r, c + up_c] + fp.upper_values(psi[sl])[:, None, :]
+            b = base[sl, :, None]
+            up = upper[b + flat_up] + fp.upper_values(psi[sl])[:, None, :]
             z_hi[:, sl] = up.max(axis=2).T
-            lo = fm.lower[r[..., None] + lo_r, c[..., None] + lo_c]  # (n, 6, S, K')
-            lo += fp.lower_values(psi[sl])[:, None, None, :]
+            cells = lower[b + flat_patch]  # (n, 6, |patch|)
+            lo = cells[:, :, where] + fp.lower_values(psi[sl])[:, None, None, :]
             z_lo[:, sl] = lo.max(axis=3).min(axis=2).T
         belly_max = fm.belly_max[br, bc].T
         unknown = outside | (z_hi >= BIG / 2).any(axis=0) | (z_lo <= -BIG / 2).any(axis=0)
