@@ -2,9 +2,9 @@
 truth → repeat, until the goal, a timeout, or too many cycles without a passing path.
 
 The planner sees only the fused map of what the rover perceived. After every executed motion
-(turn in place and drive) the rover's true state on the ground-truth terrain is checked
-(:class:`~mlnav.sim.truth.TruthChecker`): a limit exceeded there is a safety violation, which
-ends the trial as the worst outcome.
+(turn in place and drive) the rover's true state on the ground-truth terrain is checked along
+the whole swept motion (:meth:`~mlnav.sim.truth.TruthChecker.check_motion`): a limit
+exceeded there is a safety violation, which ends the trial as the worst outcome.
 """
 
 from __future__ import annotations
@@ -154,7 +154,7 @@ def run_trial(
 ) -> TrialResult:
     """Drive from ``start`` to ``goal`` on the true terrain ``truth``."""
     t0 = time.perf_counter()
-    checker = truth_checker or TruthChecker(truth, planner.ace.rover, planner.ace.params)
+    checker = truth_checker or TruthChecker(truth, planner.ace.rover)
     check_start(checker, start)
     rover_map = initial_map(truth, start, perception, rng, params)
     pose = start
@@ -196,7 +196,7 @@ def run_trial(
         near = np.hypot(motion[:, 0] - goal[0], motion[:, 1] - goal[1]) <= params.goal_radius_m
         if near.any():
             motion = motion[: int(np.argmax(near)) + 1]
-        state = checker.state(motion)
+        state = checker.check_motion(motion)
         bad = [(len(result.cycles) - 1, v) for v in state.violations if v]
         trail.extend(motion)
         if bad:

@@ -227,7 +227,7 @@ class TrialWorker:
         if self._terrain is None or self._terrain[0] != key:
             truth, meta = load_truth(spec, cfg)
             ace = self.planner(truth.resolution).ace
-            self._terrain = (key, truth, meta, TruthChecker(truth, ace.rover, ace.params))
+            self._terrain = (key, truth, meta, TruthChecker(truth, ace.rover))
         _, truth, meta, checker = self._terrain
         planner = self.planner(truth.resolution)
         terrain_s = time.perf_counter() - t0

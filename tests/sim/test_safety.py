@@ -5,7 +5,7 @@ true terrain. A bad heuristic may only cost ACE checks."""
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import HealthCheck, example, given, reject, settings
 from hypothesis import strategies as st
 
 from mlnav.ace.ace import Ace
@@ -98,7 +98,10 @@ def test_no_heuristic_can_cause_an_unsafe_motion(
     truth = Grid(rough_terrain(rng, (260, 260), relief=0.06, n_rocks=rocks, slope_deg=slope), 0.05)
     oracle = OracleHeuristic(ace, crop_size=320)
     planner = make_planner(ace, Garbage(kind, rng, oracle), min_checks, pose_order)
-    start, goal = standable_start(ace, truth, 4.0, 4.0, 0.78), (9.5, 9.5)
+    try:
+        start, goal = standable_start(ace, truth, 4.0, 4.0, 0.78), (9.5, 9.5)
+    except ValueError:
+        reject()  # rocks all around (4, 4): no trial to drive on this terrain
     trial = run_trial(truth, start, goal, planner, PERCEPTION, rng, SimParams(max_cycles=8))
     # run_trial itself raises if an executed pose failed ACE on the rover's map.
     assert trial.violations == [], trial.violations
