@@ -4,6 +4,7 @@ defaults:
   - rover: perseverance
   - ace: default
   - perception: default
+  - sim: default           # conf/sim: cycle, timeouts, slip and localization error
   - tree: default
   - planner: default
   - heuristic: none
@@ -17,13 +18,6 @@ search:
   min_ace_checks: 275     # SPEC §6 (experiments override)
   budget_checks: 20000    # per cycle; then "no path" this cycle unless one passed
   pose_order: driving     # inside a path: driving (ENav), or risk (fail-first by the heuristic)
-sim:
-  goal_radius_m: 1.0
-  execute_m: 1.0
-  max_cycles: 150
-  max_distance_factor: 3.0
-  max_stuck_cycles: 5
-  approach_view_m: 2.0
 drive:
   min_distance_m: 30.0    # start-goal distance drawn in [min, max] (SPEC §8 / issue 5)
   max_distance_m: 60.0

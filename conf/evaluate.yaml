@@ -13,6 +13,7 @@ defaults:
   - rover: perseverance
   - ace: default
   - perception: default
+  - sim: default           # conf/sim: cycle, timeouts, slip and localization error
   - tree: default
   - planner: default
   - heuristic: none
@@ -25,13 +26,6 @@ search:
   min_ace_checks: 275     # SPEC §6 (experiments override)
   budget_checks: 20000    # per cycle; then "no path" this cycle unless one passed
   pose_order: driving     # inside a path: driving (ENav), or risk (fail-first by the heuristic)
-sim:
-  goal_radius_m: 1.0
-  execute_m: 1.0
-  max_cycles: 150         # 1 m per cycle: 2.5 x the longest (60 m) drive
-  max_distance_factor: 3.0
-  max_stuck_cycles: 5
-  approach_view_m: 2.0
 
 hydra:
   run:
