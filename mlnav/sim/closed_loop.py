@@ -20,6 +20,7 @@ from mlnav.grid import CEILING_LAYER, Grid, Pose
 from mlnav.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
 from mlnav.planner.global_planner import CostToGoMap
 from mlnav.planner.planner import CycleLog, Planner
+from mlnav.sim.slip import Execution, SlipModel, SlipParams
 from mlnav.sim.truth import TruthChecker
 
 OVERTHINK_CHECKS = 275  # SPEC §8: a cycle whose ACE checks exceed this "overthinks"
@@ -36,6 +37,11 @@ class SimParams:
     # view this far behind the start, as in the dataset): no drive starts on unseen ground.
     approach_view_m: float = 2.0
     fusion: str = MAP_FUSION  # how views merge into the rover's map (perception.fuse)
+    # Execution error (mlnav/sim/slip.py); a mapping (the config's ``sim.slip``) is accepted.
+    slip: SlipParams = SlipParams()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "slip", SlipParams.from_config(self.slip))
 
 
 @dataclass
@@ -51,6 +57,7 @@ class TrialResult:
     violations: list[tuple[int, list[str]]] = field(default_factory=list)
     wall_s: float = 0.0
     goal_radius_m: float = 0.0  # the drive ends this close to the goal
+    executions: list[Execution] = field(default_factory=list)  # every executed motion
 
     @property
     def success(self) -> bool:
@@ -94,7 +101,27 @@ class TrialResult:
             "first_pass_rank_mean": float(np.mean(first)) if first else float("nan"),
             "planning_ms_per_cycle": float(np.nanmedian(ms)) if ms.size else float("nan"),
             "heuristic_fallbacks": sum(c.heuristic_fallback is not None for c in self.cycles),
+            **self.slip_metrics(),
             "wall_s": self.wall_s,
+        }
+
+    def slip_metrics(self) -> dict[str, float]:
+        """What the ground did to the executed motions: along-track slip over the whole drive
+        (1 − covered / planned drive length, %), the largest slip of one motion (%), and the
+        largest distance (m) of the rover centre from its planned path (localization aside).
+        NaN without a drive."""
+        drives = [e for e in self.executions if e.planned_m > 0]
+        if not drives:
+            return {
+                "slip_mean_pct": float("nan"),
+                "slip_max_pct": float("nan"),
+                "drift_max_m": float("nan"),
+            }
+        planned = sum(e.planned_m for e in drives)
+        return {
+            "slip_mean_pct": 100.0 * (1.0 - sum(e.executed_m for e in drives) / planned),
+            "slip_max_pct": 100.0 * max(e.slip for e in drives),
+            "drift_max_m": max(e.drift_m for e in drives),
         }
 
 
@@ -155,6 +182,7 @@ def run_trial(
     """Drive from ``start`` to ``goal`` on the true terrain ``truth``."""
     t0 = time.perf_counter()
     checker = truth_checker or TruthChecker(truth, planner.ace.rover, planner.ace.params)
+    slip = SlipModel(params.slip, planner.ace.rover)
     check_start(checker, start)
     rover_map = initial_map(truth, start, perception, rng, params)
     pose = start
@@ -175,7 +203,9 @@ def run_trial(
             rover_map, perceive(truth, pose, perception, rng), inplace=True, method=params.fusion
         )
         cost_to_go = CostToGoMap.build(rover_map, goal, planner.costs.global_planner)
-        cycle = planner.plan(rover_map, pose, goal, cost_to_go, params.goal_radius_m)
+        # The rover plans from its pose estimate; the map is registered in the world frame.
+        estimate = slip.localize(pose, rng)
+        cycle = planner.plan(rover_map, estimate, goal, cost_to_go, params.goal_radius_m)
         result.cycles.append(cycle)
         if cycle.chosen is None:
             stuck += 1
@@ -184,7 +214,7 @@ def run_trial(
                 break
             continue
         stuck = 0
-        motion = planner.motion(pose, cycle.chosen, params.execute_m)
+        motion = planner.motion(estimate, cycle.chosen, params.execute_m)
         # Defence in depth: the executed part of the path passed ACE on the rover's map, every
         # pose the search checked of it (the same poses, transformed the same way).
         if not planner.verify_executed(cycle, rover_map, params.execute_m):
@@ -196,6 +226,10 @@ def run_trial(
         near = np.hypot(motion[:, 0] - goal[0], motion[:, 1] - goal[1]) <= params.goal_radius_m
         if near.any():
             motion = motion[: int(np.argmax(near)) + 1]
+        # What the rover truly does: the motion replayed from its true pose, slipped.
+        execution = slip.execute(truth, motion, estimate, pose, rng)
+        result.executions.append(execution)
+        motion = execution.poses
         state = checker.state(motion)
         bad = [(len(result.cycles) - 1, v) for v in state.violations if v]
         trail.extend(motion)
