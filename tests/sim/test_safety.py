@@ -17,6 +17,7 @@ from mlnav.planner.heuristics import OracleHeuristic
 from mlnav.planner.planner import Planner
 from mlnav.planner.tree import load_tree
 from mlnav.sim.closed_loop import SimParams, run_trial
+from mlnav.sim.slip import SlipParams
 from tests.conftest import rough_terrain
 
 
@@ -44,6 +45,8 @@ class Garbage:
 
 
 PERCEPTION = PerceptionConfig()  # defaults: 10 m range, occlusion, range-dependent noise
+# The rover executes exactly what it planned: these tests are about the heuristic and the search.
+EXACT = SlipParams(enabled=False)
 
 
 def standable_start(ace: Ace, truth: Grid, x: float, y: float, psi: float) -> Pose:
@@ -99,7 +102,9 @@ def test_no_heuristic_can_cause_an_unsafe_motion(
     oracle = OracleHeuristic(ace, crop_size=320)
     planner = make_planner(ace, Garbage(kind, rng, oracle), min_checks, pose_order)
     start, goal = standable_start(ace, truth, 4.0, 4.0, 0.78), (9.5, 9.5)
-    trial = run_trial(truth, start, goal, planner, PERCEPTION, rng, SimParams(max_cycles=8))
+    trial = run_trial(
+        truth, start, goal, planner, PERCEPTION, rng, SimParams(max_cycles=8, slip=EXACT)
+    )
     # run_trial itself raises if an executed pose failed ACE on the rover's map.
     assert trial.violations == [], trial.violations
     assert trial.outcome != "safety_violation"
@@ -125,7 +130,7 @@ def test_garbage_costs_checks_not_safety(ace):
             make_planner(ace, h, 0),
             PERCEPTION,
             np.random.default_rng(0),
-            SimParams(max_cycles=12),
+            SimParams(max_cycles=12, slip=EXACT),
         )
         assert trial.violations == []
         out[name] = trial.metrics()["ace_checks_per_cycle"]
@@ -147,7 +152,7 @@ def test_fail_first_drives_the_same_path_with_fewer_checks(ace):
             make_planner(ace, OracleHeuristic(ace, crop_size=320), 0, order),
             PERCEPTION,
             np.random.default_rng(0),
-            SimParams(max_cycles=10),
+            SimParams(max_cycles=10, slip=EXACT),
         )
         assert trial.violations == []
         out[order] = trial

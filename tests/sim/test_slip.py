@@ -258,7 +258,9 @@ def test_the_truth_check_and_the_trail_see_the_true_motion(ace):
     motions = checker.checked[1:]  # [0] is run_trial's check of the start
     assert len(motions) == len(trial.executions)
     driven, trail = 0.0, [trial.start.as_array()]
-    for i, (cycle, e, checked) in enumerate(zip(trial.cycles, trial.executions, motions)):
+    for i, (cycle, e, checked) in enumerate(
+        zip(trial.cycles, trial.executions, motions, strict=True)
+    ):
         np.testing.assert_array_equal(checked, e.poses)
         planned = planner.motion(cycle.pose, cycle.chosen, 1.0)
         assert not np.allclose(e.poses, planned)  # slipped: not the plan
