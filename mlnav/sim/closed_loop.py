@@ -1,7 +1,9 @@
 """The closed-loop rover simulator (SPEC §8): perceive → fuse → plan → execute 1 m → check the
 truth → repeat, until the goal, a timeout, or too many cycles without a passing path.
 
-The planner sees only the fused map of what the rover perceived. After every executed motion
+The planner sees only the fused map of what the rover perceived, and plans from the rover's
+pose estimate; the rover perceives and moves from its true pose, and its motion is the planned
+one slipped on the true terrain (:mod:`mlnav.sim.slip`). After every executed motion
 (turn in place and drive) the rover's true state on the ground-truth terrain is checked
 (:class:`~mlnav.sim.truth.TruthChecker`): a limit exceeded there is a safety violation, which
 ends the trial as the worst outcome.
