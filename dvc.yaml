@@ -183,6 +183,7 @@ stages:
         - conf/rover
         - conf/ace
         - conf/perception
+        - conf/sim
         - conf/terrain
         - conf/dataset
       params:
@@ -229,6 +230,7 @@ stages:
         - conf/rover
         - conf/ace
         - conf/perception
+        - conf/sim
         - conf/terrain
         - conf/dataset
       params:
