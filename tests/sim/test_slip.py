@@ -217,7 +217,7 @@ class RecordingChecker(TruthChecker):
 
 def _trial(ace, truth, slip: SlipParams, seed: int = 0):
     planner = make_planner(ace, Garbage("constant", np.random.default_rng(0), None), 0)
-    checker = RecordingChecker(truth, ace.rover, ace.params)
+    checker = RecordingChecker(truth, ace.rover)
     start, goal = Pose(4.0, 6.0, 0.0), (10.0, 6.0)
     trial = run_trial(
         truth,
