@@ -54,7 +54,9 @@ def main() -> None:
     rng = np.random.default_rng(0)
     rows, figures = [], {}
     for i, (lo, hi) in enumerate(SLOPE_BINS):
-        spec = load_preset("benign", slope_deg=[lo, hi], k=[0.05, 0.05], size_m=16.0)
+        spec = load_preset(
+            "benign", slope_deg=[lo, hi], k=[0.05, 0.05], size_m=16.0, terrain_class=None
+        )
         truth = generate_terrain(spec, seed=i).grid
         x0, x1, y0, y1 = truth.extent
         n = POSES_PER_BIN

@@ -81,10 +81,21 @@ FAIL_NAMES = {
 # inside ±BIG/2, so a bound beyond them flags the pose unknown.
 BIG = np.float32(1e6)
 # The mechanical range over which every state quantity is monotone in each wheel height (the
-# corners argument of propagate_bounds): height differences along the bogie (middle-rear) and
-# rocker (front-bogie pivot) links up to this fraction of the link, ±30° of link rotation,
-# beyond every bogie and rocker limit. Boxes reaching past it fail as FAIL_GEOMETRY.
-MONOTONE_LINK_RATIO = 0.5
+# corners argument of propagate_bounds): each link turned at most this far from its flat-ground
+# angle, past every bogie and rocker limit and every slope to 25°. Boxes reaching past it fail
+# as FAIL_GEOMETRY (e.g. past 90° a bogie lowers its pivot as its rear wheel rises).
+MECHANICAL_RANGE = math.radians(35.0)
+
+
+def link_height_range(rover: Rover) -> tuple[tuple[float, float], tuple[float, float]]:
+    """((lo, hi) of zR − zM, (lo, hi) of zB − zF) in metres over the mechanical range."""
+    a = MECHANICAL_RANGE
+    bogie = rover.l_mr * math.sin(a)
+    rocker0 = rover.kappa_d0 - rover.phi_f  # the F→B line's angle on flat ground
+    return (-bogie, bogie), (
+        rover.l_fb * math.sin(rocker0 - a),
+        rover.l_fb * math.sin(min(rocker0 + a, math.pi / 2)),
+    )
 _BLOCK_CELLS = 16384
 _POSE_CHUNK = 256
 
@@ -380,9 +391,9 @@ def _attitude_bounds(rover: Rover, zl: np.ndarray, zh: np.ndarray) -> _Attitude:
     bogie = np.maximum(beta_hi - (kd0 - kb0), (kd0 - kb0) - beta_lo).max(axis=0)
     # Outside the mechanical range the angles are not monotone in the heights (a bogie past
     # 90° lowers its pivot as its rear wheel rises): such boxes fail as geometry.
-    u = MONOTONE_LINK_RATIO
-    geometry = (np.maximum(r_hi - m_lo, m_hi - r_lo) > u * rover.l_mr).any(axis=0)
-    geometry |= (np.maximum(zb_hi - f_lo, f_hi - zb_lo) > u * rover.l_fb).any(axis=0)
+    (b_lo, b_hi), (d_lo, d_hi) = link_height_range(rover)
+    geometry = ((r_hi - m_lo > b_hi) | (r_lo - m_hi < b_lo)).any(axis=0)
+    geometry |= ((zb_hi - f_lo > d_hi) | (zb_lo - f_hi < d_lo)).any(axis=0)
 
     pitch_min = kd0 - 0.5 * (kd_hi[0] + kd_hi[1])
     pitch_max = kd0 - 0.5 * (kd_lo[0] + kd_lo[1])

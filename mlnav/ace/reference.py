@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from mlnav.ace.ace import MONOTONE_LINK_RATIO, Ace
+from mlnav.ace.ace import Ace, link_height_range
 from mlnav.ace.kinematics import bogie_pivot_height, rover_state
 from mlnav.grid import CEILING_LAYER, VARIANCE_LAYER, Grid
 
@@ -222,16 +222,18 @@ def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> 
     clearance = _clearance(ace, belly_max, mean_zd_lo, (pitch_min, pitch_max), (roll_lo, roll_hi))
     wheel_drop = max(h - l for h, l in zip(hi, lo, strict=True))
 
-    # The mechanical range: the extreme height differences along each link (R-M, B-F, both
-    # signs) sit at these corners; past half a link the corner argument does not hold.
+    # The mechanical range: each link within MECHANICAL_RANGE of its flat-ground angle at
+    # every corner of the box (the extreme differences along R-M and B-F sit at these corners).
+    (b_lo, b_hi), (d_lo, d_hi) = link_height_range(rover)
     geometry = False
-    for p in ("--+", "-+-", "-++", "+--"):
+    for p in ("--+", "-+-", "-++", "+--", "+++", "---"):
         z = [(hi if sign == "+" else lo)[i] for i, sign in enumerate(p + p)]
         for side in (0, 3):
             zf, zm, zr = z[side], z[side + 1], z[side + 2]
             zb = float(bogie_pivot_height(rover, np.array(zm), np.array(zr)))
-            geometry |= abs(zr - zm) > MONOTONE_LINK_RATIO * rover.l_mr
-            geometry |= abs(zb - zf) > MONOTONE_LINK_RATIO * rover.l_fb
+            geometry |= not b_lo <= zr - zm <= b_hi
+            geometry |= not d_lo <= zb - zf <= d_hi
+
     passed = (
         not geometry
         and roll <= lim.roll
