@@ -97,7 +97,7 @@ def link_height_range(rover: Rover) -> tuple[tuple[float, float], tuple[float, f
         rover.l_fb * math.sin(min(rocker0 + a, math.pi / 2)),
     )
 _BLOCK_CELLS = 16384
-_POSE_CHUNK = 256
+_POSE_CHUNK = 128
 
 
 @dataclass(frozen=True)
@@ -588,14 +588,17 @@ class Ace:
         flat_patch = patch[:, 0] * width + patch[:, 1]
         upper, lower = fm.upper.ravel(), fm.lower.ravel()
         base = wr * width + wc  # (N, 6) flat index of each wheel's cell in the padded layers
+        # Offsets lead every gathered array, so each max / min combines whole (6, n) slabs.
         for s0 in range(0, n, _POSE_CHUNK):
             sl = slice(s0, min(s0 + _POSE_CHUNK, n))
-            b = base[sl, :, None]
-            up = upper[b + flat_up] + fp.upper_values(psi[sl])[:, None, :]
-            z_hi[:, sl] = up.max(axis=2).T
-            cells = lower[b + flat_patch]  # (n, 6, |patch|)
-            lo = cells[:, :, where] + fp.lower_values(psi[sl])[:, None, None, :]
-            z_lo[:, sl] = lo.max(axis=3).min(axis=2).T
+            b = base[sl].T[None]  # (1, 6, n)
+            up = upper[flat_up[:, None, None] + b]  # (K, 6, n)
+            up += fp.upper_values(psi[sl]).T[:, None, :]
+            z_hi[:, sl] = up.max(axis=0)
+            cells = lower[flat_patch[:, None, None] + b]  # (|patch|, 6, n)
+            lo = cells[where.T]  # (K', S, 6, n)
+            lo += fp.lower_values(psi[sl]).T[:, None, None, :]
+            z_lo[:, sl] = lo.max(axis=0).min(axis=0)
         belly_max = fm.belly_max[br, bc].T
         unknown = outside | (z_hi >= BIG / 2).any(axis=0) | (z_lo <= -BIG / 2).any(axis=0)
         unknown |= (belly_max >= BIG / 2).any(axis=0)
