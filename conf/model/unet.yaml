@@ -10,7 +10,8 @@ kwargs:
   widths: null
   depth: 4           # poolings: the bottleneck's stride is 2**depth working cells
   input_stride: 2    # the working grid: 2 = 0.1 m at 0.05 m/cell (lossless space-to-depth)
-  # Fixed max / min / unknown filters of the height over k × k windows before the stem (ACE's
-  # own first stage; mlnav/models/components/morph.py): 11 cells ~ ACE's 0.25 m-radius wheel
-  # and belly windows at 0.05 m/cell. [] = none.
-  morph_kernels: [11]
+  # Fixed max / min / unknown filters of the height over k × k windows before the stem
+  # (mlnav/models/components/morph.py): 13 cells at 0.05 m/cell hold a wheel's footprint at
+  # any of the 8 headings and are ACE's belly window; the pose refiner's wheel window, whose
+  # max and unknown flag a refined U-Net then reads from these. [] = none.
+  morph_kernels: [13]

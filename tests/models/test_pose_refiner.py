@@ -1,4 +1,4 @@
-"""PoseRefiner: ACE's filtered values at exact offsets, the band of poses it decides, ONNX."""
+"""PoseRefiner: its window statistics at exact offsets, the band of poses it decides, ONNX."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from mlnav.models.components.pose_refiner import FEATURE_SCALE, PoseRefiner, refiner_geometry
 from mlnav.models.components.refined_unet import RefinedUNet
 from mlnav.models.factory import build_network
+from tests.models import window_reference
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -36,21 +37,25 @@ def random_map(rng, shape, p_known, p_occluded):
     return height, ceiling
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=10, deadline=None)
 @given(
     seed=st.integers(0, 2**31 - 1),
     p_known=st.floats(0.6, 1.0),
     p_occluded=st.floats(0.0, 1.0),
 )
-def test_refiner_features_are_ace_values_at_the_exact_offsets(seed, p_known, p_occluded):
-    """Per interior pose: the wheel minima and maxima and the belly maxima of ACE's own
-    FilteredMap at the heading's wheel and belly cell offsets, relative to the mean wheel
-    minimum, and the unknown flag of any window: a plain per-pose loop over FilteredMap, on
-    maps with measured, occluded and unknown cells; an unknown pose's heights are NaN."""
-    from mlnav.grid import CEILING_LAYER, Grid
+def test_refiner_features_are_its_window_statistics_at_the_exact_offsets(
+    seed, p_known, p_occluded
+):
+    """Per interior pose (exactly ACE's interior): the wheel-window minima (with the occluded
+    rules) and maxima and the belly-window maxima at the heading's wheel and belly cell
+    offsets, relative to the mean wheel minimum, and the unknown flag of any window: a plain
+    per-pose loop (tests/models/window_reference.py) on maps with measured, occluded (single
+    cells, bridged, and 7-cell patches, whose inner cells no bridge reaches) and unknown
+    cells; an unknown pose's heights are NaN."""
     from mlnav.heuristic_contract import InputNormalization
 
     ace = default_ace()
+    geometry = refiner_geometry(ace)
     rng = np.random.default_rng(seed)
     size = 96
     height, ceiling = random_map(rng, (size, size), p_known, p_occluded)
@@ -59,40 +64,71 @@ def test_refiner_features_are_ace_values_at_the_exact_offsets(seed, p_known, p_o
     unbounded = np.isnan(height) & np.isnan(ceiling)
     unbounded[: size // 4, : size // 4] = False
     height[unbounded] = rng.normal(0, 0.15, int(unbounded.sum()))
-    fm = ace.filtered(Grid(height, 0.05, layers={CEILING_LAYER: ceiling}))
-    x = torch.from_numpy(InputNormalization().apply(height, ceiling))[None]
-    refiner = PoseRefiner(**refiner_geometry(ace), tau=1.0, center=0.7)
+    # occluded patches wider than a bridge: their inner cells take the hole depth
+    for r, c in rng.integers(size // 4, size - 8, (6, 2)):
+        ceiling[r : r + 7, c : c + 7] = height[r : r + 7, c : c + 7] + 0.2
+        height[r : r + 7, c : c + 7] = np.nan
+    x_np = InputNormalization().apply(height, ceiling)
+    value, known, occluded = window_reference.input_layers(x_np)
+    x = torch.from_numpy(x_np)[None]
+    refiner = PoseRefiner(**geometry, tau=1.0, center=0.7)
     z = torch.from_numpy(rng.normal(0, 2, (1, 8, size, size)).astype(np.float32))
     inside = refiner.interior(z).expand_as(z).reshape(-1)
     idx = torch.nonzero(inside).reshape(-1)
-    idx = idx[torch.from_numpy(rng.choice(len(idx), 200, replace=False))]
+    idx = idx[torch.from_numpy(rng.choice(len(idx), 150, replace=False))]
     with torch.no_grad():
         got = refiner.pose_features(x, idx).numpy()
-    known = 0
+    kw, kb = geometry["wheel_window"], geometry["belly_window"]
+    rules = (geometry["bridges"], geometry["hole_depth"])
+    wheel_cache: dict = {}
+    belly_cache: dict = {}
+
+    def wheel(r, c):
+        if (r, c) not in wheel_cache:
+            wheel_cache[r, c] = window_reference.wheel_window(
+                value, known, occluded, r, c, kw, *rules
+            )
+        return wheel_cache[r, c]
+
+    def belly(r, c):
+        if (r, c) not in belly_cache:
+            belly_cache[r, c] = window_reference.belly_window(value, known, occluded, r, c, kb)
+        return belly_cache[r, c]
+
+    n_known = 0
     for row, i in zip(got, idx.tolist(), strict=True):
         k, r, c = np.unravel_index(i, (8, size, size))
         r0, r1, c0, c1 = ace.interior(k, size, size)
         assert r0 <= r < r1 and c0 <= c < c1
         wheels, bellies = ace.heading_offsets[k]
-        wr, wc = r + wheels[:, 0], c + wheels[:, 1]
-        br, bc = r + bellies[:, 0], c + bellies[:, 1]
-        lo = fm.wheel_min[wr, wc]
-        ref = lo.mean()
-        unknown = bool(fm.wheel_unknown[wr, wc].any() or fm.belly_unknown[br, bc].any())
+        w = [wheel(r + dr, c + dc) for dr, dc in wheels.tolist()]
+        b = [belly(r + dr, c + dc) for dr, dc in bellies.tolist()]
+        unknown = any(u for *_, u in w) or any(u for _, u in b)
         assert row[-1] == float(unknown)
-        if unknown:  # ACE fails the pose whatever its heights: they are NaN
+        if unknown:  # the refiner fails the pose whatever its heights: they are NaN
             assert np.isnan(row[:-1]).all()
             continue
-        want = np.concatenate(
-            [
-                (lo - ref) * FEATURE_SCALE,
-                (fm.wheel_max[wr, wc] - ref) * FEATURE_SCALE,
-                (fm.belly_max[br, bc] - ref) * FEATURE_SCALE,
-            ]
-        )
-        np.testing.assert_allclose(row[:-1], want, atol=2e-5)
-        known += 1
-    assert known > 20  # the draws leave enough poses with every window bounded
+        lo = np.array([m for m, _, _ in w])
+        ref = lo.mean()
+        want = np.concatenate([lo - ref, [t - ref for _, t, _ in w], [t - ref for t, _ in b]])
+        np.testing.assert_allclose(row[:-1], want * FEATURE_SCALE, atol=2e-5)
+        n_known += 1
+    assert n_known > 20  # the draws leave enough poses with every window bounded
+
+
+def test_refiner_geometry_of_the_paper_rover():
+    """Perseverance at 0.05 m/cell: a 13-cell wheel window (the footprint at 45°,
+    (0.263 + 0.165) / √2 = 0.303 m, + 0.02 m margin = 0.323 m ≤ 6.5 cells), ACE's 13-cell
+    belly window, ACE's wheel reach, and bridges of 1 and 2 cells (d = 0.085 and 0.135 m ≤
+    0.165 m: sags 0.263 − √(0.263² − d²) = 1.4 and 3.8 cm)."""
+    ace = default_ace()
+    g = refiner_geometry(ace)
+    assert g["wheel_window"] == 13
+    assert g["belly_window"] == 2 * ace.footprint.belly_half + 1 == 13
+    assert g["wheel_reach"] == ace.footprint.reach
+    assert [r for r, _ in g["bridges"]] == [1, 2]
+    np.testing.assert_allclose([s for _, s in g["bridges"]], [0.0142, 0.0375], atol=1e-4)
+    assert g["hole_depth"] == pytest.approx(0.10)
 
 
 def small_geometry(seed=0) -> dict:

@@ -1,25 +1,24 @@
-"""ACE's first stage as fixed input features: masked max and min filters of the height.
+"""Fixed window statistics of the height as input features: masked max and min filters.
 
-ACE reads the map through a few order statistics (``mlnav/ace/ace.py``, ``FilteredMap``):
-the highest and lowest cell in each wheel window, the highest in each belly disk, and whether
-a window touches a cell it cannot bound. Every later check (bogie and rocker angles, belly
-clearance, roll, pitch) combines those values at the heading's wheel and belly offsets. A
-convolutional net has to build each max from ReLUs, and belly clearance and the bogie limit
-are differences of such maxima.
+ACE bounds each wheel's height from the cells around it (``mlnav/ace/footprint.py``): the
+highest height under the wheel's profile over every place the wheel may be, the lowest rest on
+the known cells, and whether a cell it needs is unknown; every later check (bogie and rocker
+angles, belly clearance, roll, pitch) combines those bounds at the heading's wheel and belly
+offsets. A convolutional net has to build each max from ReLUs, and belly clearance and the
+bogie limit are differences of such maxima.
 
-:class:`MorphFeatures` hands the net those order statistics directly, for each square window
-of ``k`` cells: the max of channel 0 over measured and occluded cells (a ceiling bounds the
-terrain from above), the min over measured cells, and whether the window holds an unknown,
-unoccluded cell (ACE's unknown rule). Square windows approximate ACE's disks: the net learns
-the rest. No weights; separable max pools (1 × k then k × 1), which ONNX exports as MaxPool.
+:class:`MorphFeatures` hands the net flat order statistics of the same kind, for each square
+window of ``k`` cells: the max of channel 0 over measured and occluded cells (a ceiling bounds
+the terrain from above), the min over measured cells, and whether the window holds an
+unknown, unoccluded cell. No weights; separable max pools (1 × k then k × 1), which ONNX
+exports as MaxPool.
 
-**ACE's occluded-cell rules for the min** (``occluded_rules``; the pose refiner's
-:class:`~mlnav.models.components.pose_refiner.AceWindowFilters`). By default the min reads
-measured cells only. ACE's wheel minimum (``FilteredMap``) also bounds the occluded cells
-under a wheel: one within a few cells of seen terrain is *bridged* (the seen cell's height
-minus the wheel's sag over the gap), any other is taken as at most ``hole_depth`` below the
-window's lowest seen cell. With the rules, the min is ACE's wheel minimum exactly (tested
-against ``FilteredMap``).
+**Occluded-cell rules for the min** (``occluded_rules``: the pose refiner's features,
+:class:`~mlnav.models.components.pose_refiner.WindowFilters`). By default the min reads
+measured cells only. With the rules it also bounds the occluded cells of the window: one
+within ``rho`` cells of measured terrain is *bridged* (the lowest measured cell within
+``rho`` minus the sag of a rigid wheel over that gap, :func:`bridge_sags`), any other is
+taken as ``hole_depth`` below the window's lowest measured cell.
 """
 
 from __future__ import annotations
@@ -54,8 +53,8 @@ def _max_filter(x: torch.Tensor, k: int) -> torch.Tensor:
 
 
 def _disk_max(x: torch.Tensor, rho: int) -> torch.Tensor:
-    """Max over the cells within ``rho`` cells (Euclidean, centre included) of each cell, as
-    ACE's bridging erodes with ``disk_offsets(rho)``; off-map cells never win. The disk is
+    """Max over the cells (dr, dc) with dr² + dc² ≤ rho² (centre included) around each cell,
+    the reach of a bridge; off-map cells never win. The disk is
     the union of the centred rectangles (2d + 1) × (2⌊√(rho² − d²)⌋ + 1), d = 0 … rho, each
     two max pools: 2·(rho + 1) pools, where one shifted slice per disk cell would cost 13
     slices and maxima for rho = 2."""
@@ -66,16 +65,37 @@ def _disk_max(x: torch.Tensor, rho: int) -> torch.Tensor:
     return out
 
 
+def bridge_sags(
+    max_cells: int, resolution: float, wheel_radius: float, wheel_width: float
+) -> list[tuple[int, float]]:
+    """(rho in cells, sag in m) of the bridging rule for occluded cells, rho = 1 … max_cells.
+
+    A wheel is a rigid cylinder (radius R, width W). Where its lowest point lies over an
+    occluded cell with a measured cell within rho cells, that measured point lies under the
+    cylinder at most d = rho·res + res/√2 from the lowest point (which can be anywhere in its
+    cell), so for d ≤ W/2 the cylinder rests no lower than that measured height minus the sag
+    R − √(R² − d²): 1.4 cm for a 1-cell gap, 3.8 cm for 2 cells at 0.05 m/cell with
+    Perseverance's wheel. Radii whose d exceeds W/2 are left to the hole depth.
+    """
+    out = []
+    for rho in range(1, int(max_cells) + 1):
+        d = rho * resolution + resolution / math.sqrt(2.0)
+        if d > wheel_width / 2 or d >= wheel_radius:
+            break
+        out.append((rho, wheel_radius - math.sqrt(wheel_radius**2 - d**2)))
+    return out
+
+
 def check_occluded_rules(bridges: Sequence, hole_depth: float) -> tuple:
-    """``((rho, sag), ...), hole_depth`` of ACE's occluded-cell rules (``Ace.bridges``,
-    ``AceParams.occluded_hole_depth``), or a ValueError naming the problem."""
+    """``((rho, sag), ...), hole_depth`` of the occluded-cell rules (module docstring), or a
+    ValueError naming the problem."""
     try:
         pairs = tuple((int(r), float(s)) for r, s in bridges)
         depth = float(hole_depth)
     except (TypeError, ValueError) as e:
         raise ValueError(
-            f"ACE's occluded-cell rules need bridges [[rho, sag], ...] and a hole depth (m): "
-            f"{e}; pipelines.refine fills them from the dataset's ACE"
+            f"the occluded-cell rules need bridges [[rho, sag], ...] and a hole depth (m): "
+            f"{e}; refiner_geometry fills them from the dataset's rover"
         ) from e
     if any(r < 1 or s < 0 for r, s in pairs) or depth < 0:
         raise ValueError(
@@ -98,15 +118,15 @@ class MorphFeatures(nn.Module):
     def __init__(
         self, kernels: Sequence[int], occluded_rules: tuple[Sequence, float] | None = None
     ) -> None:
-        """``occluded_rules``: ``(bridges, hole_depth)`` to apply ACE's occluded-cell rules
-        to the min (module docstring); None: the min of measured cells."""
+        """``occluded_rules``: ``(bridges, hole_depth)`` to apply the occluded-cell rules to
+        the min (module docstring); None: the min of measured cells."""
         super().__init__()
         kernels = tuple(int(k) for k in kernels)
         bad = [k for k in kernels if k < 3 or k % 2 == 0]
         if bad:
             raise ValueError(
                 f"morph kernel sizes must be odd and ≥ 3 cells (centred windows), got {bad}; "
-                "e.g. 11 for ACE's 0.25 m wheel window at 0.05 m/cell"
+                "e.g. 13 for a 0.65 m wheel window at 0.05 m/cell"
             )
         self.kernels = kernels
         self.occluded_rules = (
@@ -175,9 +195,10 @@ class MorphFeatures(nn.Module):
     def _occluded(
         self, low: torch.Tensor, occluded: torch.Tensor
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """(−lower bound per cell with the occluded cells bridged where ACE bridges them,
-        far-occluded flag): ``FilteredMap``'s ``with_bridged`` and ``far``, negated for the max
-        filters. ``low`` is −height on measured cells and below −_EMPTY / 2 elsewhere."""
+        """(−lower bound per cell, the occluded cells bridged where a bridge reaches measured
+        terrain (the best bridge's), far-occluded flag: an occluded cell no bridge reaches),
+        negated for the max filters. ``low`` is −height on measured cells and below
+        −_EMPTY / 2 elsewhere."""
         # −(best lower bound) of bridged cells; a scalar start (a full_like fill would be
         # folded into an H × W constant of the exported graph)
         neg_bridged = low.new_tensor(_EMPTY)

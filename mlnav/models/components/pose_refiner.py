@@ -1,32 +1,47 @@
-"""A second stage for the U-Net's uncertain poses: ACE's own first-stage values, read at the
-heading's exact wheel and belly offsets, through a small learned per-pose MLP.
+"""A second stage for the U-Net's uncertain poses: window statistics of the height, read at
+the heading's exact wheel and belly offsets, through a small learned per-pose MLP.
 
-Why. ACE decides a pose from a few order statistics of its wheel and belly windows, combined
-at the heading's wheel and belly cell offsets (``mlnav/ace/ace.py``). A per-pose MLP on those
-values predicts ACE's label better than the U-Net does, but over the whole map it would read
-33 values × 8 headings × every cell of the crop, far over the latency budget on a CPU core.
-The U-Net's errors, though, sit where it is unsure: its logit there is near the decision. So
-the MLP runs only on the poses whose U-Net logit lies within ``tau`` of the decision, and
-decides them itself:
+Why. ACE decides a pose from each wheel's height bounds and the belly pan's terrain maxima,
+combined at the heading's wheel and belly cell offsets (``mlnav/ace/ace.py``). A per-pose MLP
+on statistics of those windows predicts ACE's label better than the U-Net does, but over the
+whole map it would read 33 values × 8 headings × every cell of the crop, far over the latency
+budget on a CPU core. The U-Net's errors, though, sit where it is unsure: its logit there is
+near the decision. So the MLP runs only on the poses whose U-Net logit lies within ``tau`` of
+the decision, and decides them itself:
 
-1. **Select** (no weights): the interior poses (every window on the map) with
-   |z − center| < tau, z the U-Net logit and ``center`` its decision logit (calibrated P(fail)
-   = 0.5). Their number depends on the map: the cost grows with the share of hard poses.
-2. **Read** (no weights): ACE's ``FilteredMap`` layers computed from the network input with
-   max pools (:class:`AceWindowFilters`, exact: tested against ``FilteredMap``), gathered at
-   the pose's 6 wheel and M belly offsets: wheel minima, wheel maxima and belly maxima
-   relative to the mean wheel minimum (ACE is blind to a vertical shift; summed wheel by
-   wheel in a fixed order, so torch and ONNX Runtime round it alike and read the same
-   features: the MLP's steep thresholds would magnify ReduceMean's rounding), and whether any
-   window holds a cell ACE cannot bound. Not the U-Net's logit: the MLP's gain on it would
-   multiply the U-Net's float error between torch and ONNX Runtime past the export's parity
-   tolerance. One GatherElements reads the 12 + M values of every pose from a flat table in
-   which a window ACE cannot bound holds ``UNBOUNDED`` (ONNX Runtime gathers single values
-   far faster than table rows).
-3. **Decide**: a pose with a window ACE cannot bound fails ACE (``FAIL_UNKNOWN``) and gets
-   the fail logit; for the others an MLP shared by the 8 headings (the features are in the
-   rover's body frame) gives their logits, on the U-Net's scale, its standardization folded
-   into its first layer. Every other pose keeps the U-Net's logit.
+1. **Select** (no weights): the interior poses (every ACE window on the map,
+   ``Ace.interior``) with |z − center| < tau, z the U-Net logit and ``center`` its decision
+   logit (calibrated P(fail) = 0.5). Their number depends on the map: the cost grows with the
+   share of hard poses.
+2. **Read** (no weights): the refiner's window statistics (:class:`WindowFilters`, max pools
+   of the network input, tested against a per-pose numpy reference), gathered at the pose's
+   6 wheel and M belly offsets: per wheel the min and the max of its square wheel window, per
+   belly rectangle the max of ACE's belly window, relative to the mean wheel minimum (ACE is
+   blind to a vertical shift; summed wheel by wheel in a fixed order, so torch and ONNX
+   Runtime round it alike and read the same features: the MLP's steep thresholds would
+   magnify ReduceMean's rounding), and whether any window holds an unknown cell. Not the
+   U-Net's logit: the MLP's gain on it would multiply the U-Net's float error between torch
+   and ONNX Runtime past the export's parity tolerance. One GatherElements reads the 12 + M
+   values of every pose from a flat table in which a flagged window holds ``UNBOUNDED``
+   (ONNX Runtime gathers single values far faster than table rows).
+3. **Decide**: a pose with a flagged window gets the fail logit (ACE fails a pose as
+   ``FAIL_UNKNOWN`` where a bound needs an unknown cell: any in its belly windows, which are
+   the refiner's, and nearly any in a wheel window, which differs from ACE's wheel kernels
+   only at its rim); for the others an MLP
+   shared by the 8 headings (the features are in the rover's body frame) gives their logits,
+   on the U-Net's scale, its standardization folded into its first layer. Every other pose
+   keeps the U-Net's logit.
+
+The statistics (:func:`refiner_geometry` holds their sizes and rules). The max runs over
+measured and occluded cells (height, or ceiling where occluded: the terrain is no higher).
+The wheel window is square, centred on the wheel's cell, and holds the footprint of a rigid
+wheel at each of the 8 headings plus ``WHEEL_WINDOW_MARGIN``: 13 cells for Perseverance's
+0.263 m × 0.33 m wheels at 0.05 m/cell. Its min reads measured cells, and occluded ones by the
+refiner's own occluded-cell rules (:mod:`~mlnav.models.components.morph`: bridged within
+``BRIDGE_CELLS`` cells of measured terrain, else ``HOLE_DEPTH`` below the window's lowest
+measured cell); a window without a measured cell is flagged. These are features, not ACE's
+bounds: ACE bounds wheels by the rigid-wheel rest over every place the wheel may be, with
+known cells only for the lower bound, and widens heights by the map's noise.
 
 The output jumps where a pose crosses the band's edge. A smooth blend would avoid that, but
 its slope multiplies the U-Net's own float error (torch against ONNX Runtime) by
@@ -43,6 +58,7 @@ see one network.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -51,7 +67,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from mlnav.ace.ace import window_margins
-from mlnav.models.components.morph import _EMPTY, MorphFeatures, _max_filter
+from mlnav.models.components.morph import _EMPTY, MorphFeatures, _max_filter, bridge_sags
 
 N_HEADINGS = 8
 N_WHEELS = 6
@@ -61,7 +77,15 @@ FEATURE_SCALE = 10.0  # relative heights enter the MLP in 0.1 m units
 # random-noise crops, an unclipped MLP's logits grow so large that float32 rounding alone
 # nearly spends the export's parity tolerance).
 LOGIT_BOUND = 30.0
-# Stands in the gathered table for a window holding a cell ACE cannot bound: far above any
+# The wheel window's reach beyond a wheel's footprint (m): the wheel centre's place in its
+# cell and a little of the slip and sweep ACE allows for.
+WHEEL_WINDOW_MARGIN = 0.02
+# Occluded-cell rules of the wheel minimum: bridges of 1 … BRIDGE_CELLS cells (each as far as
+# a rigid wheel spans it, morph.bridge_sags), and the depth (m) taken below the window's
+# lowest measured cell for an occluded cell no bridge reaches.
+BRIDGE_CELLS = 2
+HOLE_DEPTH = 0.10
+# Stands in the gathered table for a window holding an unknown cell: far above any
 # relative height (channel 0 is clipped to ±4 units), so the largest gathered value tells.
 UNBOUNDED = 1.0e4
 
@@ -76,17 +100,44 @@ def _heading_offsets(offsets: Sequence, name: str) -> list[list[tuple[int, int]]
     return out
 
 
-def refiner_geometry(ace: Any) -> dict[str, Any]:
-    """The refiner's geometry keys for the ACE of a dataset: wheel and belly cell offsets per
-    heading, window sizes (cells), the occluded-cell rules."""
-    fp = ace.footprint
+def wheel_window_cells(
+    wheel_radius: float, wheel_width: float, resolution: float, margin: float = WHEEL_WINDOW_MARGIN
+) -> int:
+    """Side (cells, odd) of the square window, centred on a wheel's cell, that holds the
+    wheel's footprint (2R along the heading, W across) at each heading k·45° plus ``margin``.
+
+    Along a grid axis the footprint at heading ψ reaches e = R·|cos ψ| + W/2·|sin ψ| from the
+    wheel centre, at most max(R, W/2, (R + W/2)/√2) over the 8 headings. A window of 2h + 1
+    cells reaches (h + ½)·res from its centre cell's centre, so h = ⌈(e + margin)/res − ½⌉.
+    """
+    reach = max(wheel_radius, wheel_width / 2, (wheel_radius + wheel_width / 2) / math.sqrt(2))
+    half = math.ceil((reach + margin) / resolution - 0.5 - 1e-9)
+    return 2 * max(half, 1) + 1
+
+
+def refiner_geometry(
+    ace: Any,
+    wheel_margin: float = WHEEL_WINDOW_MARGIN,
+    bridge_cells: int = BRIDGE_CELLS,
+    hole_depth: float = HOLE_DEPTH,
+) -> dict[str, Any]:
+    """The refiner's geometry keys for the ACE of a dataset (module docstring): wheel and
+    belly cell offsets per heading (``Ace.heading_offsets``), the wheel window
+    (:func:`wheel_window_cells`) and ACE's belly window (cells), how far ACE's wheel bounds
+    reach from a wheel's cell (cells: the interior is ``Ace.interior``), and the refiner's
+    occluded-cell rules for the wheel minimum."""
+    fp, rover = ace.footprint, ace.rover
+    bridges = bridge_sags(bridge_cells, fp.resolution, rover.wheel_radius, rover.wheel_width)
     return {
         "wheel_offsets": [w.tolist() for w, _ in ace.heading_offsets],
         "belly_offsets": [b.tolist() for _, b in ace.heading_offsets],
-        "wheel_window": 2 * fp.wheel_half + 1,
+        "wheel_window": wheel_window_cells(
+            rover.wheel_radius, rover.wheel_width, fp.resolution, wheel_margin
+        ),
         "belly_window": 2 * fp.belly_half + 1,
-        "bridges": [[int(r), float(s)] for r, s in ace.bridges],
-        "hole_depth": float(ace.params.occluded_hole_depth),
+        "wheel_reach": int(fp.reach),
+        "bridges": [[int(r), float(s)] for r, s in bridges],
+        "hole_depth": float(hole_depth),
     }
 
 
@@ -102,23 +153,23 @@ def check_max_poses(value: Any) -> int | None:
 
 
 # The U-Net's morph channels of the wheel window handed to the refiner (``MorphFeatures``' max
-# and unknown flag, empty windows zeroed): its min reads measured cells only, not ACE's
-# occluded-cell rules, so the refiner computes its own.
+# and unknown flag, empty windows zeroed): its min reads measured cells only, not the
+# refiner's occluded-cell rules, so the refiner computes its own.
 SharedMorph = tuple[torch.Tensor, torch.Tensor]
 
 
-class AceWindowFilters(nn.Module):
-    """(B, 3, H, W) network input → (B, 5, H, W): ACE's ``FilteredMap`` layers wheel_min,
+class WindowFilters(nn.Module):
+    """(B, 3, H, W) network input → (B, 5, H, W): the refiner's window statistics wheel_min,
     wheel_max, wheel_unknown (0/1), belly_max (metres), belly_unknown (0/1) in this order (the
-    wheel taps read the first three, the belly taps the last two), exactly, at every
-    cell whose windows lie on the map and are bounded (tested against ``FilteredMap``);
-    the flags exactly everywhere on the map.
+    wheel taps read the first three, the belly taps the last two), at every cell; off-map
+    cells are left out of every window.
 
-    The maxima are over the measured and occluded cells (the height, the ceiling), which is
-    ``FilteredMap``'s ``upper`` wherever no cell of the window is unknown; a window with one
-    is flagged, and its values mean nothing. The wheel min applies ACE's occluded-cell rules
-    (:class:`MorphFeatures` with ``occluded_rules``, whose max and unknown flag it shares);
-    a wheel window without a measured cell is unknown, as in ACE."""
+    wheel_max and belly_max: the max of the height, or the ceiling where occluded, over the
+    measured and occluded cells of the wheel and belly windows. wheel_min: the min over the
+    window's measured cells and its occluded cells by the occluded-cell rules
+    (:class:`MorphFeatures` with ``occluded_rules``, whose max and unknown flag it shares).
+    The flags: the window holds an unknown, unoccluded cell, or (wheel) no measured cell; a
+    flagged window's values mean nothing."""
 
     def __init__(
         self,
@@ -175,7 +226,8 @@ class PoseRefiner(nn.Module):
     ``tau``: half-width of the selected band of logits around ``center`` (> 0); ``hidden`` ×
     ``layers``: the MLP; ``max_poses``: decide at most this many poses per crop, the band's
     nearest the decision (None: the whole band), which bounds the refiner's cost on the
-    hardest terrain. The geometry keys are :func:`refiner_geometry`'s.
+    hardest terrain. The geometry keys are :func:`refiner_geometry`'s; ``wheel_reach``
+    (cells) None: the wheel window's half.
     ``feature_mean`` / ``feature_std`` (buffers) standardize the features; the fit sets them.
     """
 
@@ -188,6 +240,7 @@ class PoseRefiner(nn.Module):
         bridges: Sequence,
         hole_depth: float,
         tau: float,
+        wheel_reach: int | None = None,
         center: float = 0.0,
         hidden: int = 32,
         layers: int = 2,
@@ -217,16 +270,19 @@ class PoseRefiner(nn.Module):
             )
         self.tau, self.center = float(tau), float(center)
         self.max_poses = check_max_poses(max_poses)
-        self.filters = AceWindowFilters(
-            wheel_window, belly_window, bridges, hole_depth, height_scale
-        )
+        self.filters = WindowFilters(wheel_window, belly_window, bridges, hole_depth, height_scale)
         self.register_buffer("wheel_dr", torch.tensor([[d[0] for d in h] for h in wheels]))
         self.register_buffer("wheel_dc", torch.tensor([[d[1] for d in h] for h in wheels]))
         self.register_buffer("belly_dr", torch.tensor([[d[0] for d in h] for h in bellies]))
         self.register_buffer("belly_dc", torch.tensor([[d[1] for d in h] for h in bellies]))
-        # Per heading the interior (Ace.interior): the cells whose windows all lie on the map.
+        # Per heading the interior (Ace.interior): the cells whose ACE windows, and the
+        # refiner's, all lie on the map.
+        reach = int(wheel_window) // 2 if wheel_reach is None else int(wheel_reach)
+        if reach < 0:
+            raise ValueError(f"refiner.wheel_reach must be ≥ 0 cells, got {wheel_reach}")
+        reach = max(reach, int(wheel_window) // 2)
         margins = [
-            window_margins(w, b, int(wheel_window) // 2, int(belly_window) // 2)
+            window_margins(w, b, reach, int(belly_window) // 2)
             for w, b in zip(wheels, bellies, strict=True)
         ]
         # (4, 8) cells: top, bottom, left, right per heading
@@ -296,8 +352,8 @@ class PoseRefiner(nn.Module):
         return edge
 
     def _table(self, x: torch.Tensor, shared: SharedMorph | None = None) -> torch.Tensor:
-        """(B, C, H, W): the layers the taps read, with ``UNBOUNDED`` wherever the window
-        holds a cell ACE cannot bound: the wheel minimum (flagged by the wheel window), then
+        """(B, C, H, W): the layers the taps read, with ``UNBOUNDED`` wherever the window is
+        flagged (:class:`WindowFilters`): the wheel minimum (flagged by the wheel window), then
         the max of the belly window (flagged by it), or with a belly window of its own the
         wheel maximum (its flag is the wheel minimum's) and the belly maximum."""
         lo, hi, wheel_unknown, belly, belly_unknown = self.filters.layers(x, shared)
@@ -312,8 +368,7 @@ class PoseRefiner(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """For the poses at flat indices ``idx`` into (B, 8, H, W): (N, 12 + M) wheel minima,
         wheel maxima and belly maxima relative to the mean wheel minimum (input units), and
-        (N,) bool, whether any window holds a cell ACE cannot bound (the values are then
-        meaningless). The taps of an interior pose all lie on the map, so they are read
+        (N,) bool, whether any window is flagged (the values are then meaningless). The taps of an interior pose all lie on the map, so they are read
         unpadded, with one GatherElements on the flat table: per pose 12 + M elements, where
         ONNX Runtime's Gather of whole table rows (26 per pose) costs far more."""
         b, _, h, w = x.shape
@@ -337,8 +392,8 @@ class PoseRefiner(nn.Module):
     def pose_features(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
         """(N, n_features) of the poses at flat indices ``idx`` into (B, 8, H, W): wheel
         minima (6), wheel maxima (6), belly maxima (M) relative to the mean wheel minimum, in
-        1 / FEATURE_SCALE m; the unknown flag. An unknown pose's heights are NaN: ACE fails
-        it whatever they are, and so does :meth:`decide`."""
+        1 / FEATURE_SCALE m; the unknown flag. An unknown pose's heights are NaN:
+        :meth:`decide` fails it whatever they are."""
         rel, unknown = self._taps(x, idx)
         rel = torch.where(unknown[:, None], float("nan"), rel * FEATURE_SCALE)
         return torch.cat([rel, unknown[:, None].to(rel.dtype)], dim=1)
@@ -347,7 +402,7 @@ class PoseRefiner(nn.Module):
         """(N, 12 + M) relative heights (input units, :meth:`_taps`) → (N,) MLP logits on the
         U-Net's scale. The standardization and FEATURE_SCALE are folded into the first
         layer (a constant the export folds): one Gemm reads the gathered values. The unknown
-        flag's column meets a 0 there (unknown poses are ACE's rule's, :meth:`decide`)."""
+        flag's column meets a 0 there (unknown poses get the fail logit, :meth:`decide`)."""
         first = self.mlp[0]
         inv = 1.0 / self.feature_std
         weight = first.weight[:, :-1] * (inv[:-1] * FEATURE_SCALE)
@@ -358,8 +413,8 @@ class PoseRefiner(nn.Module):
         return out.reshape(-1).clamp(-LOGIT_BOUND, LOGIT_BOUND) + self.center
 
     def _rule_or_mlp(self, rel: torch.Tensor, unknown: torch.Tensor) -> torch.Tensor:
-        """An unknown pose fails ACE (``FAIL_UNKNOWN``), so it gets the fail logit; any
-        other pose the MLP's."""
+        """An unknown pose gets the fail logit (ACE fails a pose with an unknown cell in a
+        window as ``FAIL_UNKNOWN``, module docstring); any other pose the MLP's."""
         return torch.where(unknown, LOGIT_BOUND + self.center, self._logits(rel))
 
     def decide(self, features: torch.Tensor) -> torch.Tensor:
@@ -415,7 +470,7 @@ class PoseRefiner(nn.Module):
         self, x: torch.Tensor, z: torch.Tensor, shared: SharedMorph | None = None
     ) -> torch.Tensor:
         """Refined logits; ``shared``: the U-Net's morph channels of the wheel window
-        (:meth:`AceWindowFilters.layers`), the same values computed once."""
+        (:meth:`WindowFilters.layers`), the same values computed once."""
         idx = self.selected(z)
         decided = self._rule_or_mlp(*self._taps(x, idx, shared))
         return z.reshape(-1).scatter(0, idx, decided).view_as(z)

@@ -86,16 +86,17 @@ class UNet(DivisibleInputMixin, nn.Module):
             bottleneck stride and a receptive field wider than the rover's wheelbase, which
             ACE's bogie and belly checks span.
         input_stride: run the U-Net on a grid coarser by this factor (1 = the classic
-            U-Net). ACE's answer changes over a wheel window (±0.25 m = ±5 cells at 0.05 m),
-            so a 0.1 m working grid (stride 2) keeps the label's structure at a quarter of the
-            compute. The resampling is lossless both ways: space-to-depth folds each
+            U-Net). ACE's answer changes over a wheel's footprint (±0.3 m = ±6 cells at
+            0.05 m), so a 0.1 m working grid (stride 2) keeps the label's structure at a
+            quarter of the compute. The resampling is lossless both ways: space-to-depth folds each
             ``s × s`` block of cells into ``s²·in_channels`` channels (a rock's one-cell peak,
             which ACE's wheel and belly maxima read, survives), and the head predicts
             ``s²·out_channels`` logits that depth-to-space unfolds into one logit per cell.
         morph_kernels: window sizes (cells, odd) of fixed max / min / unknown filters of the
-            height added to the input before the stem (:class:`MorphFeatures`: ACE's own
-            first stage, its wheel and belly window statistics); ``()`` = none. 11 cells:
-            ACE's wheel and belly windows at 0.05 m/cell.
+            height added to the input before the stem (:class:`MorphFeatures`: wheel and
+            belly window statistics); ``()`` = none. 13 cells at 0.05 m/cell: a wheel's
+            footprint at any of the 8 headings, ACE's belly window, and the pose refiner's
+            wheel window.
         widths: channels of each level, ``depth + 1`` of them, finest first; overrides
             ``base_channels · 2**l`` when given. ONNX Runtime's x86 convolutions work on
             blocks of channels (16 on AVX-512, 8 on AVX2), so widths that are multiples of
@@ -110,7 +111,7 @@ class UNet(DivisibleInputMixin, nn.Module):
         base_channels: int = 12,
         depth: int = 4,
         input_stride: int = 2,
-        morph_kernels: Sequence[int] = (11,),
+        morph_kernels: Sequence[int] = (13,),
         widths: Sequence[int] | None = None,
     ) -> None:
         super().__init__()
