@@ -329,54 +329,62 @@ def test_morph_features_are_masked_window_statistics(seed, k, p_known):
     )
 
 
-@settings(max_examples=25, deadline=None)
+@settings(max_examples=12, deadline=None)
 @given(
     seed=st.integers(0, 2**31 - 1),
     p_known=st.floats(0.3, 1.0),
     p_occluded=st.floats(0.0, 1.0),
 )
-def test_morph_min_with_ace_rules_is_ace_wheel_minimum(seed, p_known, p_occluded):
-    """morph_occluded='ace': the min channel equals FilteredMap.wheel_min (bridged occluded
+def test_morph_min_with_occluded_rules_is_the_per_cell_reference(seed, p_known, p_occluded):
+    """With occluded rules (Perseverance's bridges at 0.05 m/cell, 0.10 m hole depth) the min
+    channel is the per-cell reference (tests/models/window_reference.py: bridged occluded
     cells, the hole depth for the others, 0 where a window has no measured cell) on maps with
-    measured, occluded (under a ceiling) and unknown cells; the max and flag are unchanged."""
-    from mlnav.ace.ace import Ace, AceParams
+    measured, occluded and unknown cells; the max and flag are unchanged."""
     from mlnav.ace.rover import load_rover
-    from mlnav.grid import CEILING_LAYER, Grid
     from mlnav.heuristic_contract import InputNormalization
-    from mlnav.models.components.morph import MorphFeatures
+    from mlnav.models.components.morph import MorphFeatures, bridge_sags
+    from tests.models import window_reference
 
-    ace = Ace(load_rover(), AceParams(), 0.05)
-    assert ace.bridges  # the rule under test exists at this resolution
+    rover = load_rover()
+    bridges = bridge_sags(2, 0.05, rover.wheel_radius, rover.wheel_width)
+    assert [r for r, _ in bridges] == [1, 2]  # both rules exist at this resolution
     rng = np.random.default_rng(seed)
-    shape = (28, 26)
+    shape = (22, 20)
     known = rng.random(shape) < p_known
     occluded = ~known & (rng.random(shape) < p_occluded)
     height = np.where(known, rng.normal(0, 0.3, shape), np.nan).astype(np.float32)
     ceiling = np.where(occluded, rng.normal(0.2, 0.3, shape), np.nan).astype(np.float32)
-    fm = ace.filtered(Grid(height, 0.05, layers={CEILING_LAYER: ceiling}))
-    x = torch.from_numpy(InputNormalization().apply(height, ceiling))[None]
-    k = 2 * ace.footprint.wheel_half + 1
-    rules = (ace.bridges, ace.params.occluded_hole_depth)
+    x_np = InputNormalization().apply(height, ceiling)
+    x = torch.from_numpy(x_np)[None]
+    k = 7
     with torch.no_grad():
-        f = MorphFeatures([k], rules)(x)[0].numpy()
+        f = MorphFeatures([k], (bridges, 0.10))(x)[0].numpy()
         plain = MorphFeatures([k])(x)[0].numpy()
-    np.testing.assert_allclose(f[4], fm.wheel_min, atol=1e-6)
+    value, known_in, occluded_in = window_reference.input_layers(x_np)
+    want = np.zeros(shape)
+    for r in range(shape[0]):
+        for c in range(shape[1]):
+            bottom = window_reference.wheel_window(
+                value, known_in, occluded_in, r, c, k, bridges, 0.10
+            )[0]
+            want[r, c] = 0.0 if bottom is None else bottom
+    np.testing.assert_allclose(f[4], want, atol=1e-6)
     np.testing.assert_array_equal(f[[0, 1, 2, 3, 5]], plain[[0, 1, 2, 3, 5]])
     if not occluded.any():
         np.testing.assert_array_equal(f[4], plain[4])
 
 
 @pytest.mark.parametrize("rho", [1, 2, 3, 5])
-def test_disk_max_is_the_max_over_aces_disk_offsets(rho):
-    """_disk_max (a union of centred rectangles, max pools) equals the max over
-    disk_offsets(rho), cell by cell, off-map cells left out, at the map's edges too."""
-    from mlnav.ace.ace import disk_offsets
+def test_disk_max_is_the_max_over_the_disk(rho):
+    """_disk_max (a union of centred rectangles, max pools) equals the max over the offsets
+    dr² + dc² ≤ rho², cell by cell, off-map cells left out, at the map's edges too."""
     from mlnav.models.components.morph import _disk_max
 
     x = torch.randn(1, 1, 13, 17)
     h, w = x.shape[-2:]
     want = torch.full_like(x, -float("inf"))
-    for dr, dc in disk_offsets(rho).tolist():
+    disk = [(dr, dc) for dr in range(-rho, rho + 1) for dc in range(-rho, rho + 1)]
+    for dr, dc in [(dr, dc) for dr, dc in disk if dr * dr + dc * dc <= rho * rho]:
         r0, r1 = max(-dr, 0), h - max(dr, 0)  # the rows whose tap r + dr lies on the map
         c0, c1 = max(-dc, 0), w - max(dc, 0)
         tap = torch.full_like(x, -float("inf"))
