@@ -5,9 +5,7 @@ the default tree's 1,694 paths that pass from a drive start, on seeded terrains.
 
 Maps, per terrain (4 seeds per slope × k, 24 m, a start where ACE passes on the truth): the
 truth; the map the simulator builds (a view 2 m back fused with the view at the start); the
-same with exact heights; the same without the occlusion-bridging rule
-(``ace.occluded_bridge_cells=0``); and with 1.7-2.5× the noise, the last view only (no
-fusion) and no bridging.
+same with exact heights; and with 1.7-2.5× the noise and the last view only (no fusion).
 """
 
 from __future__ import annotations
@@ -42,7 +40,6 @@ def main() -> None:
 
     rover = load_rover()
     ace = Ace(rover, resolution=0.05)
-    no_bridge = Ace(rover, dataclasses.replace(ace.params, occluded_bridge_cells=0), 0.05)
     tree = load_tree("default")
     valid = np.arange(tree.path_pose_index.shape[1])[None, :] < tree.n_poses[:, None]
     noisy = PerceptionConfig()
@@ -60,7 +57,7 @@ def main() -> None:
         ok = a.poses(grid, poses).passed
         return float((ok[tree.path_pose_index] | ~valid).all(axis=1).mean())
 
-    cols = ["truth", "seen", "seen, exact heights", "seen, no bridging", "seen, noisier, last view"]
+    cols = ["truth", "seen", "seen, exact heights", "seen, noisier, last view"]
     rows, figures = [], {}
     for slope in (float(v) for v in args.slopes.split(",")):
         for k in (float(v) for v in args.k.split(",")):
@@ -79,10 +76,8 @@ def main() -> None:
                 acc["seen"].append(paths_pass(ace, new, poses))
                 m = seen(truth, start, exact, MAP_FUSION, np.random.default_rng(seed))
                 acc["seen, exact heights"].append(paths_pass(ace, m, poses))
-                acc["seen, no bridging"].append(paths_pass(no_bridge, new, poses))
                 m = seen(truth, start, noisier, "latest", np.random.default_rng(seed))
-                # neither the bridging rule nor fusion
-                acc["seen, noisier, last view"].append(paths_pass(no_bridge, m, poses))
+                acc["seen, noisier, last view"].append(paths_pass(ace, m, poses))
             means = [100.0 * float(np.mean(acc[c])) if acc[c] else float("nan") for c in cols]
             rows.append([f"{slope:.0f}", f"{k:.2f}", *means])
             for c, v in zip(cols, means, strict=True):
