@@ -9,9 +9,10 @@ so the planner reads heuristic files without torch and training writes what it r
     over it: the terrain there is no higher), the same way; other unknown cells 0;
   - channel 1: known mask (1 measured, 0 unknown);
   - channel 2: occluded mask (1 where channel 0 holds a ceiling).
-  ACE bridges occluded slivers under a wheel using the ceiling, so the labels depend on it
-  (``benchmarks/bench_label_information.py`` measures how much). The three channels carry
-  everything ACE reads. Relative heights are already invariant to the terrain's absolute
+  ACE counts an occluded cell at its ceiling in its upper bounds (its lower bounds use known
+  cells only), so the labels depend on it (``benchmarks/bench_label_information.py``
+  measures how much). The three channels carry every height ACE reads; its noise margin
+  (± kσ of the map's ``variance`` layer) is not an input. Relative heights are already invariant to the terrain's absolute
   elevation; one fixed scale (not per-sample standardization) keeps slopes comparable between
   samples, which ACE's pitch and roll limits depend on.
 - The output: (8, H, W) logits of P(ACE fails), channel k at heading k·45° CCW from east.
