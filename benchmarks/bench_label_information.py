@@ -4,9 +4,10 @@ input layers reproduces its labels, inside the footprint mask.
     python benchmarks/bench_label_information.py [--dataset data/dataset] [--n 16] [--json PATH]
 
 Labels are ACE on the perceived map, whose occluded cells hold a ceiling (the sight line's
-height) that the occlusion-bridging rule reads. Recomputed from the heights alone, ACE
-disagrees with most labels; from heights + ceilings it reproduces them. Hence the network's
-third input channel (:mod:`mlnav.heuristic_contract`).
+height) that ACE's upper bounds read. Recomputed from the heights alone, ACE disagrees with
+most labels; from heights + ceilings it comes closer, short only of what the map's noise σ
+(not an input) changes. Hence the network's third input channel
+(:mod:`mlnav.heuristic_contract`).
 """
 
 from __future__ import annotations

@@ -368,9 +368,10 @@ class PoseRefiner(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """For the poses at flat indices ``idx`` into (B, 8, H, W): (N, 12 + M) wheel minima,
         wheel maxima and belly maxima relative to the mean wheel minimum (input units), and
-        (N,) bool, whether any window is flagged (the values are then meaningless). The taps of an interior pose all lie on the map, so they are read
-        unpadded, with one GatherElements on the flat table: per pose 12 + M elements, where
-        ONNX Runtime's Gather of whole table rows (26 per pose) costs far more."""
+        (N,) bool, whether any window is flagged (the values are then meaningless). The taps
+        of an interior pose all lie on the map, so they are read unpadded, with one
+        GatherElements on the flat table: per pose 12 + M elements, where ONNX Runtime's
+        Gather of whole table rows (26 per pose) costs far more."""
         b, _, h, w = x.shape
         table = self._table(x, shared)
         hw = h * w
