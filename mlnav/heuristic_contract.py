@@ -12,9 +12,10 @@ so the planner reads heuristic files without torch and training writes what it r
   ACE counts an occluded cell at its ceiling in its upper bounds (its lower bounds use known
   cells only), so the labels depend on it (``benchmarks/bench_label_information.py``
   measures how much). The three channels carry every height ACE reads; its noise margin
-  (± kσ of the map's ``variance`` layer) is not an input. Relative heights are already invariant to the terrain's absolute
-  elevation; one fixed scale (not per-sample standardization) keeps slopes comparable between
-  samples, which ACE's pitch and roll limits depend on.
+  (± kσ of the map's ``variance`` layer) is not an input. Relative heights are already
+  invariant to the terrain's absolute elevation; one fixed scale (not per-sample
+  standardization) keeps slopes comparable between samples, which ACE's pitch and roll
+  limits depend on.
 - The output: (8, H, W) logits of P(ACE fails), channel k at heading k·45° CCW from east.
 - The calibration: class-weighted BCE with fail-class weight w learns the odds of failing
   times w, so calibrated P(fail) = sigmoid(logit − ln w) and a pose fails when its logit
