@@ -66,7 +66,7 @@ def test_refiner_features_are_its_window_statistics_at_the_exact_offsets(
     height[unbounded] = rng.normal(0, 0.15, int(unbounded.sum()))
     # occluded patches wider than a bridge: their inner cells take the hole depth
     for r, c in rng.integers(size // 4, size - 8, (6, 2)):
-        ceiling[r : r + 7, c : c + 7] = height[r : r + 7, c : c + 7] + 0.2
+        ceiling[r : r + 7, c : c + 7] = rng.normal(0.2, 0.2, (7, 7))
         height[r : r + 7, c : c + 7] = np.nan
     x_np = InputNormalization().apply(height, ceiling)
     value, known, occluded = window_reference.input_layers(x_np)
