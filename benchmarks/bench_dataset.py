@@ -74,6 +74,7 @@ def stage_times(cfg: dict, n: int = 8) -> dict[str, float]:
             schema.Sample(
                 crop.height,
                 crop.layers["ceiling"],
+                crop.layers["variance"],
                 amap.fail,
                 amap.cost,
                 {k: 0 for k in schema.META_FIELDS},

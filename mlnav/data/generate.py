@@ -31,7 +31,7 @@ from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
 from mlnav.config import as_dict, check_keys
 from mlnav.data import schema
-from mlnav.grid import CEILING_LAYER, Grid, Pose
+from mlnav.grid import CEILING_LAYER, VARIANCE_LAYER, Grid, Pose
 from mlnav.io import write_json_atomic
 from mlnav.perception import MAP_FUSION, PerceptionConfig, fuse, perceive
 from mlnav.runs import CONFIG_CHANGE_POLICIES, code_version, fingerprint, source_hash
@@ -273,6 +273,7 @@ def generate_pairs(terrain: Terrain, job: TerrainJob, ctx: _Context) -> list[sch
             schema.Sample(
                 height=crop.height - np.float32(z_ref),
                 ceiling=crop.layers[CEILING_LAYER] - np.float32(z_ref),
+                variance=crop.layers[VARIANCE_LAYER],
                 fail=fail,
                 ace_cost=amap.cost,
                 meta={

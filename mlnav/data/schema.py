@@ -11,6 +11,8 @@ dataset                shape, dtype        meaning
 ``known``              (N, C, C) uint8     1 where the rover measured a height
 ``ceiling``            (N, C, C) float32   upper bound on the height of occluded cells,
                                            relative like ``height``; NaN elsewhere
+``variance``           (N, C, C) float32   variance of a measured height (m²), which ACE
+                                           reads as its noise margin; NaN elsewhere
 ``fail``               (N, 8, C, C) uint8  label: 1 where ACE fails at heading channel k
 ``ace_cost``           (N, 8, C, C) f16    ACE cost where it passes, +inf where it fails
 ``meta/<field>``       (N,) …              per-sample metadata (``META_FIELDS``)
@@ -35,7 +37,7 @@ import numpy as np
 
 from mlnav.grid import HEADING_CONVENTION  # noqa: F401  (re-exported: schema attribute)
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2
 INDEX_FILE = "index.json"
 SPLITS = ("train", "val")
 TERRAIN_CLASSES = ("benign", "complex")
@@ -81,6 +83,7 @@ class Sample:
 
     height: np.ndarray  # (C, C) float32
     ceiling: np.ndarray  # (C, C) float32
+    variance: np.ndarray  # (C, C) float32
     fail: np.ndarray  # (8, C, C) bool
     ace_cost: np.ndarray  # (8, C, C) float
     meta: dict[str, Any]
@@ -115,6 +118,12 @@ def write_shard(
                 **comp,
             )
             f.create_dataset(
+                "variance",
+                data=np.stack([s.variance for s in samples]).astype(np.float32),
+                chunks=(1, c, c),
+                **comp,
+            )
+            f.create_dataset(
                 "fail",
                 data=np.stack([s.fail for s in samples]).astype(np.uint8),
                 chunks=(1, 8, c, c),
@@ -140,7 +149,7 @@ def write_shard(
             tmp.unlink()
 
 
-SHARD_DATASETS = ("height", "known", "ceiling", "fail", "ace_cost")
+SHARD_DATASETS = ("height", "known", "ceiling", "variance", "fail", "ace_cost")
 
 
 def check_shard(path: Path) -> dict[str, Any]:

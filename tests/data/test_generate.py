@@ -105,7 +105,8 @@ def test_labels_are_ace_on_the_stored_map(dataset):
     ace = Ace(rover_from_config(cfg["rover"]), AceParams.from_config(cfg["ace"]), 0.1)
     with h5py.File(schema.list_shards(out)[0], "r") as f:
         for i in range(f["height"].shape[0]):
-            grid = Grid(f["height"][i], 0.1, layers={"ceiling": f["ceiling"][i]})
+            layers = {"ceiling": f["ceiling"][i], "variance": f["variance"][i]}
+            grid = Grid(f["height"][i], 0.1, layers=layers)
             amap = ace.map(grid, bounds=False)
             np.testing.assert_array_equal(amap.fail, f["fail"][i].astype(bool))
             # the rover stands where ACE passes on the true terrain

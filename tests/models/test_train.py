@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
 
@@ -81,6 +82,7 @@ def test_training_windows_keep_only_labels_their_input_decides(dataset_dir):
     ace = Ace(
         rover_from_config(config["rover"]), AceParams.from_config(config.get("ace")), dm.resolution
     )
+    exact = Ace(ace.rover, dataclasses.replace(ace.params, noise_sigmas=0.0), dm.resolution)
     torch.manual_seed(3)
     checked = 0
     for i in range(4):
@@ -90,10 +92,14 @@ def test_training_windows_keep_only_labels_their_input_decides(dataset_dir):
         height = np.where(x[1] > 0, value, np.nan).astype(np.float32)
         ceiling = np.where(x[2] > 0, value, np.nan).astype(np.float32)
         grid = Grid(height, dm.resolution, layers={CEILING_LAYER: ceiling})
-        expected = ace.map(grid, bounds=False).fail
+        # The labels carry ACE's noise margin from the map's height variance, which the input
+        # lacks; without it ACE passes at least as much, so every pose it fails is a label
+        # failure, and most of the rest agree.
+        expected = exact.map(grid, bounds=False).fail
         assert mask.any()
-        agree = (expected == y.astype(bool))[mask].mean()
-        assert agree > 0.995, agree  # half-cell ties as in the augmentation test
+        label = y.astype(bool)
+        assert label[mask & expected].mean() > 0.995  # half-cell ties as in the augmentation test
+        assert (expected == label)[mask].mean() > 0.85
         checked += int(mask.sum())
     assert checked > 1000
     # Validation keeps the whole crop.
