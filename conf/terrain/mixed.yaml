@@ -1,12 +1,13 @@
 # Mixed terrain: slope and k drawn independently over both classes' ranges (slopes to 25°,
-# rocks to 14 %), for datasets and Monte Carlo runs that report both classes.
-# P(benign) = P(slope < 15) * P(k <= 0.07) = 15/25 * 0.05/0.12 = 0.25.
+# rocks to 10 %), for datasets and Monte Carlo runs that report both classes.
+# P(benign) = P(slope < 15) * P(k <= 0.07) = 15/25 * 0.05/0.08 = 0.375.
 name: mixed
 size_m: 40.0          # map side (m): a dataset terrain
 resolution: 0.05      # m/cell: the paper's DEM resolution
 slope_deg: [0.0, 25.0]  # planar slope (deg); P(< 15°) = 15/25
 slope_azimuth_deg: [0.0, 360.0]  # uphill direction, CCW from +x (east); any direction
-k: [0.02, 0.14]       # Golombek rock abundance; P(<= 0.07) = 0.05/0.12
+k: [0.02, 0.10]       # Golombek rock abundance; P(<= 0.07) = 0.05/0.08
+terrain_class: null   # either class
 fractal:
   enabled: true
   rms_height_m: 0.03  # as benign: the class is slope and rocks (paper)

@@ -96,6 +96,8 @@ def link_height_range(rover: Rover) -> tuple[tuple[float, float], tuple[float, f
         rover.l_fb * math.sin(rocker0 - a),
         rover.l_fb * math.sin(min(rocker0 + a, math.pi / 2)),
     )
+
+
 _BLOCK_CELLS = 16384
 _POSE_CHUNK = 128
 
@@ -144,7 +146,9 @@ class AceParams:
                 kw["heading_margin"] = math.radians(float(v))
             elif k == "lower_sample_cells":
                 if int(v) != v or v < 1:
-                    raise ValueError(f"ace config: lower_sample_cells must be a whole number ≥ 1, got {v}")
+                    raise ValueError(
+                        f"ace config: lower_sample_cells must be a whole number ≥ 1, got {v}"
+                    )
                 kw[k] = int(v)
             elif k == "belly_sample_spacing":
                 if v <= 0:

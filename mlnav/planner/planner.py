@@ -28,7 +28,6 @@ from mlnav.planner.enav import PlanResult, SearchParams, enav_search
 from mlnav.planner.global_planner import CostToGoMap
 from mlnav.planner.tree import PathCut, PathTree
 
-
 # The search checks poses every 0.25 m (conf/tree); the motion the rover executes is verified
 # at the truth check's spacing before it is chosen: every wheel moves at most 5 cm and the
 # heading at most 2° between verified poses, so every pose driven through lies within

@@ -97,9 +97,7 @@ class TrialResult:
             "overthink_rate_pct": 100.0 * float((checks > OVERTHINK_CHECKS).mean())
             if checks.size
             else float("nan"),
-            "execution_checks_per_cycle": float(
-                np.mean([c.execution_checks for c in self.cycles])
-            )
+            "execution_checks_per_cycle": float(np.mean([c.execution_checks for c in self.cycles]))
             if self.cycles
             else float("nan"),
             "paths_evaluated_per_cycle": float(evaluated.mean())

@@ -282,9 +282,7 @@ def spec_from_config(cfg: Any) -> TerrainSpec:
         raise ValueError(f"terrain.name must be a non-empty string, got {name!r}")
     wanted = cfg.get("terrain_class", d.terrain_class)
     if wanted not in (None, "benign", "complex"):
-        raise ValueError(
-            f"terrain.terrain_class must be benign, complex or null, got {wanted!r}"
-        )
+        raise ValueError(f"terrain.terrain_class must be benign, complex or null, got {wanted!r}")
     return TerrainSpec(
         name=name,
         terrain_class=wanted,

@@ -304,6 +304,7 @@ def test_footprint_covers_the_wheel_at_every_heading(ace):
         [math.cos(math.pi / 4) * ace.rover.x_front - math.sin(math.pi / 4) * ace.rover.y_front,
          math.sin(math.pi / 4) * ace.rover.x_front + math.cos(math.pi / 4) * ace.rover.y_front]
     )  # fmt: skip
+
     # The cell centre nearest the footprint corner, (0.06, 0.29) m from the wheel centre.
     def offset(rc):
         bx, by = grid.cell_to_world(*rc)

@@ -149,7 +149,9 @@ def test_resume_after_kill_redoes_only_missing_shards(tmp_path):
 def test_other_config_in_same_dir_is_refused(tmp_path):
     out = tmp_path / "ds"
     make_dataset(scale_test_config(out), progress=False)
-    with pytest.raises(ValueError, match="another dataset config.*dataset.on_config_change=restart"):
+    with pytest.raises(
+        ValueError, match="another dataset config.*dataset.on_config_change=restart"
+    ):
         make_dataset(scale_test_config(out, "terrain=benign"), progress=False)
 
 

@@ -43,9 +43,7 @@ def random_map(rng, shape, p_known, p_occluded):
     p_known=st.floats(0.6, 1.0),
     p_occluded=st.floats(0.0, 1.0),
 )
-def test_refiner_features_are_its_window_statistics_at_the_exact_offsets(
-    seed, p_known, p_occluded
-):
+def test_refiner_features_are_its_window_statistics_at_the_exact_offsets(seed, p_known, p_occluded):
     """Per interior pose (exactly ACE's interior): the wheel-window minima (with the occluded
     rules) and maxima and the belly-window maxima at the heading's wheel and belly cell
     offsets, relative to the mean wheel minimum, and the unknown flag of any window: a plain

@@ -404,8 +404,6 @@ def test_binned_auroc_matches_exact():
     assert float(m.compute()) == pytest.approx(float(exact), abs=1e-3)
 
 
-
-
 def test_per_epoch_validation_reads_pairs_spread_over_the_split(dataset_dir):
     from mlnav.data.datamodule import spread_indices
 

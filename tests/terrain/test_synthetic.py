@@ -117,7 +117,22 @@ def test_mixed_preset_produces_both_classes_about_evenly():
     # Slope and k are drawn before anything else, so 20 terrains of 10 m are cheap.
     spec = load_preset("mixed", size_m=2.0)
     classes = [generate_terrain(spec, seed).meta.terrain_class for seed in range(20)]
-    assert 5 <= classes.count("benign") <= 15, classes  # P(benign) = 0.51 by construction
+    assert 4 <= classes.count("benign") <= 12, classes  # P(benign) = 0.375 by construction
+
+
+def test_class_presets_draw_only_their_class():
+    """benign and complex redraw (slope, k) until the pair is of their class: complex mixes
+    steep terrains (past 15°) and rock fields (past 7 %)."""
+    for name in ("benign", "complex"):
+        spec = load_preset(name, size_m=2.0)
+        metas = [generate_terrain(spec, seed).meta for seed in range(40)]
+        assert {m.terrain_class for m in metas} == {name}
+        again = generate_terrain(spec, 7).meta
+        assert (again.slope_deg, again.k) == (metas[7].slope_deg, metas[7].k)
+    steep = [m.slope_deg >= 15 for m in metas]
+    assert 0.2 < np.mean(steep) < 0.8  # both kinds of complex terrain
+    with pytest.raises(ValueError, match="never give a benign"):
+        generate_terrain(load_preset("benign", size_m=2.0, slope_deg=[16, 20]), 0)
 
 
 def test_presets_are_full_and_loadable_by_hydra():

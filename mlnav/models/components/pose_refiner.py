@@ -265,9 +265,7 @@ class PoseRefiner(nn.Module):
                 f"the refiner needs tau > 0 (the band of logits it decides), got {tau}"
             )
         if hidden < 1 or layers < 1:
-            raise ValueError(
-                f"the refiner needs hidden ≥ 1 and layers ≥ 1, got {hidden}, {layers}"
-            )
+            raise ValueError(f"the refiner needs hidden ≥ 1 and layers ≥ 1, got {hidden}, {layers}")
         self.tau, self.center = float(tau), float(center)
         self.max_poses = check_max_poses(max_poses)
         self.filters = WindowFilters(wheel_window, belly_window, bridges, hole_depth, height_scale)
