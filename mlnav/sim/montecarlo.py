@@ -73,6 +73,7 @@ CSV_FIELDS = (
     "straight_m",
     "path_inefficiency_pct",
     "ace_checks_per_cycle",
+    "execution_checks_per_cycle",
     "overthink_rate_pct",
     "paths_evaluated_per_cycle",
     "first_pass_rank_mean",
