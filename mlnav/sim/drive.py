@@ -34,6 +34,10 @@ def build_planner(cfg: dict[str, Any], resolution: float) -> Planner:
     )
 
 
+class NoStartError(ValueError):
+    """A terrain offers no start and goal the rover can stand on at the asked distance."""
+
+
 def sample_start_goal(
     truth: Grid, ace: Ace, rng: np.random.Generator, d_min: float, d_max: float, margin: float
 ) -> tuple[Pose, tuple[float, float]]:
@@ -57,7 +61,7 @@ def sample_start_goal(
         ok = ace.poses(truth, poses, filtered=filtered).passed
         if ok[0] and ok[1:].any():
             return Pose(sx, sy, a), (gx, gy)
-    raise ValueError(
+    raise NoStartError(
         f"no start/goal {d_min}-{d_max} m apart fits a {x1 - x0:.0f} m terrain with a {margin} m "
         "margin where the rover can stand; raise terrain.size_m or lower drive.min_distance_m"
     )

@@ -90,6 +90,11 @@ def _metrics(c: dict[str, np.ndarray], idx: np.ndarray) -> dict[str, float]:
     }
 
 
+# Outcome of a trial whose terrain offered nowhere to stand (mlnav.sim.montecarlo): not a
+# drive, so aggregates leave it out and count it apart.
+NO_START = "no_start"
+
+
 def aggregate(
     trials: Iterable[Mapping[str, Any]],
     key: str = "terrain_class",
@@ -106,10 +111,14 @@ def aggregate(
     for t in trials:
         groups[str(t[key])].append(t)
     out: dict[str, dict[str, Any]] = {}
-    for name, ts in sorted(groups.items()):
+    for name, all_ts in sorted(groups.items()):
+        ts = [t for t in all_ts if t.get("outcome") != NO_START]
+        if not ts:
+            out[name] = {"trials": 0, "no_start": len(all_ts), "safety_violations": 0}
+            continue
         c = _columns(ts)
         n = len(ts)
-        m: dict[str, Any] = {"trials": n, **_metrics(c, np.arange(n))}
+        m: dict[str, Any] = {"trials": n, "no_start": len(all_ts) - n, **_metrics(c, np.arange(n))}
         m["safety_violations"] = int(np.nansum(c["violations"]))
         if ci:
             m["success_rate_pct_ci"] = list(wilson_interval(int(c["success"].sum()), n))

@@ -33,6 +33,7 @@ import numpy as np
 
 from mlnav.config import as_dict
 from mlnav.grid import Grid, Pose
+from mlnav.sim.metrics import NO_START
 from mlnav.io import file_sha256, write_atomic
 from mlnav.runs import claim_run_dir, code_version, fingerprint, release_run_dir, source_hash
 from mlnav.terrain.seeds import dataset_terrain_seed, eval_terrain_seed
@@ -48,6 +49,18 @@ TRIAL_CODE = (
     "config.py",
     "heuristic_contract.py",
 )
+# The row of a trial whose terrain has no start/goal pair the rover can stand on.
+NO_START_ROW = {
+    "start_x": float("nan"),
+    "start_y": float("nan"),
+    "start_psi": float("nan"),
+    "goal_x": float("nan"),
+    "goal_y": float("nan"),
+    "outcome": NO_START,
+    "success": False,
+    "safety_violations": 0,
+    "cycles": 0,
+}
 # Fields of a trial row that differ between identical runs (wall-clock timings).
 TIMING_FIELDS = ("wall_s", "planning_ms_per_cycle", "terrain_s")
 CSV_FIELDS = (
@@ -222,7 +235,7 @@ class TrialWorker:
         only on the spec and the config (terrain, start/goal and noise seeds come from it)."""
         from mlnav.perception import PerceptionConfig
         from mlnav.sim.closed_loop import SimParams, run_trial
-        from mlnav.sim.drive import sample_start_goal
+        from mlnav.sim.drive import NoStartError, sample_start_goal
         from mlnav.sim.truth import TruthChecker
 
         cfg, ev = self.cfg, self.cfg["eval"]
@@ -240,14 +253,22 @@ class TrialWorker:
             sx, sy, spsi, gx, gy = (float(v) for v in ev["pairs"][spec.pair_index])
             start, goal = Pose(sx, sy, spsi), (gx, gy)
         else:
-            start, goal = sample_start_goal(
-                truth,
-                planner.ace,
-                rng,
-                float(ev["min_distance_m"]),
-                float(ev["max_distance_m"]),
-                float(ev["edge_margin_m"]),
-            )
+            try:
+                start, goal = sample_start_goal(
+                    truth,
+                    planner.ace,
+                    rng,
+                    float(ev["min_distance_m"]),
+                    float(ev["max_distance_m"]),
+                    float(ev["edge_margin_m"]),
+                )
+            except NoStartError:
+                # Nowhere to stand (a steep rock field): no trial, the same for every variant
+                # (the draw depends on the terrain and ACE only); aggregates leave it out.
+                row = {"variant": ev["name"], **asdict(spec), **meta, **NO_START_ROW}
+                row["terrain_s"] = terrain_s
+                row["wall_s"] = time.perf_counter() - t0
+                return None, planner, truth, row
         planner.heuristic.clear_cache()
         trial = run_trial(
             truth,

@@ -38,3 +38,19 @@ def test_aggregate_by_class_as_spec_defines():
     assert b["overthink_rate_pct"] == pytest.approx(50.0)
     assert agg["complex"]["success_rate_pct"] == 100.0 and agg["complex"]["safety_violations"] == 0
     assert math.isfinite(agg["complex"]["path_inefficiency_pct"])
+
+
+def test_trials_without_a_start_are_left_out_and_counted():
+    """A terrain with nowhere to stand is no drive: it changes no metric, only the count."""
+    from mlnav.sim.metrics import NO_START, aggregate
+
+    drive = {"terrain_class": "complex", "success": True, "outcome": "success", "cycles": 10,
+             "ace_checks_per_cycle": 100.0, "path_inefficiency_pct": 5.0,
+             "safety_violations": 0}  # fmt: skip
+    none = {"terrain_class": "complex", "success": False, "outcome": NO_START, "cycles": 0,
+            "safety_violations": 0}  # fmt: skip
+    with_gap = aggregate([drive, none, drive])["complex"]
+    without = aggregate([drive, drive])["complex"]
+    assert with_gap["trials"] == 2 and with_gap["no_start"] == 1
+    assert with_gap["success_rate_pct"] == without["success_rate_pct"] == 100.0
+    assert aggregate([none])["complex"] == {"trials": 0, "no_start": 1, "safety_violations": 0}
