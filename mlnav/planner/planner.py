@@ -251,7 +251,9 @@ class Planner:
             length = float(tree.pose_distance[last])
         d = min(distance_m, length)
         # Driving: the arc turns the rover, so a wheel at reach ρ moves ds·(1 + ρ|κ|) per ds.
-        kappa = float(np.abs(tree.curvatures[path]).max()) if d > 0 else 0.0
+        # The arcs the drive enters (so paths sharing their executed part sample it alike).
+        starts = np.concatenate([[0.0], np.cumsum(tree.arc_lengths[path])[:-1]])
+        kappa = float(np.abs(tree.curvatures[path][starts < d]).max()) if d > 0 else 0.0
         ds = EXECUTION_CHECK_STEP_M / (1.0 + self._wheel_reach * kappa)
         ds = min(ds, EXECUTION_CHECK_STEP_RAD / kappa) if kappa > 0 else ds
         n_drive = int(math.ceil(d / ds - 1e-9))

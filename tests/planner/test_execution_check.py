@@ -87,3 +87,20 @@ def test_plan_verifies_the_chosen_motion_and_counts_it():
     assert log.chosen is not None and log.vetoed == 0
     assert log.execution_checks >= len(p.executed_motion(log.pose, log.chosen, 1.0))
     assert p.verify_executed(log, grid, 1.0)
+
+
+def test_paths_sharing_their_executed_part_verify_the_same_poses():
+    """The vet caches by the executed part: paths with the same turn and first arc (they differ
+    only after 3 m) must give the same dense motion for the first metre."""
+    p = planner()
+    tree = p.tree
+    pose = Pose(1.0, 2.0, 0.3)
+    cut = tree.cut_at()
+    by_key = {}
+    for path in range(tree.n_paths):
+        key = tuple(p.executed_pose_ids_of(path, cut, 1.0).tolist())
+        motion = p.executed_motion(pose, path, 1.0, cut)
+        if key in by_key:
+            np.testing.assert_array_equal(by_key[key], motion)
+        by_key[key] = motion
+    assert len(by_key) < tree.n_paths  # paths do share executed parts
