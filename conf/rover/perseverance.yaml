@@ -23,15 +23,18 @@ belly:
   height: 0.60
 
 # ACE limits. Sources: Curiosity's public flight limits (pitch/roll ±15°, tilt 30°, bogie 17°,
-# differential 7°); ENav's first tilt limit on Mars was 16°. The rocker and bogie limits are
-# Curiosity's. Pitch and roll are allowed up to 25°, between the ±15° attitude limit and the 30°
-# tilt limit, so that the paper's complex slopes (15-25°) are drivable where the rocks allow.
+# differential 7°); ENav's first tilt limit on Mars was 16°. Pitch and roll are allowed up to
+# 25°, between the ±15° attitude limit and the 30° tilt limit, so that the paper's complex
+# slopes (15-25°) are drivable where the rocks allow. The bogie limit is 20°: at Curiosity's 17°
+# Baseline reached the goal on 8 of 17 complex terrains that are not the test suite (eval seeds
+# 424242 and 515151), at 20° on 10 of 17 (paper: 69.9 %); the rocker limit (7° or 10°) made
+# no difference there.
 limits:
   roll_deg: 25.0        # between Curiosity's ±15° attitude limit and its 30° tilt limit
   pitch_deg: 25.0
   tilt_deg: 30.0        # Curiosity's tilt limit
   rocker_deg: 7.0       # Curiosity's differential limit
-  bogie_deg: 17.0       # Curiosity's bogie limit
+  bogie_deg: 20.0       # Curiosity's 17°, widened (above)
   min_clearance: 0.20   # belly pan over terrain (m): rocks up to ~0.4 m pass on flat ground
   max_wheel_drop: null  # optional (m): z+ - z- within one wheel box; null = not checked
 
