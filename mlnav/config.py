@@ -29,3 +29,19 @@ def check_keys(cfg: Mapping[str, Any], valid: Iterable[str], section: str) -> No
             f"unknown key(s) {', '.join(f'{section}.{u}' for u in unknown)}; "
             f"valid keys: {', '.join(sorted(valid))}"
         )
+
+
+def dataclass_from_config(cls: type, cfg: Any, section: str) -> Any:
+    """An instance of dataclass ``cls`` from a dict or Hydra ``DictConfig`` (``cfg`` itself if
+    it already is one, the defaults if None): missing keys take the defaults, an unknown key
+    is a ValueError naming it (``_target_`` is dropped)."""
+    from dataclasses import fields
+
+    if cfg is None:
+        return cls()
+    if isinstance(cfg, cls):
+        return cfg
+    cfg = as_dict(cfg, section)
+    valid = [f.name for f in fields(cls)]
+    check_keys(cfg, valid, section)
+    return cls(**{k: v for k, v in cfg.items() if k in valid})

@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from mlnav.config import as_dict, check_keys
+from mlnav.config import dataclass_from_config
 
 
 @dataclass(frozen=True)
@@ -70,14 +70,7 @@ class PerceptionConfig:
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any] | PerceptionConfig | None) -> PerceptionConfig:
         """Build from a dict or Hydra ``DictConfig``; missing keys take the defaults."""
-        if cfg is None:
-            return cls()
-        if isinstance(cfg, cls):
-            return cfg
-        cfg = as_dict(cfg, "perception")
-        valid = [f.name for f in fields(cls)]
-        check_keys(cfg, valid, "perception")
-        return cls(**{k: v for k, v in cfg.items() if k in valid})
+        return dataclass_from_config(cls, cfg, "perception")
 
     @property
     def fov(self) -> float:

@@ -33,9 +33,9 @@ import numpy as np
 
 from mlnav.config import as_dict
 from mlnav.grid import Grid, Pose
-from mlnav.sim.metrics import NO_START
 from mlnav.io import file_sha256, write_atomic
 from mlnav.runs import claim_run_dir, code_version, fingerprint, release_run_dir, source_hash
+from mlnav.sim.metrics import NO_START
 from mlnav.terrain.seeds import dataset_terrain_seed, eval_terrain_seed
 
 # The code a trial's result depends on (its hash is part of the run's fingerprint).

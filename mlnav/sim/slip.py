@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from mlnav.ace.rover import Rover
-from mlnav.config import as_dict, check_keys
+from mlnav.config import dataclass_from_config
 from mlnav.grid import Grid, Pose, rotate
 
 _STILL_M = 1e-9  # a step shorter than this moves no wheel along the ground: a turn in place
@@ -65,14 +65,7 @@ class SlipParams:
     @classmethod
     def from_config(cls, cfg: Mapping[str, Any] | SlipParams | None) -> SlipParams:
         """Build from a dict or Hydra ``DictConfig``; missing keys take the defaults."""
-        if cfg is None:
-            return cls()
-        if isinstance(cfg, cls):
-            return cfg
-        cfg = as_dict(cfg, "sim.slip")
-        valid = [f.name for f in fields(cls)]
-        check_keys(cfg, valid, "sim.slip")
-        return cls(**cfg)
+        return dataclass_from_config(cls, cfg, "sim.slip")
 
 
 @dataclass(frozen=True)
