@@ -25,10 +25,10 @@ belly:
 # ACE limits. Sources: Curiosity's public flight limits (pitch/roll ±15°, tilt 30°, bogie 17°,
 # differential 7°); ENav's first tilt limit on Mars was 16°. Pitch and roll are allowed up to
 # 25°, between the ±15° attitude limit and the 30° tilt limit, so that the paper's complex
-# slopes (15-25°) are drivable where the rocks allow. The bogie limit is 20°: at Curiosity's 17°
-# Baseline reached the goal on 8 of 17 complex terrains that are not the test suite (eval seeds
-# 424242 and 515151), at 20° on 10 of 17 (paper: 69.9 %); the rocker limit (7° or 10°) made
-# no difference there.
+# slopes (15-25°) are drivable where the rocks allow. The bogie limit is Curiosity's 17° widened
+# to 20°: ACE's bogie bound carries the spread of the middle and rear wheels' height intervals
+# on slopes (benchmarks/bench_ace_tightness.py), and at 17° the planner is boxed in on complex
+# terrain that it drives at 20°; the rocker limit is Curiosity's.
 limits:
   roll_deg: 25.0        # between Curiosity's ±15° attitude limit and its 30° tilt limit
   pitch_deg: 25.0
