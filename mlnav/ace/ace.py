@@ -203,11 +203,6 @@ class FilteredMap:
             upper, kb, borderType=cv2.BORDER_CONSTANT, borderValue=float(BIG)
         )
 
-    def core(self, layer: np.ndarray) -> np.ndarray:
-        """The unpadded (H, W) view of a padded layer."""
-        p = self.pad
-        return layer[p:-p, p:-p]
-
 
 def _shift_max(
     src: np.ndarray,
@@ -584,12 +579,8 @@ class Ace:
         z_hi = np.empty((6, n), np.float32)
         width = fm.upper.shape[1]
         flat_up = fp.upper_offsets[:, 0] * width + fp.upper_offsets[:, 1]
-        # Lower bound: the cells every lattice point's kernel reads, gathered once per wheel,
-        # then each (lattice point, kernel offset) pair as an index into that patch.
-        pairs = fp.lower_samples[:, None, :] + fp.lower_offsets[None, :, :]  # (S, K', 2)
-        patch, where = np.unique(pairs.reshape(-1, 2), axis=0, return_inverse=True)
-        where = where.reshape(pairs.shape[:2])
-        flat_patch = patch[:, 0] * width + patch[:, 1]
+        # Lower bound: the cells every lattice point's kernel reads, gathered once per wheel.
+        flat_patch = fp.lower_patch[:, 0] * width + fp.lower_patch[:, 1]
         upper, lower = fm.upper.ravel(), fm.lower.ravel()
         base = wr * width + wc  # (N, 6) flat index of each wheel's cell in the padded layers
         # Offsets lead every gathered array, so each max / min combines whole (6, n) slabs.
@@ -600,7 +591,7 @@ class Ace:
             up += fp.upper_values(psi[sl]).T[:, None, :]
             z_hi[:, sl] = up.max(axis=0)
             cells = lower[flat_patch[:, None, None] + b]  # (|patch|, 6, n)
-            lo = cells[where.T]  # (K', S, 6, n)
+            lo = cells[fp.lower_patch_index]  # (K', S, 6, n)
             lo += fp.lower_values(psi[sl]).T[:, None, None, :]
             z_lo[:, sl] = lo.max(axis=0).min(axis=0)
         belly_max = fm.belly_max[br, bc].T

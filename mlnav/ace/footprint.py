@@ -128,6 +128,10 @@ class Footprint:
     lower_samples: np.ndarray  # (S, 2) integer cell offsets of that lattice
     upper_offsets: np.ndarray  # (K, 2) every offset an upper kernel may use
     lower_offsets: np.ndarray  # (K', 2) every offset a lower kernel may use
+    # The cells every (lattice point, lower-kernel offset) pair reads: (P, 2) offsets, and
+    # (K', S) the index into them of offset k' from lattice point s.
+    lower_patch: np.ndarray
+    lower_patch_index: np.ndarray
     reach: int  # cells: no window of a wheel reaches farther from the wheel's cell
     belly_xy: np.ndarray  # (M, 2) body-frame centres of the belly rectangles
     belly_edges_x: np.ndarray  # (nx + 1,) body-frame x of the rectangles' edges
@@ -173,6 +177,8 @@ class Footprint:
         lower_reach = math.hypot(r - cover - rotation, hw - cover - rotation) / resolution
         upper_offsets = _disk_offsets(upper_reach)
         lower_offsets = _disk_offsets(lower_reach)
+        pairs = lower_samples[:, None, :] + lower_offsets[None, :, :]  # (S, K', 2)
+        lower_patch, where = np.unique(pairs.reshape(-1, 2), axis=0, return_inverse=True)
         reach = max(
             int(np.abs(upper_offsets).max()),
             int(np.abs(lower_samples).max()) + int(np.abs(lower_offsets).max()),
@@ -197,6 +203,8 @@ class Footprint:
             lower_samples=lower_samples,
             upper_offsets=upper_offsets,
             lower_offsets=lower_offsets,
+            lower_patch=lower_patch,
+            lower_patch_index=where.reshape(pairs.shape[:2]).T,
             reach=reach,
             belly_xy=belly_xy,
             belly_edges_x=ex,

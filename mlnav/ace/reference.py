@@ -41,16 +41,20 @@ def _heights(ace: Ace, grid: Grid, r: int, c: int) -> tuple[float | None, float 
     return None, None
 
 
-def _st(dr: int, dc: int, psi: float, res: float) -> tuple[float, float]:
-    """|s|, |t| (m) of a cell offset in the frame of heading psi (multiples of 45° exact)."""
+def _cos_sin(psi: float) -> tuple[float, float]:
+    """cos and sin of heading psi, exact at multiples of 45°."""
     eighth = psi / (math.pi / 4)
     if abs(eighth - round(eighth)) < 1e-12:
         k = round(eighth) % 8
         cs = [(1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1)][k]
         norm = math.sqrt(0.5) if k % 2 else 1.0
-        cos, sin = cs[0] * norm, cs[1] * norm
-    else:
-        cos, sin = math.cos(psi), math.sin(psi)
+        return cs[0] * norm, cs[1] * norm
+    return math.cos(psi), math.sin(psi)
+
+
+def _st(dr: int, dc: int, psi: float, res: float) -> tuple[float, float]:
+    """|s|, |t| (m) of a cell offset in the frame of heading psi."""
+    cos, sin = _cos_sin(psi)
     dx, dy = dc * res, dr * res
     s = abs(dx * cos + dy * sin)
     t = abs(-dx * sin + dy * cos)
@@ -68,9 +72,8 @@ def wheel_bounds(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> tuple[
     res, radius, half_w = fp.resolution, fp.wheel_radius, fp.wheel_width / 2
     r0, c0 = (int(v) for v in grid.world_to_cell(np.array(x), np.array(y)))
     rot = math.hypot(radius, half_w) * math.sin(p.heading_margin)
-    cell = 0.5 * res * (abs(math.cos(psi)) + abs(math.sin(psi)))
-    if abs(psi / (math.pi / 4) - round(psi / (math.pi / 4))) < 1e-12:
-        cell = 0.5 * res * (1.0 if round(psi / (math.pi / 4)) % 2 == 0 else math.sqrt(2.0))
+    cos, sin = _cos_sin(psi)
+    cell = 0.5 * res * (abs(cos) + abs(sin))  # the centre anywhere in its cell
     shift = p.sweep_margin + p.pose_margin
     reach = int(math.ceil(math.hypot(radius + shift + rot + res, half_w + shift + rot + res) / res))
     # Upper: every sample that a centre within `shift` (and the cell) may rest on, turned by

@@ -140,9 +140,9 @@ class Planner:
 
         def vet(path: int) -> bool:
             # Paths sharing their turn and first arc execute the same motion: verified once.
-            key = tuple(self.executed_pose_ids_of(path, cut, execute_m).tolist())
+            key = tuple(self.executed_pose_ids(path, execute_m, cut.n_poses).tolist())
             if key not in verified:
-                motion = self.executed_motion(pose, path, execute_m, cut)
+                motion = self.executed_motion(pose, path, execute_m, cut.n_poses)
                 ok = bool(self.ace.poses(grid, motion, filtered=filtered).passed.all())
                 verified[key] = ok
                 tally["checks"] += len(motion)
@@ -175,7 +175,7 @@ class Planner:
             execution_checks=tally["checks"],
             vetoed=tally["vetoed"],
         )
-        self._last_check = (log, filtered, cut)
+        self._last_check = (log, filtered)
         return log
 
     def cost_context(
@@ -206,38 +206,27 @@ class Planner:
             reached_goal=cut.reached if cut.any_reached else None,
         )
 
-    def executed_pose_ids_of(self, path: int, cut: PathCut, distance_m: float) -> np.ndarray:
-        """Tree pose indices that executing ``path`` (as ``cut`` cut it at the goal) for
-        ``distance_m`` covers: its turn poses and its arc poses up to that distance."""
+    def executed_pose_ids(
+        self, path: int, distance_m: float, n_poses: np.ndarray | None = None
+    ) -> np.ndarray:
+        """Tree pose indices that executing ``path`` for ``distance_m`` covers: its turn poses
+        and its arc poses up to that distance, within the path as a cycle cut it at the goal
+        (``n_poses`` (P,), as :attr:`CycleLog.n_poses`; None: whole paths)."""
         tree = self.tree
-        ids = tree.path_pose_index[path, : cut.n_poses[path]]
+        n = tree.n_poses[path] if n_poses is None else n_poses[path]
+        ids = tree.path_pose_index[path, :n]
         n_turn = tree.n_turn_poses[path]
         driven = ids[n_turn:]
         return np.concatenate(
             [ids[:n_turn], driven[tree.pose_distance[driven] <= distance_m + 1e-9]]
         )
 
-    def executed_pose_ids(self, cycle: CycleLog, distance_m: float) -> np.ndarray:
-        """Tree pose indices of what executing the cycle's chosen path for ``distance_m``
-        covers: its turn poses and its arc poses up to that distance, within the path as the
-        cycle cut it at the goal — the poses the search checked."""
-        return self.executed_pose_ids_of(cycle.chosen, self._cut_of(cycle), distance_m)
-
-    def _cut_of(self, cycle: CycleLog) -> PathCut:
-        last = getattr(self, "_last_check", None)
-        if last is not None and last[0] is cycle:
-            return last[2]
-        tree = self.tree
-        cut = tree.cut_at()
-        if cycle.n_poses is not None:
-            cut = PathCut(**{**cut.__dict__, "n_poses": cycle.n_poses})
-        return cut
-
     def executed_motion(
-        self, pose: Pose, path: int, distance_m: float, cut: PathCut | None = None
+        self, pose: Pose, path: int, distance_m: float, n_poses: np.ndarray | None = None
     ) -> np.ndarray:
         """World poses (K, 3) of executing ``path`` from ``pose``: its turn in place, then
-        the first ``distance_m`` of driving (stopping where ``cut`` ends the path), at most
+        the first ``distance_m`` of driving (stopping where a cycle's cut at the goal,
+        ``n_poses`` as in :meth:`executed_pose_ids`, ends the path), at most
         EXECUTION_CHECK_STEP_M of wheel motion and EXECUTION_CHECK_STEP_RAD of heading apart."""
         tree = self.tree
         turn = float(wrap_angle(tree.turn_angle[path]))
@@ -246,9 +235,8 @@ class Planner:
         headings = turn * np.arange(1, n_turn + 1) / max(n_turn, 1)
         turning = np.stack([np.zeros(n_turn), np.zeros(n_turn), headings], axis=1)
         length = float(tree.length[path])
-        if cut is not None and cut.n_poses[path] < tree.n_poses[path]:
-            last = tree.path_pose_index[path, cut.n_poses[path] - 1]
-            length = float(tree.pose_distance[last])
+        if n_poses is not None and n_poses[path] < tree.n_poses[path]:
+            length = float(tree.pose_distance[tree.path_pose_index[path, n_poses[path] - 1]])
         d = min(distance_m, length)
         # Driving: the arc turns the rover, so a wheel at reach ρ moves ds·(1 + ρ|κ|) per ds.
         # The arcs the drive enters (so paths sharing their executed part sample it alike).
@@ -272,7 +260,7 @@ class Planner:
         # The cycle's own filters if this is the cycle just planned (the map has not changed).
         same = last is not None and last[0] is cycle and last[1].grid is grid
         filtered = last[1] if same else self.ace.filtered(grid)
-        motion = self.executed_motion(cycle.pose, cycle.chosen, distance_m, self._cut_of(cycle))
+        motion = self.executed_motion(cycle.pose, cycle.chosen, distance_m, cycle.n_poses)
         return bool(self.ace.poses(grid, motion, filtered=filtered).passed.all())
 
     def motion(self, pose: Pose, path: int, distance_m: float) -> np.ndarray:

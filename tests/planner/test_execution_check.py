@@ -98,8 +98,8 @@ def test_paths_sharing_their_executed_part_verify_the_same_poses():
     cut = tree.cut_at()
     by_key = {}
     for path in range(tree.n_paths):
-        key = tuple(p.executed_pose_ids_of(path, cut, 1.0).tolist())
-        motion = p.executed_motion(pose, path, 1.0, cut)
+        key = tuple(p.executed_pose_ids(path, 1.0, cut.n_poses).tolist())
+        motion = p.executed_motion(pose, path, 1.0, cut.n_poses)
         if key in by_key:
             np.testing.assert_array_equal(by_key[key], motion)
         by_key[key] = motion
