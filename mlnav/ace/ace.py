@@ -98,6 +98,39 @@ def link_height_range(rover: Rover) -> tuple[tuple[float, float], tuple[float, f
     )
 
 
+# The reference plane's gradient is rounded to this (rise per metre): every front end reads
+# the same plane, and nearly flat maps read exactly flat.
+GRADIENT_STEP = 1e-3
+
+
+def reference_gradient(grid: Grid) -> tuple[float, float]:
+    """(g_x, g_y): the least-squares plane's gradient over the grid's known cells, rounded to
+    ``GRADIENT_STEP``; (0, 0) with fewer than three known cells or a degenerate fit.
+
+    Any gradient gives valid bounds (:mod:`mlnav.ace.footprint`); the fitted one makes them
+    tight where the terrain follows it.
+    """
+    height = grid.height
+    known = np.isfinite(height)
+    if known.sum() < 3:
+        return 0.0, 0.0
+    r, c = np.nonzero(known)
+    x, y = c * grid.resolution, r * grid.resolution  # the origin cancels in a gradient
+    z = height[known].astype(np.float64)
+    a = np.stack([x - x.mean(), y - y.mean()], axis=1)
+    normal = a.T @ a
+    if np.linalg.cond(normal) > 1e12:  # all cells on one line
+        return 0.0, 0.0
+    gx, gy = np.linalg.solve(normal, a.T @ (z - z.mean()))
+    return tuple(float(np.round(v / GRADIENT_STEP) * GRADIENT_STEP) + 0.0 for v in (gx, gy))
+
+
+def _plane_at_offsets(gradient, offsets: np.ndarray, resolution: float) -> np.ndarray:
+    """g·(world offset) (m) of (K, 2) (d_row, d_col) cell offsets."""
+    gx, gy = gradient
+    return (gx * offsets[..., 1] + gy * offsets[..., 0]) * resolution
+
+
 _BLOCK_CELLS = 16384
 _POSE_CHUNK = 128
 
@@ -168,8 +201,10 @@ class FilteredMap:
 
     ``upper`` (m): a known cell's height + kσ, an occluded cell's ceiling, +BIG elsewhere;
     ``lower``: a known cell's height − kσ, −BIG elsewhere; both padded by ``pad`` cells of
-    ±BIG (off the map nothing is known). ``belly_max`` (H, W): the upper height's maximum over
-    the belly window centred on each cell (≥ BIG/2 where the window holds an unknown cell).
+    ±BIG (off the map nothing is known). ``gradient``: the reference plane
+    (:func:`reference_gradient`). ``belly_max`` (H, W): over the belly window centred on each
+    cell, the upper height's maximum relative to the reference plane through that cell (≥ BIG/2
+    where the window holds an unknown cell).
     """
 
     def __init__(self, grid: Grid, footprint: Footprint, noise_sigmas: float):
@@ -198,10 +233,16 @@ class FilteredMap:
         p = self.pad
         self.upper = np.pad(upper, p, constant_values=BIG)
         self.lower = np.pad(lower, p, constant_values=-BIG)
+        self.gradient = reference_gradient(grid)
+        # max over the window of h(u) − g·(u − x): the window's maximum of h − g·u, + g·x.
+        rows, cols = np.indices(grid.shape, dtype=np.float32)
+        plane = _plane_at_offsets(self.gradient, np.stack([rows, cols], -1), grid.resolution)
+        plane = plane.astype(np.float32)
         kb = np.ones((2 * footprint.belly_half + 1,) * 2, np.uint8)
         self.belly_max = cv2.dilate(
-            upper, kb, borderType=cv2.BORDER_CONSTANT, borderValue=float(BIG)
+            upper - plane, kb, borderType=cv2.BORDER_CONSTANT, borderValue=float(BIG)
         )
+        self.belly_max += plane
 
 
 def _shift_max(
@@ -210,27 +251,29 @@ def _shift_max(
     shape: tuple[int, int],
     offsets: list[tuple[int, int]],
     values: np.ndarray | None = None,
+    combine=np.maximum,
 ) -> np.ndarray:
-    """out[r, c] = max_k src[origin + (r, c) + offsets[k]] + values[k] over ``shape``."""
+    """out[r, c] = max_k src[origin + (r, c) + offsets[k]] + values[k] over ``shape``
+    (``combine=np.minimum``: the min)."""
     r0, c0 = origin
     h, w = shape
     out = None
     tmp = np.empty(shape, np.float32) if values is not None else None
     for k, (dr, dc) in enumerate(offsets):
         view = src[r0 + dr : r0 + dr + h, c0 + dc : c0 + dc + w]
-        if values is not None:
+        if values is not None and values[k] != 0:
             np.add(view, values[k], out=tmp)
             view = tmp
         if out is None:
             out = view.copy()
         else:
-            np.maximum(out, view, out=out)
+            combine(out, view, out=out)
     return out
 
 
 def _block_dilation(src: np.ndarray, pad: int, shape: tuple[int, int], block: SeparableBlock):
     """max over the block's offsets q of src[p + q] + value(q), for the (H, W) cells p of a
-    source padded by ``pad``: a flat pass across the heading, then the profile along it."""
+    source padded by ``pad``: a pass across the heading, then one along it."""
     (br, bc), (xr, xc), (ar, ac) = block.base, block.cross, block.along
     ja = block.along_steps
     # The cross pass is needed on the output cells shifted by every along step.
@@ -239,9 +282,29 @@ def _block_dilation(src: np.ndarray, pad: int, shape: tuple[int, int], block: Se
     h, w = shape
     mid_shape = (h + 2 * ext_r, w + 2 * ext_c)
     cross = [(br + int(i) * xr, bc + int(i) * xc) for i in block.cross_steps]
-    mid = _shift_max(src, (pad - ext_r, pad - ext_c), mid_shape, cross)
+    mid = _shift_max(src, (pad - ext_r, pad - ext_c), mid_shape, cross, block.cross_values)
     along = [(int(j) * ar, int(j) * ac) for j in ja]
     return _shift_max(mid, (ext_r, ext_c), shape, along, block.along_values)
+
+
+class WheelBounds(NamedTuple):
+    """ACE's view of the terrain for a batch of poses (m), relative to the reference plane
+    carried with the rover (:mod:`mlnav.ace.footprint`): every height bounds h − g·(o − p),
+    o the rover's true position and p the pose's (for o = p, the height itself).
+
+    ``z_lo, z_hi`` (6, N): wheel-centre heights (``WHEEL_NAMES`` order), each less its
+    side's shift; ``side_lo, side_hi`` (2, N): that shift, for the left and right side (the
+    heading margin turns the sides' mean lateral offset on the plane); ``belly_max`` (M, N):
+    highest terrain in each belly window; ``unknown`` (N,) bool: a window leaves the map, or
+    a bound needed a height no cell gave.
+    """
+
+    z_lo: np.ndarray
+    z_hi: np.ndarray
+    belly_max: np.ndarray
+    unknown: np.ndarray
+    side_lo: np.ndarray
+    side_hi: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -319,24 +382,28 @@ def propagate_bounds(
     belly_terrain_max: np.ndarray,
     unknown: np.ndarray,
     labels_only: bool = False,
+    side_shift: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> AceResult:
     """Closed-form ACE bounds from wheel-centre height intervals.
 
     Args:
         footprint: gives the belly rectangles (``belly_edges_x``/``_y``).
         z_lo, z_hi: (6, ...) lower/upper wheel-centre heights (terrain + wheel radius), m,
-            in ``WHEEL_NAMES`` order.
+            in ``WHEEL_NAMES`` order, each up to its side's shift.
         belly_terrain_max: (M, ...) highest terrain in each belly window, m
             (``footprint.belly_xy`` order).
         unknown: (...) bool, a window touched a cell ACE cannot bound.
         labels_only: skip what only the reported bounds need (their NaN mask where unknown,
             the wheel drop unless it is a limit): for :meth:`Ace.map` with ``bounds=False``.
+        side_shift: (lo, hi), each (2, ...) (left, right): a height added to all three wheels
+            of a side. It moves a side's pivots with it and turns none of its links, so it
+            enters the roll and the clearance only, once per side. None: 0.
     """
     lim = rover.limits
     # (2, 3, ...) views: side (left, right) × wheel (front, middle, rear), WHEEL_NAMES order.
     zl = np.asarray(z_lo).reshape(2, 3, *np.shape(z_lo)[1:])
     zh = np.asarray(z_hi).reshape(2, 3, *np.shape(z_hi)[1:])
-    att = _attitude_bounds(rover, zl, zh)
+    att = _attitude_bounds(rover, zl, zh, side_shift)
     clearance = _belly_clearance(rover, footprint, belly_terrain_max, att)
     need_drop = lim.max_wheel_drop is not None or not labels_only
     wheel_drop = (
@@ -364,10 +431,10 @@ def propagate_bounds(
     return AceResult(passed=passed, cost=cost, fail_bits=bits.astype(np.int16), **bounds)
 
 
-def _attitude_bounds(rover: Rover, zl: np.ndarray, zh: np.ndarray) -> _Attitude:
+def _attitude_bounds(rover: Rover, zl: np.ndarray, zh: np.ndarray, side_shift=None) -> _Attitude:
     """Attitude and suspension bounds from (2, 3, ...) lower/upper wheel-centre heights (side
-    × front, middle, rear): each angle is monotone in each wheel height, so its bounds are
-    the angle at the interval ends that push it each way."""
+    × front, middle, rear) and the sides' shifts: each angle is monotone in each wheel height,
+    so its bounds are the angle at the interval ends that push it each way."""
     kd0, kb0 = rover.kappa_d0, rover.kappa_b0
     f_lo, m_lo, r_lo = zl[:, 0], zl[:, 1], zl[:, 2]
     f_hi, m_hi, r_hi = zh[:, 0], zh[:, 1], zh[:, 2]
@@ -379,6 +446,9 @@ def _attitude_bounds(rover: Rover, zl: np.ndarray, zh: np.ndarray) -> _Attitude:
     kd_hi = rocker_angle(rover, f_lo, zb_hi)
     zd_lo = diff_pivot_height(rover, f_lo, zb_lo)
     zd_hi = diff_pivot_height(rover, f_hi, zb_hi)
+    if side_shift is not None:  # zD(z + c) = zD(z) + c
+        zd_lo = zd_lo + side_shift[0]
+        zd_hi = zd_hi + side_shift[1]
     # beta = kappa_d - kappa_b + const falls with zF, rises with zM, falls with zR
     # (d beta/d zR ≈ 0.26 - 0.93 rad/m < 0 over the mechanical range; tests check the corners).
     beta_hi = rocker_angle(rover, f_lo, bogie_pivot_height(rover, m_hi, r_lo)) - bogie_angle(
@@ -516,6 +586,7 @@ class Ace:
     """
 
     def __init__(self, rover: Rover, params: AceParams | None = None, resolution: float = 0.05):
+        self._kernel_blocks: dict[tuple[float, float], dict] = {}
         self.rover = rover
         self.params = p = params or AceParams()
         self.footprint = Footprint.build(
@@ -546,20 +617,23 @@ class Ace:
         fm = filtered if filtered is not None else self.filtered(grid)
         if fm.grid is not grid:
             raise ValueError("the FilteredMap was built for another grid; rebuild it")
-        z_lo, z_hi, belly_max, unknown = self.wheel_height_bounds(grid, poses, fm)
+        b = self.wheel_height_bounds(grid, poses, fm)
         return propagate_bounds(
-            self.rover, self.params, self.footprint, z_lo, z_hi, belly_max, unknown
+            self.rover,
+            self.params,
+            self.footprint,
+            b.z_lo,
+            b.z_hi,
+            b.belly_max,
+            b.unknown,
+            side_shift=(b.side_lo, b.side_hi),
         )
 
     def wheel_height_bounds(
         self, grid: Grid, poses: np.ndarray, filtered: FilteredMap | None = None
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Step 1 of ACE for (N, 3) poses: wheel-centre height bounds and the belly terrain.
-
-        Returns ``z_lo, z_hi`` (6, N) wheel-centre heights (m, ``WHEEL_NAMES`` order),
-        ``belly_max`` (M, N) highest terrain in each belly window, ``unknown`` (N,) bool: a
-        window leaves the map, or a bound needed a height no cell gave.
-        """
+    ) -> WheelBounds:
+        """Step 1 of ACE for (N, 3) poses: wheel-centre height bounds and the belly terrain
+        (:class:`WheelBounds`)."""
         fm = filtered if filtered is not None else self.filtered(grid)
         fp = self.footprint
         poses = np.asarray(poses, dtype=np.float64)
@@ -573,6 +647,18 @@ class Ace:
         rw, rb = fp.reach, fp.belly_half
         outside = ((wr < rw) | (wr >= h - rw) | (wc < rw) | (wc >= w - rw)).any(axis=1)
         outside |= ((br < rb) | (br >= h - rb) | (bc < rb) | (bc >= w - rb)).any(axis=1)
+        g = fm.gradient
+        # The plane terms: −g·(cell centre − p) + the wheel's offset on the plane (lo, hi).
+        wx, wy = grid.cell_to_world(np.clip(wr, 0, h - 1), np.clip(wc, 0, w - 1))
+        cell_plane = g[0] * (wx - xy[..., 0]) + g[1] * (wy - xy[..., 1])  # (N, 6)
+        body_lo, body_hi = fp.wheel_plane_range(psi, g)
+        side_lo, side_hi = fp.side_plane_range(psi, g)
+        plane_lo = (body_lo - cell_plane - math.hypot(*g) * fp.cover).T.astype(np.float32)
+        plane_hi = (body_hi - cell_plane).T.astype(np.float32)
+        bx, by = grid.cell_to_world(np.clip(br, 0, h - 1), np.clip(bc, 0, w - 1))
+        belly_plane = fp.belly_plane_max(psi, g) - (
+            g[0] * (bx - xy[..., 0]) + g[1] * (by - xy[..., 1])
+        )  # (N, M)
         wr, wc = np.clip(wr, 0, h - 1) + fm.pad, np.clip(wc, 0, w - 1) + fm.pad
         br, bc = np.clip(br, 0, h - 1), np.clip(bc, 0, w - 1)
         z_lo = np.empty((6, n), np.float32)
@@ -581,6 +667,7 @@ class Ace:
         flat_up = fp.upper_offsets[:, 0] * width + fp.upper_offsets[:, 1]
         # Lower bound: the cells every lattice point's kernel reads, gathered once per wheel.
         flat_patch = fp.lower_patch[:, 0] * width + fp.lower_patch[:, 1]
+        lattice = fp.lattice_values(g).astype(np.float32)[:, None, None]  # (S, 1, 1)
         upper, lower = fm.upper.ravel(), fm.lower.ravel()
         base = wr * width + wc  # (N, 6) flat index of each wheel's cell in the padded layers
         # Offsets lead every gathered array, so each max / min combines whole (6, n) slabs.
@@ -588,16 +675,29 @@ class Ace:
             sl = slice(s0, min(s0 + _POSE_CHUNK, n))
             b = base[sl].T[None]  # (1, 6, n)
             up = upper[flat_up[:, None, None] + b]  # (K, 6, n)
-            up += fp.upper_values(psi[sl]).T[:, None, :]
+            along, cross = fp.upper_parts(psi[sl], g)
+            up += cross.T[:, None, :]  # across, then along: the map front end's rounding
+            up += along.T[:, None, :]
             z_hi[:, sl] = up.max(axis=0)
             cells = lower[flat_patch[:, None, None] + b]  # (|patch|, 6, n)
             lo = cells[fp.lower_patch_index]  # (K', S, 6, n)
             lo += fp.lower_values(psi[sl]).T[:, None, None, :]
-            z_lo[:, sl] = lo.max(axis=0).min(axis=0)
-        belly_max = fm.belly_max[br, bc].T
+            rest = lo.max(axis=0)  # (S, 6, n)
+            rest += lattice
+            z_lo[:, sl] = rest.min(axis=0)
+        z_lo += plane_lo
+        z_hi += plane_hi
+        belly_max = fm.belly_max[br, bc].T + belly_plane.T.astype(np.float32)
         unknown = outside | (z_hi >= BIG / 2).any(axis=0) | (z_lo <= -BIG / 2).any(axis=0)
         unknown |= (belly_max >= BIG / 2).any(axis=0)
-        return z_lo, z_hi, belly_max, unknown
+        return WheelBounds(
+            z_lo,
+            z_hi,
+            belly_max,
+            unknown,
+            side_lo.T.astype(np.float32),
+            side_hi.T.astype(np.float32),
+        )
 
     # --- (b) the whole 8-heading map ------------------------------------------------------
     @cached_property
@@ -610,17 +710,49 @@ class Ace:
             for psi in heading_of_channel(np.arange(N_HEADINGS))
         ]
 
-    @cached_property
-    def kernel_blocks(self) -> dict[tuple[str, int], list[SeparableBlock]]:
+    def kernel_blocks(self, gradient) -> dict[tuple[str, int], list[SeparableBlock]]:
         """The separable blocks of the upper and lower wheel kernels of heading channels 0-3
-        (channel k + 4 shares channel k's kernel: it depends on |s| and |t| only)."""
+        on the reference plane ``gradient`` (channel k + 4 shares channel k's kernel)."""
+        gradient = tuple(gradient)
+        cached = self._kernel_blocks.get(gradient)
+        if cached is not None:
+            return cached
         fp = self.footprint
         out = {}
         for k in range(4):
             psi = k * math.pi / 4
-            out["upper", k] = separable_blocks(fp.upper_offsets, fp.upper_values(psi), k)
-            out["lower", k] = separable_blocks(fp.lower_offsets, fp.lower_values(psi), k)
+            along, cross = fp.upper_parts(psi, gradient)
+            out["upper", k] = separable_blocks(fp.upper_offsets, along, cross, k)
+            lower = fp.lower_values(psi)
+            flat = np.where(np.isfinite(lower), np.float32(0), np.float32(-np.inf))
+            out["lower", k] = separable_blocks(fp.lower_offsets, lower, flat, k)
+        if len(self._kernel_blocks) >= 64:
+            self._kernel_blocks.clear()
+        self._kernel_blocks[gradient] = out
         return out
+
+    def plane_terms(self, gradient, k: int):
+        """The reference plane's per-window constants of heading channel k (m, float32):
+        wheels' lo and hi (6, 1, 1), the sides' shift (lo, hi) (2, 1, 1) and belly
+        rectangles' (M,); as :meth:`wheel_height_bounds` computes them for a pose at a cell
+        centre."""
+        fp = self.footprint
+        wheel_off, belly_off = self.heading_offsets[k]
+        psi = float(heading_of_channel(k))
+        res = self.resolution
+        cell_plane = _plane_at_offsets(gradient, wheel_off, res)
+        body_lo, body_hi = fp.wheel_plane_range(psi, gradient)
+        lo = body_lo - cell_plane - math.hypot(*gradient) * fp.cover
+        hi = body_hi - cell_plane
+        belly = fp.belly_plane_max(psi, gradient) - _plane_at_offsets(gradient, belly_off, res)
+        side_lo, side_hi = fp.side_plane_range(psi, gradient)
+        shape, side = (6, 1, 1), (2, 1, 1)
+        return (
+            lo.astype(np.float32).reshape(shape),
+            hi.astype(np.float32).reshape(shape),
+            (side_lo.astype(np.float32).reshape(side), side_hi.astype(np.float32).reshape(side)),
+            belly.astype(np.float32),
+        )
 
     def interior(self, k: int, rows: int, cols: int) -> tuple[int, int, int, int]:
         """(r_lo, r_hi, c_lo, c_hi): the cells whose heading-k windows all lie on a map of
@@ -634,7 +766,7 @@ class Ace:
         """(z⁺, z⁻) (H, W): a wheel whose centre lies in cell (r, c) at heading channel k has
         its centre height within [z⁻, z⁺] (m). The per-pose front end's bounds as fields."""
         shape = fm.grid.shape
-        blocks = self.kernel_blocks
+        blocks = self.kernel_blocks(fm.gradient)
         upper = None
         for b in blocks["upper", k % 4]:
             d = _block_dilation(fm.upper, fm.pad, shape, b)
@@ -643,10 +775,14 @@ class Ace:
         for b in blocks["lower", k % 4]:
             d = _block_dilation(fm.lower, fm.pad, shape, b)
             rest = d if rest is None else np.maximum(rest, d, out=rest)
-        kernel, anchor = _sparse_kernel(self.footprint.lower_samples)
-        lower = cv2.erode(
-            rest, kernel, anchor=anchor, borderType=cv2.BORDER_CONSTANT, borderValue=float(-BIG)
-        )
+        # The least over the lattice, each point moved onto the plane of the wheel's cell.
+        fp = self.footprint
+        samples = fp.lower_samples
+        pad = int(np.abs(samples).max())
+        padded = np.pad(rest, pad, constant_values=-BIG)
+        lattice = fp.lattice_values(fm.gradient).astype(np.float32)
+        offsets = [(int(dr), int(dc)) for dr, dc in samples]
+        lower = _shift_max(padded, (pad, pad), shape, offsets, lattice, combine=np.minimum)
         return upper, lower
 
     def map(
@@ -685,6 +821,7 @@ class Ace:
                 field_cache[k % 4] = self.wheel_fields(fm, k)
             upper, lower = field_cache[k % 4]
             wheel_off, belly_off = self.heading_offsets[k]
+            wheel_lo, wheel_hi, side_shift, belly_plane = self.plane_terms(fm.gradient, k)
             # Row blocks of ~16k cells keep the temporaries of propagate_bounds in cache.
             block = max(1, _BLOCK_CELLS // (c_hi - c_lo))
             for r0 in range(r_lo, r_hi, block):
@@ -699,33 +836,24 @@ class Ace:
                 z_hi = np.stack([upper[v] for v in wv])
                 unknown = (z_hi >= BIG / 2).any(axis=0) | (z_lo <= -BIG / 2).any(axis=0)
                 unknown |= np.logical_or.reduce([belly_unknown[v] for v in bv])
+                z_lo += wheel_lo
+                z_hi += wheel_hi
                 res = propagate_bounds(
                     self.rover,
                     self.params,
                     self.footprint,
                     z_lo,
                     z_hi,
-                    [fm.belly_max[v] for v in bv],
+                    [fm.belly_max[v] + c for v, c in zip(bv, belly_plane, strict=True)],
                     unknown,
                     labels_only=not bounds,
+                    side_shift=side_shift,
                 )
                 for name, arr in out.items():
                     arr[i, r0:r1, c_lo:c_hi] = getattr(res, name)
         empty = np.empty((0,), np.float32)
         result = AceResult(**{f.name: out.get(f.name, empty) for f in fields(AceResult)})
         return AceMap(result=result, headings=tuple(ks), grid=grid)
-
-
-def _sparse_kernel(offsets: np.ndarray) -> tuple[np.ndarray, tuple[int, int]]:
-    """A dilation kernel whose ones sit at the (dr, dc) ``offsets`` around its anchor.
-
-    cv2.dilate computes dst[y, x] = max over ones (i, j) of src[y + i - ay, x + j - ax], so a
-    one at (ay + dr, ax + dc) reads the cell (dr, dc) away from each output cell.
-    """
-    p = int(np.abs(offsets).max())
-    kernel = np.zeros((2 * p + 1, 2 * p + 1), np.uint8)
-    kernel[offsets[:, 0] + p, offsets[:, 1] + p] = 1
-    return kernel, (p, p)  # cv2 anchors are (x, y); the kernel is square and centred
 
 
 @dataclass(frozen=True)

@@ -34,8 +34,23 @@ lattice of points (:attr:`Footprint.lower_samples`, spacing ``lower_sample_cells
 covering radius ``cover`` = spacing / √2) that covers every place the centre can be. On a
 bare plane both bounds collapse onto the true rest up to the margins' effect along the slope.
 
-Every kernel depends on |s| and |t| only, so headings ψ and ψ + 180° share it; for ψ a
-multiple of 45° it is a product of a flat part across the heading and a profile along it
+The rover moves rigidly. Its attitude does not change when every wheel height moves by the
+same amount, so ACE bounds the wheel heights *relative to a reference plane* of gradient g
+(the map's fitted slope, :func:`mlnav.ace.ace.reference_gradient`) carried with the rover:
+the quantity bounded is z_i − g·(o − p), o the rover's true position and p the checked one.
+A centre displaced by d from its cell centre then costs − g·d, and a sample u of the
+footprint enters the upper bound as h(u) + max over (d, rotation δ) of
+[sqrt(R² − s²) − g·d], s = u − d − δ: the *plane kernel* (:meth:`Footprint.upper_parts`),
+the sum of a part along the heading and a part across it. On a plane of gradient g the
+upper bound is then the true rest whatever the displacement; the lower bound adds
+−g·(lattice offset) to each lattice point (:meth:`Footprint.lattice_values`) and loses only
+|g|·cover. What is left is per wheel and exact: − g·(cell centre − p) + g·R(ψ')·r_i, the
+wheel's body offset r_i turned by a heading ψ' within the margin
+(:func:`plane_range`). For g = 0 every formula is the plain rest.
+
+Every kernel depends on the offset's place in the heading's frame only, and turning the
+frame by 180° flips offset and gradient together, so headings ψ and ψ + 180° share it; for
+ψ a multiple of 45° it is a sum of a part across the heading and a part along it
 (:func:`separable_blocks`), which the whole-map front end exploits.
 """
 
@@ -98,14 +113,76 @@ def _disk_offsets(radius_cells: float) -> np.ndarray:
 
 
 def _along_across(offsets: np.ndarray, psi, resolution: float) -> tuple[np.ndarray, np.ndarray]:
-    """|s|, |t| (m) of cell offsets (K, 2) = (d_row, d_col) in the frame of heading(s) ``psi``
-    (scalar → (K,), (N,) → (N, K)), rounded to ``_ROUND_M``."""
+    """Signed s, t (m) of cell offsets (K, 2) = (d_row, d_col) in the frame of heading(s)
+    ``psi`` (s along the heading, t to its left; scalar → (K,), (N,) → (N, K)), rounded to
+    ``_ROUND_M``."""
     c, s = heading_cos_sin(psi)
     c, s = np.asarray(c)[..., None], np.asarray(s)[..., None]
     dx, dy = offsets[:, 1] * resolution, offsets[:, 0] * resolution  # rows grow with y
-    along = np.round(np.abs(dx * c + dy * s) / _ROUND_M) * _ROUND_M
-    across = np.round(np.abs(-dx * s + dy * c) / _ROUND_M) * _ROUND_M
+    along = np.round((dx * c + dy * s) / _ROUND_M) * _ROUND_M
+    across = np.round((-dx * s + dy * c) / _ROUND_M) * _ROUND_M
     return along, across
+
+
+def gradient_in_heading_frame(gradient, psi) -> tuple[np.ndarray, np.ndarray]:
+    """(g_s, g_t): the gradient's components along heading ``psi`` and to its left."""
+    c, s = heading_cos_sin(psi)
+    gx, gy = gradient
+    return gx * c + gy * s, -gx * s + gy * c
+
+
+def plane_along(u, g, e_d, e_r, radius) -> np.ndarray:
+    """Along-heading part of the plane kernel at signed offset ``u`` (m):
+
+        max over d in [−e_d, e_d], δ in [−e_r, e_r], |s| ≤ R of sqrt(R² − s²) − g·d,
+        s = u − d − δ
+
+    (d the centre's displacement, paid along the plane; δ the rotation's, free), −inf where
+    no (d, δ) reaches. Closed form: with v = d + δ the best d is the one that costs least, so
+    the objective is concave and piecewise in v (d pinned at −e_d, then d = v − e_r), and
+    each piece peaks at its clipped stationary point. For g = 0 it is sqrt(R² − (|u| − e)²),
+    e = e_d + e_r.
+    """
+    u, g = np.broadcast_arrays(np.asarray(u, np.float64), np.asarray(g, np.float64))
+    e_d, e_r = np.asarray(e_d, np.float64), float(e_r)
+    flip = g < 0  # A(u; g) = A(−u; −g): solve for g ≥ 0
+    u, g = np.where(flip, -u, u), np.abs(g)
+    e = e_d + e_r
+    v_lo, v_hi = np.maximum(u - radius, -e), np.minimum(u + radius, e)
+    b = e_r - e_d  # d = −e_d up to v = b, then d = v − e_r
+    hi1 = np.minimum(v_hi, b)
+    v1 = np.clip(u, v_lo, np.maximum(hi1, v_lo))
+    f1 = np.where(v_lo <= hi1, profile(u - v1, radius) + g * e_d, -np.inf)
+    lo2 = np.maximum(v_lo, b)
+    w = g * radius / np.sqrt(1.0 + g * g)  # where d/dv sqrt(R² − (u − v)²) = g
+    v2 = np.clip(u - w, lo2, np.maximum(v_hi, lo2))
+    f2 = np.where(lo2 <= v_hi, profile(u - v2, radius) - g * (v2 - e_r), -np.inf)
+    return np.where(np.abs(u) <= radius + e, np.maximum(f1, f2), -np.inf)
+
+
+def plane_across(u, g, e_d, e_r, half_width) -> np.ndarray:
+    """Across-heading part of the plane kernel: max over d in [−e_d, e_d] with
+    |u − d − δ| ≤ w/2 for some δ in [−e_r, e_r] of −g·d; −inf where none. 0 inside for g = 0."""
+    u, g = np.broadcast_arrays(np.asarray(u, np.float64), np.asarray(g, np.float64))
+    e_d = np.asarray(e_d, np.float64)
+    lo = np.maximum(-e_d, u - e_r - half_width)
+    hi = np.minimum(e_d, u + e_r + half_width)
+    value = np.maximum(-g * lo, -g * hi)
+    return np.where(np.abs(u) <= half_width + e_d + e_r, value, -np.inf)
+
+
+def plane_range(points_xy: np.ndarray, psi, gradient, margin: float):
+    """(lo, hi): the range of g·R(ψ')·p over headings ψ' within ``margin`` of ``psi`` for
+    body points ``points_xy`` (P, 2); scalar ψ → (P,), (N,) → (N, P). m."""
+    gx, gy = gradient
+    px, py = points_xy[:, 0], points_xy[:, 1]
+    amp = math.hypot(gx, gy) * np.hypot(px, py)
+    phase = np.asarray(psi, np.float64)[..., None] + np.arctan2(py, px) - math.atan2(gy, gx)
+    phase = np.angle(np.exp(1j * phase))  # wrapped to (−π, π]
+    ends = np.stack([np.cos(phase - margin), np.cos(phase + margin)])
+    hi = np.where(np.abs(phase) <= margin, 1.0, ends.max(axis=0))
+    lo = np.where(math.pi - np.abs(phase) <= margin, -1.0, ends.min(axis=0))
+    return amp * lo, amp * hi
 
 
 @dataclass(frozen=True)
@@ -123,6 +200,7 @@ class Footprint:
     wheel_width: float
     wheel_xy: np.ndarray  # (6, 2) body-frame wheel centres (ground projection)
     shift: float  # m, wheel-centre displacement covered
+    heading_margin: float  # rad, how far the true heading may be from the checked one
     rotation: float  # m, footprint-point displacement of the heading margin
     cover: float  # m, covering radius of the lower-bound sample lattice
     lower_samples: np.ndarray  # (S, 2) integer cell offsets of that lattice
@@ -198,6 +276,7 @@ class Footprint:
             wheel_width=rover.wheel_width,
             wheel_xy=rover.wheel_xy,
             shift=shift,
+            heading_margin=heading_margin,
             rotation=rotation,
             cover=cover,
             lower_samples=lower_samples,
@@ -218,27 +297,71 @@ class Footprint:
         c, s = heading_cos_sin(psi)
         return 0.5 * self.resolution * (np.abs(c) + np.abs(s))
 
-    def upper_values(self, psi) -> np.ndarray:
-        """Upper-kernel values over :attr:`upper_offsets` at heading(s) ``psi``: the most a
-        sample there can hold the wheel centre above itself (m), −inf where it cannot touch
-        the wheel. Scalar ψ → (K,), (N,) → (N, K); float32."""
+    def upper_parts(self, psi, gradient=(0.0, 0.0)) -> tuple[np.ndarray, np.ndarray]:
+        """The plane kernel over :attr:`upper_offsets` at heading(s) ``psi`` as (along, across)
+        parts, whose sum is the most a sample there can hold the wheel centre above itself
+        relative to the reference plane (m); −inf (in both) where it cannot touch the wheel.
+        Scalar ψ → (K,) each, (N,) → (N, K); float32."""
         along, across = _along_across(self.upper_offsets, psi, self.resolution)
-        e = self.shift + self.rotation + np.asarray(self.cell_term(psi))[..., None]
-        r, hw = self.wheel_radius, self.wheel_width / 2
-        inside = (along <= r + e) & (across <= hw + e)
-        value = profile(np.maximum(along - e, 0.0), r)
-        return np.where(inside, value, -np.inf).astype(np.float32)
+        e_d = self.shift + np.asarray(self.cell_term(psi))[..., None]
+        e_r = self.rotation
+        g_s, g_t = gradient_in_heading_frame(gradient, psi)
+        g_s, g_t = np.asarray(g_s)[..., None], np.asarray(g_t)[..., None]
+        a = plane_along(along, g_s, e_d, e_r, self.wheel_radius)
+        c = plane_across(across, g_t, e_d, e_r, self.wheel_width / 2)
+        inside = np.isfinite(a) & np.isfinite(c)
+        a, c = np.where(inside, a, -np.inf), np.where(inside, c, -np.inf)
+        return a.astype(np.float32), c.astype(np.float32)
 
     def lower_values(self, psi) -> np.ndarray:
         """Lower-kernel values over :attr:`lower_offsets` at heading(s) ``psi``: the least a
         sample there holds the wheel centre above itself (m) for a centre within ``cover`` of
         the kernel's point, −inf where the sample may lie outside the footprint."""
-        along, across = _along_across(self.lower_offsets, psi, self.resolution)
+        along, across = (np.abs(a) for a in _along_across(self.lower_offsets, psi, self.resolution))
         e = self.cover + self.rotation
         r, hw = self.wheel_radius, self.wheel_width / 2
         inside = (along + e <= r) & (across + e <= hw)
         value = profile(along + e, r)
         return np.where(inside, value, -np.inf).astype(np.float32)
+
+    @property
+    def side_y(self) -> np.ndarray:
+        """(2,) mean body y (m) of the left and right wheels."""
+        y = self.wheel_xy[:, 1]
+        return np.array([y[:3].mean(), y[3:].mean()])
+
+    def wheel_plane_range(self, psi, gradient) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of g·R(ψ')·(r_i − (0, ȳ)) over the heading margin: each wheel's body
+        offset on the reference plane, less its side's mean lateral offset ȳ (m), which
+        :meth:`side_plane_range` carries; scalar ψ → (6,), (N,) → (N, 6)."""
+        rel = self.wheel_xy - np.repeat(np.stack([np.zeros(2), self.side_y], axis=1), 3, axis=0)
+        return plane_range(rel, psi, gradient, self.heading_margin)
+
+    def side_plane_range(self, psi, gradient) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of g·R(ψ')·(0, ȳ) over the heading margin for the left and right sides:
+        a shift common to a side's three wheels, which turns the rover's roll but none of a
+        side's link angles (m); scalar ψ → (2,), (N,) → (N, 2)."""
+        points = np.stack([np.zeros(2), self.side_y], axis=1)
+        return plane_range(points, psi, gradient, self.heading_margin)
+
+    def belly_plane_max(self, psi, gradient) -> np.ndarray:
+        """Most that the reference plane rises, over the heading margin, at a point of each
+        belly rectangle above the rover's position (m): the rectangle's terrain window is
+        read relative to the plane through its cell. Scalar ψ → (M,), (N,) → (N, M)."""
+        hx = (self.belly_edges_x[1] - self.belly_edges_x[0]) / 2
+        hy = (self.belly_edges_y[1] - self.belly_edges_y[0]) / 2
+        corners = self.belly_xy[:, None, :] + np.array(
+            [[-hx, -hy], [-hx, hy], [hx, -hy], [hx, hy]]
+        )  # (M, 4, 2)
+        _, hi = plane_range(corners.reshape(-1, 2), psi, gradient, self.heading_margin)
+        return hi.reshape(*hi.shape[:-1], len(self.belly_xy), 4).max(axis=-1)
+
+    def lattice_values(self, gradient) -> np.ndarray:
+        """(S,) −g·(lattice offset) (m) of :attr:`lower_samples`: a lower rest at a lattice
+        point, moved onto the reference plane of the wheel's cell."""
+        gx, gy = gradient
+        off = self.lower_samples * self.resolution  # (d_row, d_col) → (y, x)
+        return -(gx * off[:, 1] + gy * off[:, 0])
 
     def cell_offsets(self, points_xy: np.ndarray, psi: float) -> np.ndarray:
         """(K, 2) integer (dr, dc) of body points from a pose at the centre of cell (0, 0).
@@ -255,27 +378,32 @@ class Footprint:
 
 @dataclass(frozen=True)
 class SeparableBlock:
-    """Part of a kernel that is a product: offsets ``base + i·cross + j·along`` for i in
-    ``cross_steps`` and j in ``along_steps``, value ``along_values[j]`` (independent of i)."""
+    """Part of a kernel that is a sum over a product set: offsets ``base + i·cross + j·along``
+    for i in ``cross_steps`` and j in ``along_steps``, value ``cross_values[i] +
+    along_values[j]``."""
 
     base: tuple[int, int]
     cross: tuple[int, int]
     along: tuple[int, int]
     cross_steps: np.ndarray
     along_steps: np.ndarray
+    cross_values: np.ndarray  # float32
     along_values: np.ndarray  # float32
 
 
-def separable_blocks(offsets: np.ndarray, values: np.ndarray, k: int) -> list[SeparableBlock]:
-    """The kernel (``offsets`` (K, 2), ``values`` (K,), −inf = not in it) of map heading
-    channel ``k`` (ψ = k·45°) as separable blocks.
+def separable_blocks(
+    offsets: np.ndarray, along_part: np.ndarray, cross_part: np.ndarray, k: int
+) -> list[SeparableBlock]:
+    """The kernel (``offsets`` (K, 2), value ``along_part + cross_part``, −inf = not in it) of
+    map heading channel ``k`` (ψ = k·45°) as separable blocks.
 
     Axis headings: one block, cross along the other grid axis. Diagonals: the cells with
     d_row + d_col even and odd form two blocks, steps (1, ∓1) across and (1, ±1) along.
-    Raises if the kernel is not such a product (a bug: its tests depend only on |s| and |t|).
+    Raises if the kernel is not such a sum (a bug: each part depends on one coordinate of the
+    heading's frame).
     """
-    keep = np.isfinite(values)
-    offsets, values = offsets[keep], values[keep]
+    keep = np.isfinite(along_part) & np.isfinite(cross_part)
+    offsets, along_part, cross_part = offsets[keep], along_part[keep], cross_part[keep]
     k = k % 4
     if k == 0:
         layouts = [((0, 0), (1, 0), (0, 1))]
@@ -297,23 +425,23 @@ def separable_blocks(offsets: np.ndarray, values: np.ndarray, k: int) -> list[Se
         if len(layouts) == 2:  # diagonal: the block of the parity of d_row + d_col - base
             mine &= rel.sum(axis=1) % 2 == 0
         i, j = i2[mine] // n_c, j2[mine] // n_a
-        v = values[mine]
         used += int(mine.sum())
         if not mine.any():
             continue
-        cross_steps = np.unique(i)
-        along_steps = np.unique(j)
-        table = {(int(a), int(b)): float(c) for a, b, c in zip(i, j, v, strict=True)}
-        along_values = []
-        for jj in along_steps:
-            vals = [table.get((int(ii), int(jj))) for ii in cross_steps]
-            if any(x is None for x in vals) or len(set(vals)) != 1:
-                raise AssertionError(f"ACE kernel of heading channel {k} is not separable")
-            along_values.append(vals[0])
+        cross_steps, i_idx = np.unique(i, return_inverse=True)
+        along_steps, j_idx = np.unique(j, return_inverse=True)
+        cross_values = np.full(len(cross_steps), np.nan, np.float32)
+        along_values = np.full(len(along_steps), np.nan, np.float32)
+        cross_values[i_idx] = cross_part[mine]
+        along_values[j_idx] = along_part[mine]
+        if (
+            len(i) != len(cross_steps) * len(along_steps)
+            or not np.array_equal(cross_values[i_idx], cross_part[mine])
+            or not np.array_equal(along_values[j_idx], along_part[mine])
+        ):
+            raise AssertionError(f"ACE kernel of heading channel {k} is not separable")
         blocks.append(
-            SeparableBlock(
-                base, cross, along, cross_steps, along_steps, np.array(along_values, np.float32)
-            )
+            SeparableBlock(base, cross, along, cross_steps, along_steps, cross_values, along_values)
         )
     if used != len(offsets):
         raise AssertionError(f"ACE kernel of heading channel {k}: offsets left unassigned")

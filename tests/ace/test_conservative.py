@@ -50,8 +50,8 @@ def _violations(rover, res, z, belly_max, footprint):
 
 
 def _sample_inside(rng, z_lo, z_hi, n_samples):
-    """(S, N, 6) wheel heights inside [z_lo, z_hi] (6, N); 30 % of coordinates on a face."""
-    u = rng.uniform(size=(n_samples, z_lo.shape[1], 6))
+    """(S, N, K) heights inside [z_lo, z_hi] (K, N); 30 % of coordinates on a face."""
+    u = rng.uniform(size=(n_samples, z_lo.shape[1], z_lo.shape[0]))
     snap = rng.uniform(size=u.shape) < 0.3
     u = np.where(snap, np.round(u), u)
     return z_lo.T[None] + u * (z_hi - z_lo).T[None]
@@ -69,12 +69,15 @@ def test_conservative_on_random_terrains_1e5_samples(ace):
             0.05,
         )
         poses = random_poses(rng, grid, 1800, 1.7)
-        z_lo, z_hi, belly_max, unknown = ace.wheel_height_bounds(grid, poses)
+        z_lo, z_hi, belly_max, unknown, side_lo, side_hi = ace.wheel_height_bounds(grid, poses)
         res = ace.poses(grid, poses)
         keep = ~unknown & ((res.fail_bits & FAIL_GEOMETRY) == 0)
+        # Each side's three wheels take one shift from [side_lo, side_hi] on top of their box.
+        side = _sample_inside(rng, side_lo[:, keep], side_hi[:, keep], 20)  # (S, N, 2)
         z = _sample_inside(
             rng, z_lo[:, keep].astype(np.float64), z_hi[:, keep].astype(np.float64), 20
         )
+        z += np.repeat(side, 3, axis=-1)
         sub = type(res)(**{k: v[keep] for k, v in res.__dict__.items()})
         b, per_check = _violations(rover, sub, z, belly_max[:, keep], ace.footprint)
         total += z.shape[0] * z.shape[1]
