@@ -295,8 +295,10 @@ class WheelBounds(NamedTuple):
     ``z_lo, z_hi`` (6, N): wheel-centre heights (``WHEEL_NAMES`` order), each less its
     side's shift; ``side_lo, side_hi`` (2, N): that shift, for the left and right side (the
     heading margin turns the sides' mean lateral offset on the plane); ``belly_max`` (M, N):
-    highest terrain in each belly window; ``unknown`` (N,) bool: a window leaves the map, or
-    a bound needed a height no cell gave.
+    highest terrain in each belly window relative to the plane through its cell;
+    ``tilt_lo, tilt_hi`` (2, N): the plane's rise per metre along the heading and to its left
+    (:meth:`Footprint.plane_tilt`); ``unknown`` (N,) bool: a window leaves the map, or a
+    bound needed a height no cell gave.
     """
 
     z_lo: np.ndarray
@@ -305,6 +307,8 @@ class WheelBounds(NamedTuple):
     unknown: np.ndarray
     side_lo: np.ndarray
     side_hi: np.ndarray
+    tilt_lo: np.ndarray
+    tilt_hi: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -383,6 +387,7 @@ def propagate_bounds(
     unknown: np.ndarray,
     labels_only: bool = False,
     side_shift: tuple[np.ndarray, np.ndarray] | None = None,
+    plane_tilt: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> AceResult:
     """Closed-form ACE bounds from wheel-centre height intervals.
 
@@ -398,13 +403,16 @@ def propagate_bounds(
         side_shift: (lo, hi), each (2, ...) (left, right): a height added to all three wheels
             of a side. It moves a side's pivots with it and turns none of its links, so it
             enters the roll and the clearance only, once per side. None: 0.
+        plane_tilt: (lo, hi), each (2, ...): the reference plane's rise per metre along the
+            heading and to its left (:meth:`Footprint.plane_tilt`); the belly terrain is
+            relative to that plane through each rectangle's cell. None: 0.
     """
     lim = rover.limits
     # (2, 3, ...) views: side (left, right) × wheel (front, middle, rear), WHEEL_NAMES order.
     zl = np.asarray(z_lo).reshape(2, 3, *np.shape(z_lo)[1:])
     zh = np.asarray(z_hi).reshape(2, 3, *np.shape(z_hi)[1:])
     att = _attitude_bounds(rover, zl, zh, side_shift)
-    clearance = _belly_clearance(rover, footprint, belly_terrain_max, att)
+    clearance = _belly_clearance(rover, footprint, belly_terrain_max, att, plane_tilt)
     need_drop = lim.max_wheel_drop is not None or not labels_only
     wheel_drop = (
         (zh - zl).reshape(6, *np.shape(att.pitch_min)).max(axis=0) if need_drop else clearance
@@ -481,13 +489,19 @@ def _attitude_bounds(rover: Rover, zl: np.ndarray, zh: np.ndarray, side_shift=No
 
 
 def _belly_clearance(
-    rover: Rover, footprint: Footprint, belly_terrain_max: np.ndarray, att: _Attitude
+    rover: Rover,
+    footprint: Footprint,
+    belly_terrain_max: np.ndarray,
+    att: _Attitude,
+    plane_tilt: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Lower bound (m) of the belly pan's height above the highest terrain under it."""
     # Belly point (xb, yb) height: mean(zD) + (xb - dx) sin(theta) + (c0 - dz) cos(theta)
-    # cos(phi) + yb sin(phi) (SPEC §4); each term bounded below on its own interval. The pan
-    # is a plane, so over a rectangle its lowest point is at a corner: the x and y terms are
-    # bilinear in (edge, sine) and bounded at the ends of both.
+    # cos(phi) + yb sin(phi) (SPEC §4); each term bounded below on its own interval. The
+    # terrain is read relative to the reference plane, a·xb + b·yb at the pan point, so the
+    # pan is compared with it point by point: pan − plane is linear over a rectangle, its
+    # lowest point at a corner, and the x and y terms are bounded at the ends of edge, sine
+    # and plane slope.
     dx, _, dz = rover.diff_pivot
     c0 = rover.belly_height
     s_lo, s_hi = np.sin(att.pitch_min), np.sin(att.pitch_max)
@@ -507,6 +521,16 @@ def _belly_clearance(
     y_edge = [
         y * (sin_roll_lo if y >= 0 else sin_roll_hi) for y in map(float, footprint.belly_edges_y)
     ]
+    if plane_tilt is not None:
+        (a_lo, b_lo), (a_hi, b_hi) = plane_tilt
+        x_edge = [
+            e - x * (a_hi if x >= 0 else a_lo)
+            for e, x in zip(x_edge, map(float, footprint.belly_edges_x), strict=True)
+        ]
+        y_edge = [
+            e - y * (b_hi if y >= 0 else b_lo)
+            for e, y in zip(y_edge, map(float, footprint.belly_edges_y), strict=True)
+        ]
     x_rect = [np.minimum(a, b) for a, b in zip(x_edge[:-1], x_edge[1:], strict=True)]
     y_rect = [np.minimum(a, b) for a, b in zip(y_edge[:-1], y_edge[1:], strict=True)]
     worst = None  # min over rectangles of (x term + y term - terrain max), in place
@@ -627,6 +651,7 @@ class Ace:
             b.belly_max,
             b.unknown,
             side_shift=(b.side_lo, b.side_hi),
+            plane_tilt=(b.tilt_lo, b.tilt_hi),
         )
 
     def wheel_height_bounds(
@@ -656,9 +681,8 @@ class Ace:
         plane_lo = (body_lo - cell_plane - math.hypot(*g) * fp.cover).T.astype(np.float32)
         plane_hi = (body_hi - cell_plane).T.astype(np.float32)
         bx, by = grid.cell_to_world(np.clip(br, 0, h - 1), np.clip(bc, 0, w - 1))
-        belly_plane = fp.belly_plane_max(psi, g) - (
-            g[0] * (bx - xy[..., 0]) + g[1] * (by - xy[..., 1])
-        )  # (N, M)
+        belly_plane = -(g[0] * (bx - xy[..., 0]) + g[1] * (by - xy[..., 1]))  # (N, M)
+        tilt_lo, tilt_hi = fp.plane_tilt(psi, g)
         wr, wc = np.clip(wr, 0, h - 1) + fm.pad, np.clip(wc, 0, w - 1) + fm.pad
         br, bc = np.clip(br, 0, h - 1), np.clip(bc, 0, w - 1)
         z_lo = np.empty((6, n), np.float32)
@@ -697,6 +721,8 @@ class Ace:
             unknown,
             side_lo.T.astype(np.float32),
             side_hi.T.astype(np.float32),
+            tilt_lo.T.astype(np.float32),
+            tilt_hi.T.astype(np.float32),
         )
 
     # --- (b) the whole 8-heading map ------------------------------------------------------
@@ -733,9 +759,9 @@ class Ace:
 
     def plane_terms(self, gradient, k: int):
         """The reference plane's per-window constants of heading channel k (m, float32):
-        wheels' lo and hi (6, 1, 1), the sides' shift (lo, hi) (2, 1, 1) and belly
-        rectangles' (M,); as :meth:`wheel_height_bounds` computes them for a pose at a cell
-        centre."""
+        wheels' lo and hi (6, 1, 1), the sides' shift (lo, hi) (2, 1, 1), the plane's tilt
+        (lo, hi) (2,) and belly rectangles' (M,); as :meth:`wheel_height_bounds` computes
+        them for a pose at a cell centre."""
         fp = self.footprint
         wheel_off, belly_off = self.heading_offsets[k]
         psi = float(heading_of_channel(k))
@@ -744,13 +770,15 @@ class Ace:
         body_lo, body_hi = fp.wheel_plane_range(psi, gradient)
         lo = body_lo - cell_plane - math.hypot(*gradient) * fp.cover
         hi = body_hi - cell_plane
-        belly = fp.belly_plane_max(psi, gradient) - _plane_at_offsets(gradient, belly_off, res)
+        belly = -_plane_at_offsets(gradient, belly_off, res)
         side_lo, side_hi = fp.side_plane_range(psi, gradient)
+        tilt_lo, tilt_hi = fp.plane_tilt(psi, gradient)
         shape, side = (6, 1, 1), (2, 1, 1)
         return (
             lo.astype(np.float32).reshape(shape),
             hi.astype(np.float32).reshape(shape),
             (side_lo.astype(np.float32).reshape(side), side_hi.astype(np.float32).reshape(side)),
+            (tilt_lo.astype(np.float32), tilt_hi.astype(np.float32)),
             belly.astype(np.float32),
         )
 
@@ -821,7 +849,8 @@ class Ace:
                 field_cache[k % 4] = self.wheel_fields(fm, k)
             upper, lower = field_cache[k % 4]
             wheel_off, belly_off = self.heading_offsets[k]
-            wheel_lo, wheel_hi, side_shift, belly_plane = self.plane_terms(fm.gradient, k)
+            terms = self.plane_terms(fm.gradient, k)
+            wheel_lo, wheel_hi, side_shift, plane_tilt, belly_plane = terms
             # Row blocks of ~16k cells keep the temporaries of propagate_bounds in cache.
             block = max(1, _BLOCK_CELLS // (c_hi - c_lo))
             for r0 in range(r_lo, r_hi, block):
@@ -848,6 +877,7 @@ class Ace:
                     unknown,
                     labels_only=not bounds,
                     side_shift=side_shift,
+                    plane_tilt=plane_tilt,
                 )
                 for name, arr in out.items():
                     arr[i, r0:r1, c_lo:c_hi] = getattr(res, name)

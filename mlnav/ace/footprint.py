@@ -344,17 +344,11 @@ class Footprint:
         points = np.stack([np.zeros(2), self.side_y], axis=1)
         return plane_range(points, psi, gradient, self.heading_margin)
 
-    def belly_plane_max(self, psi, gradient) -> np.ndarray:
-        """Most that the reference plane rises, over the heading margin, at a point of each
-        belly rectangle above the rover's position (m): the rectangle's terrain window is
-        read relative to the plane through its cell. Scalar ψ → (M,), (N,) → (N, M)."""
-        hx = (self.belly_edges_x[1] - self.belly_edges_x[0]) / 2
-        hy = (self.belly_edges_y[1] - self.belly_edges_y[0]) / 2
-        corners = self.belly_xy[:, None, :] + np.array(
-            [[-hx, -hy], [-hx, hy], [hx, -hy], [hx, hy]]
-        )  # (M, 4, 2)
-        _, hi = plane_range(corners.reshape(-1, 2), psi, gradient, self.heading_margin)
-        return hi.reshape(*hi.shape[:-1], len(self.belly_xy), 4).max(axis=-1)
+    def plane_tilt(self, psi, gradient) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi) of the reference plane's rise per metre along the heading and to its left,
+        over the heading margin: the plane that the belly pan's clearance is read against;
+        scalar ψ → (2,), (N,) → (N, 2)."""
+        return plane_range(np.eye(2), psi, gradient, self.heading_margin)
 
     def lattice_values(self, gradient) -> np.ndarray:
         """(S,) −g·(lattice offset) (m) of :attr:`lower_samples`: a lower rest at a lattice

@@ -198,9 +198,11 @@ def _clearance(
     mean_zd_lo: float,
     pitch: tuple[float, float],
     roll: tuple[float, float],
+    tilt: tuple[tuple[float, float], tuple[float, float]] = ((0.0, 0.0), (0.0, 0.0)),
 ) -> float:
-    """Belly clearance bound: per rectangle, the lowest pan corner over the (pitch, roll) box
-    (each term at its own worst case) minus the highest terrain in that rectangle's window."""
+    """Belly clearance bound: per rectangle, the lowest pan corner above the reference plane
+    over the (pitch, roll, plane tilt) box (each term at its own worst case) minus the
+    highest terrain above that plane in the rectangle's window."""
     rover, fp = ace.rover, ace.footprint
     (pitch_min, pitch_max), (roll_lo, roll_hi) = pitch, roll
     dx, _, dz = rover.diff_pivot
@@ -219,6 +221,8 @@ def _clearance(
                         for ph in (roll_lo, roll_hi):
                             z = mean_zd_lo + (xb - dx) * math.sin(th) + yb * math.sin(ph)
                             z += (c0 - dz) * cos_pitch * cos_roll
+                            # The plane under the pan point, its slopes at their worst.
+                            z -= max(xb * a for a in tilt[0]) + max(yb * b for b in tilt[1])
                             pan_low = min(pan_low, z)
             clearance = min(clearance, pan_low - belly_max[ix * fp.belly_ny + iy])
     return clearance
@@ -258,8 +262,6 @@ def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> 
         lo.append(a - plane_from_pose(r, cc) + body_lo)
         hi.append(b - plane_from_pose(r, cc) + body_hi)
     belly_max = []  # per belly rectangle, footprint.belly_xy order
-    hx = (fp.belly_edges_x[1] - fp.belly_edges_x[0]) / 2
-    hy = (fp.belly_edges_y[1] - fp.belly_edges_y[0]) / 2
     for bx, by in fp.belly_xy:
         wx, wy = world(bx, by)
         r, cc = (int(v) for v in grid.world_to_cell(np.array(wx), np.array(wy)))
@@ -269,13 +271,8 @@ def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> 
             continue
         m = _belly_max(grid, wx, wy, fp.belly_half, g)
         unknown |= m is None
-        if m is not None:  # the plane's rise over the rectangle, at its corners
-            rise = max(
-                _plane_range(ace, g, bx + sx * hx, by + sy * hy, psi)[1]
-                for sx in (-1, 1)
-                for sy in (-1, 1)
-            )
-            m += rise - plane_from_pose(r, cc)
+        if m is not None:  # relative to the plane through the pose
+            m -= plane_from_pose(r, cc)
         belly_max.append(m)
     if unknown:
         return {"passed": False, "unknown": True}
@@ -306,7 +303,11 @@ def ace_pose_reference(ace: Ace, grid: Grid, x: float, y: float, psi: float) -> 
 
     zd_lo = state("---", "---", "--").z_diff
     mean_zd_lo = 0.5 * (float(zd_lo[0]) + float(zd_lo[1]))
-    clearance = _clearance(ace, belly_max, mean_zd_lo, (pitch_min, pitch_max), (roll_lo, roll_hi))
+    # The plane's rise per metre along the heading and to its left, over the heading margin.
+    plane_tilt = (_plane_range(ace, g, 1.0, 0.0, psi), _plane_range(ace, g, 0.0, 1.0, psi))
+    clearance = _clearance(
+        ace, belly_max, mean_zd_lo, (pitch_min, pitch_max), (roll_lo, roll_hi), plane_tilt
+    )
     wheel_drop = max(h - l for h, l in zip(hi, lo, strict=True))
 
     # The mechanical range: each link within MECHANICAL_RANGE of its flat-ground angle at

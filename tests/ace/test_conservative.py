@@ -15,8 +15,10 @@ from tests.conftest import random_poses, rough_terrain
 TOL = 2e-5  # bounds are computed in float32
 
 
-def _pan_clearance(rover, footprint, s, belly_max):
-    """True lowest (pan height - terrain max) over the belly rectangles: (S, N)."""
+def _pan_clearance(rover, footprint, s, belly_max, tilt=None):
+    """True lowest (pan height - terrain max) over the belly rectangles: (S, N). ``tilt``
+    (S, N, 2): the reference plane's slopes along and across, under which ``belly_max``
+    is read (0 if None)."""
     ex, ey, ny = footprint.belly_edges_x, footprint.belly_edges_y, footprint.belly_ny
     worst = None
     for ix in range(footprint.belly_nx):
@@ -27,14 +29,16 @@ def _pan_clearance(rover, footprint, s, belly_max):
                         s.body_point_height(rover, xb, yb, rover.belly_height)
                         - belly_max[ix * ny + iy]
                     )
+                    if tilt is not None:
+                        v = v - (xb * tilt[..., 0] + yb * tilt[..., 1])
                     worst = v if worst is None else np.minimum(worst, v)
     return worst
 
 
-def _violations(rover, res, z, belly_max, footprint):
+def _violations(rover, res, z, belly_max, footprint, tilt=None):
     """Count samples z (S, N, 6) whose true state leaves the bounds of ``res`` (N,)."""
     s = rover_state(rover, z)
-    clearance = _pan_clearance(rover, footprint, s, belly_max)  # (S, N)
+    clearance = _pan_clearance(rover, footprint, s, belly_max, tilt)  # (S, N)
     checks = [
         s.pitch < res.pitch_min - TOL,
         s.pitch > res.pitch_max + TOL,
@@ -69,7 +73,8 @@ def test_conservative_on_random_terrains_1e5_samples(ace):
             0.05,
         )
         poses = random_poses(rng, grid, 1800, 1.7)
-        z_lo, z_hi, belly_max, unknown, side_lo, side_hi = ace.wheel_height_bounds(grid, poses)
+        b = ace.wheel_height_bounds(grid, poses)
+        z_lo, z_hi, belly_max, unknown, side_lo, side_hi = b[:6]
         res = ace.poses(grid, poses)
         keep = ~unknown & ((res.fail_bits & FAIL_GEOMETRY) == 0)
         # Each side's three wheels take one shift from [side_lo, side_hi] on top of their box.
@@ -78,11 +83,12 @@ def test_conservative_on_random_terrains_1e5_samples(ace):
             rng, z_lo[:, keep].astype(np.float64), z_hi[:, keep].astype(np.float64), 20
         )
         z += np.repeat(side, 3, axis=-1)
+        tilt = _sample_inside(rng, b.tilt_lo[:, keep], b.tilt_hi[:, keep], 20)  # (S, N, 2)
         sub = type(res)(**{k: v[keep] for k, v in res.__dict__.items()})
-        b, per_check = _violations(rover, sub, z, belly_max[:, keep], ace.footprint)
+        n_bad, per_check = _violations(rover, sub, z, belly_max[:, keep], ace.footprint, tilt)
         total += z.shape[0] * z.shape[1]
-        bad += b
-        assert b == 0, f"terrain {t}: violations per check {per_check}"
+        bad += n_bad
+        assert n_bad == 0, f"terrain {t}: violations per check {per_check}"
     assert total >= 100_000, total
     assert bad == 0
 
