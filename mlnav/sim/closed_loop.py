@@ -174,6 +174,21 @@ def initial_map(
     return rover_map
 
 
+def first_map(
+    truth: Grid,
+    start: Pose,
+    perception: PerceptionConfig,
+    rng: np.random.Generator,
+    params: SimParams,
+) -> Grid:
+    """The map the rover plans its first cycle on: :func:`initial_map` and the view from the
+    start, drawn from ``rng`` as :func:`run_trial` draws them."""
+    rover_map = initial_map(truth, start, perception, rng, params)
+    return fuse(
+        rover_map, perceive(truth, start, perception, rng), inplace=True, method=params.fusion
+    )
+
+
 def run_trial(
     truth: Grid,
     start: Pose,

@@ -3,7 +3,9 @@ start and goal on a seeded terrain and drive. :mod:`mlnav.report.drives` draws t
 
 from __future__ import annotations
 
+import copy
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -18,7 +20,7 @@ from mlnav.planner.enav import SearchParams
 from mlnav.planner.heuristics import build_heuristic
 from mlnav.planner.planner import Planner
 from mlnav.planner.tree import PathTree
-from mlnav.sim.closed_loop import SimParams, TrialResult, run_trial
+from mlnav.sim.closed_loop import SimParams, TrialResult, first_map, run_trial
 
 
 def build_planner(cfg: dict[str, Any], resolution: float) -> Planner:
@@ -39,11 +41,18 @@ class NoStartError(ValueError):
 
 
 def sample_start_goal(
-    truth: Grid, ace: Ace, rng: np.random.Generator, d_min: float, d_max: float, margin: float
+    truth: Grid,
+    ace: Ace,
+    rng: np.random.Generator,
+    d_min: float,
+    d_max: float,
+    margin: float,
+    accept_start: Callable[[Pose], bool] | None = None,
 ) -> tuple[Pose, tuple[float, float]]:
-    """A start where the rover can stand (ACE passes on the truth) and a goal ``d_min``-``d_max``
-    metres away where it can stand at some heading, both ``margin`` inside the map; the start
-    faces the goal. Deterministic for a given ``rng`` state."""
+    """A start where the rover can stand (ACE passes on the truth, and ``accept_start`` if
+    given) and a goal ``d_min``-``d_max`` metres away where it can stand at some heading, both
+    ``margin`` inside the map; the start faces the goal. Deterministic for a given ``rng``
+    state."""
     x0, x1, y0, y1 = truth.extent
     filtered = ace.filtered(truth)
     for _ in range(500):
@@ -60,11 +69,33 @@ def sample_start_goal(
         )
         ok = ace.poses(truth, poses, filtered=filtered).passed
         if ok[0] and ok[1:].any():
-            return Pose(sx, sy, a), (gx, gy)
+            start = Pose(sx, sy, a)
+            if accept_start is None or accept_start(start):
+                return start, (gx, gy)
     raise NoStartError(
         f"no start/goal {d_min}-{d_max} m apart fits a {x1 - x0:.0f} m terrain with a {margin} m "
         "margin where the rover can stand; raise terrain.size_m or lower drive.min_distance_m"
     )
+
+
+def passes_on_first_map(
+    truth: Grid,
+    ace: Ace,
+    perception: PerceptionConfig,
+    params: SimParams,
+    rng: np.random.Generator,
+) -> Callable[[Pose], bool]:
+    """``accept_start`` for :func:`sample_start_goal`: the start pose passes ACE on the map the
+    rover first perceives there (:func:`~mlnav.sim.closed_loop.first_map`, drawn from a copy
+    of ``rng`` in its state at the call: the trial's own stream). On the truth a start can sit
+    within the perceived map's noise of a limit; such a start fails every planner's first
+    cycle alike and measures nothing."""
+
+    def accept(start: Pose) -> bool:
+        seen = first_map(truth, start, perception, copy.deepcopy(rng), params)
+        return bool(ace.poses(seen, start.as_array()[None]).passed[0])
+
+    return accept
 
 
 def drive_from_config(cfg: Any) -> tuple[TrialResult, Planner, Grid, dict[str, Any]]:
@@ -77,22 +108,21 @@ def drive_from_config(cfg: Any) -> tuple[TrialResult, Planner, Grid, dict[str, A
     truth = terrain.grid
     planner = build_planner(cfg, truth.resolution)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
+    perception, params = PerceptionConfig.from_config(cfg["perception"]), SimParams(**cfg["sim"])
     d = cfg["drive"]
     if d.get("start") is not None and d.get("goal") is not None:
         start, goal = Pose(*map(float, d["start"])), tuple(map(float, d["goal"]))
     else:
         start, goal = sample_start_goal(
-            truth, planner.ace, rng, d["min_distance_m"], d["max_distance_m"], d["edge_margin_m"]
+            truth,
+            planner.ace,
+            rng,
+            d["min_distance_m"],
+            d["max_distance_m"],
+            d["edge_margin_m"],
+            passes_on_first_map(truth, planner.ace, perception, params, rng),
         )
-    trial = run_trial(
-        truth,
-        start,
-        goal,  # type: ignore[arg-type]
-        planner,
-        PerceptionConfig.from_config(cfg["perception"]),
-        rng,
-        SimParams(**cfg["sim"]),
-    )
+    trial = run_trial(truth, start, goal, planner, perception, rng, params)  # type: ignore[arg-type]
     meta = {
         "seed": seed,
         "terrain": terrain.meta.summary(),

@@ -235,7 +235,7 @@ class TrialWorker:
         only on the spec and the config (terrain, start/goal and noise seeds come from it)."""
         from mlnav.perception import PerceptionConfig
         from mlnav.sim.closed_loop import SimParams, run_trial
-        from mlnav.sim.drive import NoStartError, sample_start_goal
+        from mlnav.sim.drive import NoStartError, passes_on_first_map, sample_start_goal
         from mlnav.sim.truth import TruthChecker
 
         cfg, ev = self.cfg, self.cfg["eval"]
@@ -249,6 +249,8 @@ class TrialWorker:
         planner = self.planner(truth.resolution)
         terrain_s = time.perf_counter() - t0
         rng = np.random.default_rng(spec.pair_seed)
+        perception, sim = PerceptionConfig.from_config(cfg["perception"]), SimParams(**cfg["sim"])
+        trial_seed = np.random.SeedSequence([spec.pair_seed, 13])
         if ev.get("pairs"):
             sx, sy, spsi, gx, gy = (float(v) for v in ev["pairs"][spec.pair_index])
             start, goal = Pose(sx, sy, spsi), (gx, gy)
@@ -261,6 +263,9 @@ class TrialWorker:
                     float(ev["min_distance_m"]),
                     float(ev["max_distance_m"]),
                     float(ev["edge_margin_m"]),
+                    passes_on_first_map(
+                        truth, planner.ace, perception, sim, np.random.default_rng(trial_seed)
+                    ),
                 )
             except NoStartError:
                 # Nowhere to stand (a steep rock field): no trial, the same for every variant
@@ -275,9 +280,9 @@ class TrialWorker:
             start,
             goal,
             planner,
-            PerceptionConfig.from_config(cfg["perception"]),
-            np.random.default_rng(np.random.SeedSequence([spec.pair_seed, 13])),
-            SimParams(**cfg["sim"]),
+            perception,
+            np.random.default_rng(trial_seed),
+            sim,
             truth_checker=checker,
         )
         row = {

@@ -38,7 +38,7 @@ def test_flat_ground_passes_with_nominal_values(ace):
         # Only the lower bound's covering radius and the heading margin widen the intervals:
         # a centre up to e' = 0.035 + 0.011 m off a lattice point rests at least at
         # sqrt(R² - e'²) = 0.259 m, 4 mm under the nominal 0.263 m: ±0.15° of attitude.
-        z_lo, z_hi, _, _, *_ = ace.wheel_height_bounds(grid, pose)
+        z_lo, z_hi, *_ = ace.wheel_height_bounds(grid, pose)
         e = ace.footprint.cover + ace.footprint.rotation
         np.testing.assert_allclose(z_hi, rad, atol=1e-6)
         np.testing.assert_allclose(z_lo, profile(e, rad), atol=1e-6)
@@ -255,7 +255,7 @@ def test_occluded_cells_are_bounded_by_their_ceiling(ace):
     h = np.zeros((120, 120), np.float32)
     grid = Grid(h, RES)
     pose = centre_pose(grid)
-    flat_lo, _, _, _, *_ = ace.wheel_height_bounds(grid, pose)
+    flat_lo, *_ = ace.wheel_height_bounds(grid, pose)
     x, y = pose[0, 0] + ace.rover.x_front, pose[0, 1] + ace.rover.y_front
     r, c = (int(v) for v in grid.world_to_cell(np.array(x), np.array(y)))
     h = h.copy()
@@ -325,7 +325,7 @@ def test_footprint_covers_the_wheel_at_every_heading(ace):
     assert s > 0.2 and t > 0.12  # near the corner of the footprint
     h[r, c] = 0.30
     true_z = 0.30 + float(profile(s, ace.rover.wheel_radius))
-    z_lo, z_hi, _, _, *_ = ace.wheel_height_bounds(grid, pose)
+    z_lo, z_hi, *_ = ace.wheel_height_bounds(grid, pose)
     assert z_hi[0, 0] >= true_z
     assert z_hi[0, 0] > ace.rover.wheel_radius + 0.05  # the bound sees the block
     res = ace.poses(grid, pose)
