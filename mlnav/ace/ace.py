@@ -694,18 +694,29 @@ class Ace:
         lattice = fp.lattice_values(g).astype(np.float32)[:, None, None]  # (S, 1, 1)
         upper, lower = fm.upper.ravel(), fm.lower.ravel()
         base = wr * width + wc  # (N, 6) flat index of each wheel's cell in the padded layers
+        # Kernels depend on the heading only: a path tree's poses share many.
+        headings, which = np.unique(psi, return_inverse=True)
+        up_along = np.empty((len(headings), len(fp.upper_offsets)), np.float32)
+        up_cross, low_values = (
+            np.empty_like(up_along),
+            np.empty((len(headings), len(fp.lower_offsets)), np.float32),
+        )
+        for i in range(0, len(headings), _POSE_CHUNK):
+            part = slice(i, i + _POSE_CHUNK)
+            up_along[part], up_cross[part] = fp.upper_parts(headings[part], g)
+            low_values[part] = fp.lower_values(headings[part])
         # Offsets lead every gathered array, so each max / min combines whole (6, n) slabs.
         for s0 in range(0, n, _POSE_CHUNK):
             sl = slice(s0, min(s0 + _POSE_CHUNK, n))
             b = base[sl].T[None]  # (1, 6, n)
             up = upper[flat_up[:, None, None] + b]  # (K, 6, n)
-            along, cross = fp.upper_parts(psi[sl], g)
-            up += cross.T[:, None, :]  # across, then along: the map front end's rounding
-            up += along.T[:, None, :]
+            k = which[sl]
+            up += up_cross[k].T[:, None, :]  # across, then along: the map front end's rounding
+            up += up_along[k].T[:, None, :]
             z_hi[:, sl] = up.max(axis=0)
             cells = lower[flat_patch[:, None, None] + b]  # (|patch|, 6, n)
             lo = cells[fp.lower_patch_index]  # (K', S, 6, n)
-            lo += fp.lower_values(psi[sl]).T[:, None, None, :]
+            lo += low_values[k].T[:, None, None, :]
             rest = lo.max(axis=0)  # (S, 6, n)
             rest += lattice
             z_lo[:, sl] = rest.min(axis=0)
