@@ -1,16 +1,19 @@
 # A real DEM as the simulator's ground truth (pipelines.evaluate terrain=dem, SPEC §5):
-#   python -m pipelines.evaluate terrain=dem terrain.path=/abs/dem.tif terrain.resolution=1.0 \
+#   python -m pipelines.evaluate terrain=dem terrain.path=/abs/dem.tif \
 #       terrain.rocks.k=0.05 experiment=mlnav_dagger
-# The file is cropped (optional, in its own frame), resampled to target_resolution (bilinear
-# when refining: metre-scale DEMs carry no rocks, so overlay them) and driven like a
-# synthetic terrain; start/goal pairs are sampled on it (eval.pairs_per_terrain) or given
-# (eval.pairs: [[start_x, start_y, start_psi, goal_x, goal_y], ...], metres, radians).
+# A window of the file is read (optional: crop in its local frame, or window in its CRS),
+# resampled to target_resolution (bilinear when refining: metre-scale DEMs carry no rocks, so
+# overlay them) and driven like a synthetic terrain; start/goal pairs are sampled on it
+# (eval.pairs_per_terrain) or given (eval.pairs: [[start_x, start_y, start_psi, goal_x,
+# goal_y], ...], metres, radians, in the local frame).
 name: dem
-path: ???               # .tif/.tiff (GeoTIFF) or .npy; absolute, or relative to the repo root
-resolution: null        # m/cell of the file: required for .npy, read from a GeoTIFF
-nodata: null            # a height meaning "no data" besides the file's GDAL_NODATA tag
+path: ???               # anything GDAL reads (GeoTIFF, COG, PDS3 .IMG/.LBL, ...) or .npy;
+                        # absolute, or relative to the repo root
+resolution: null        # m/cell: required for .npy and degree/ungeoreferenced rasters, else read
+nodata: null            # a height meaning "no data" besides the cells the file masks
 crop: null              # [x0, y0, width, height] in m from the file's south-west corner; the
                         # window keeps those coordinates (eval.pairs are in this frame)
+window: null            # or [left, bottom, right, top] in the file's CRS (m): the same window
 target_resolution: 0.05 # the simulator's m/cell (the paper's DEM resolution)
 max_cells: 4000000      # refuse windows bigger than this at target_resolution (100 m x 100 m)
 rocks:

@@ -187,9 +187,10 @@ def load_truth(spec: TrialSpec, cfg: Mapping[str, Any]) -> tuple[Grid, dict[str,
 
 
 def load_dem_truth(terrain: Mapping[str, Any]) -> Grid:
-    """A real DEM as the simulator's truth (``conf/terrain/dem.yaml``): optionally cropped in
-    the file's frame, resampled to ``target_resolution``, with Golombek rocks overlaid
-    (:func:`mlnav.terrain.dem.load_dem` does each step)."""
+    """A real DEM as the simulator's truth (``conf/terrain/dem.yaml``): optionally a window of
+    it (``crop`` in its local frame or ``window`` in its CRS), resampled to
+    ``target_resolution``, with Golombek rocks overlaid (:func:`mlnav.terrain.dem.load_dem`
+    does each step)."""
     from mlnav.terrain.dem import DemError, load_dem
 
     if not terrain.get("path") or str(terrain["path"]) == "???":
@@ -203,12 +204,14 @@ def load_dem_truth(terrain: Mapping[str, Any]) -> Grid:
         rocks=dict(rocks) if rocks.get("k") else None,
         seed=int(terrain.get("rock_seed", 0)),
         crop=terrain.get("crop"),
+        window=terrain.get("window"),
         max_cells=float(terrain["max_cells"]),
     )
     # The truth must be known everywhere: the simulator checks every motion on it.
     if np.isnan(grid.height).any():
         raise DemError(
-            "the DEM window has no-data cells; crop them away with terrain.crop=[x0,y0,w,h]"
+            "the DEM window has no-data cells; crop them away with terrain.crop=[x0,y0,w,h] "
+            "(or terrain.window=[left,bottom,right,top] in the file's CRS)"
         )
     return grid
 

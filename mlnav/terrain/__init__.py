@@ -3,7 +3,7 @@ named presets (``conf/terrain/*.yaml``), a DEM loader, and the terrain seeds of 
 and of the Monte Carlo. Every map is a ``mlnav.grid.Grid``."""
 
 from mlnav.terrain.craters import CraterParams, Craters, crater_relief, sample_craters
-from mlnav.terrain.dem import DemError, load_dem, overlay_rocks
+from mlnav.terrain.dem import DemError, DemInfo, load_dem, overlay_rocks, read_dem
 from mlnav.terrain.fractal import fit_plane_slope, fractal_relief, planar_slope
 from mlnav.terrain.rocks import (
     RockParams,
@@ -35,6 +35,7 @@ __all__ = [
     "CraterParams",
     "Craters",
     "DemError",
+    "DemInfo",
     "FractalParams",
     "RockParams",
     "Rocks",
@@ -55,6 +56,7 @@ __all__ = [
     "planar_slope",
     "q_of_k",
     "rasterize_rocks",
+    "read_dem",
     "rock_height_map",
     "sample_craters",
     "sample_rocks",

@@ -2,23 +2,36 @@
 
 Formats:
 
+- anything GDAL reads, through ``rasterio``: GeoTIFF and Cloud-Optimized GeoTIFF, PDS3
+  ``.IMG`` with an attached label or a detached ``.LBL`` beside it (either file may be named),
+  ISIS cubes, ... Band 1 of a single-band raster is read, scaled by the band's scale and
+  offset (a PDS3 label's ``SCALING_FACTOR``/``OFFSET``). The cell size comes from the file's
+  geotransform, in metres for a projected CRS (its linear unit converted) or for a transform
+  without CRS; a geographic CRS (degrees) or a raster without geotransform needs
+  ``resolution``. Cells the file masks (its no-data value, mask band or alpha) and cells equal
+  to the ``nodata`` argument become NaN. A north-up raster (row 0 = northern edge) has its rows
+  flipped into the Grid convention; a raster without geotransform is taken to be north-up.
 - ``.npy``: a 2-D float array already in the Grid convention (row 0 = southern edge, row
   grows with y/north, col grows with x/east), heights in metres. A ``.npy`` carries no cell
   size, so ``resolution`` (m/cell) must be given.
-- GeoTIFF ``.tif`` / ``.tiff``: the first page (band) is read with ``tifffile``. The cell size
-  comes from ``ModelPixelScaleTag`` (33550) when present, else from ``resolution``; a no-data
-  value from ``GDAL_NODATA`` (42113) and/or the ``nodata`` argument becomes NaN. GeoTIFF
-  rasters are stored north-up (row 0 = northern edge), so the rows are flipped into the Grid
-  convention.
 
-The map is placed at ``origin`` (default (0, 0), the south-west corner) in a local metric
-frame, x east, y north: the file's georeferencing is not used for position, since projected
-eastings/northings (~1e6 m) would lose centimetres in the float32 arithmetic downstream.
+Only the window asked for (``crop`` in metres from the south-west corner, or ``window`` in
+the file's CRS) is read from disk: a 400 MB DTM costs only its window, and ``max_cells`` is
+checked before any cell is read.
+
+The map is placed at ``origin`` (default (0, 0), the file's south-west corner) in a local
+metric frame, x east, y north: projected eastings/northings (~1e6 m) would lose centimetres in
+the float32 arithmetic downstream. :func:`read_dem` returns, beside the ``Grid``, a
+:class:`DemInfo` that keeps the georeference (CRS, geotransform, window) and maps local
+positions back to the file's CRS.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+import warnings
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -28,17 +41,70 @@ from mlnav.grid import Grid
 from mlnav.terrain.rocks import rock_height_map, sample_rocks
 from mlnav.terrain.synthetic import rock_params_from_config
 
-SUPPORTED_EXTENSIONS = (".npy", ".tif", ".tiff")
-
-_TAG_MODEL_PIXEL_SCALE = 33550
-_TAG_GEO_KEY_DIRECTORY = 34735
-_TAG_GDAL_NODATA = 42113
-_GEOKEY_MODEL_TYPE = 1024  # GTModelTypeGeoKey: 1 projected, 2 geographic (degrees), 3 geocentric
-_MODEL_TYPE_GEOGRAPHIC = 2
+Transform = tuple[float, float, float, float, float, float]
 
 
 class DemError(ValueError):
     """A DEM that cannot be loaded; the message names the problem and how to fix it."""
+
+
+@dataclass(frozen=True)
+class DemInfo:
+    """Where a loaded DEM window lies in its file and in the file's CRS.
+
+    Attributes:
+        path: the file read (the detached ``.LBL`` label when its ``.IMG`` was named).
+        crs: the file's CRS as WKT; None for a ``.npy`` or a raster that records none.
+        transform: the whole raster's geotransform ``(a, b, c, d, e, f)`` in rasterio's
+            order: the corner of file pixel (col, row) is at ``X = a·col + b·row + c``,
+            ``Y = d·col + e·row + f`` in CRS units; None without a geotransform.
+        raster_shape: (rows, cols) of the whole file.
+        window: ``(col_off, row_off, width, height)``, the file pixels read, rows in the
+            file's own order (row 0 is the northern edge of a north-up raster, the southern
+            edge of a ``.npy``).
+        resolution: cell size (m) of the file as read, before any ``target_resolution``.
+        origin: local-frame (x, y) (m) of the file's south-west corner.
+    """
+
+    path: Path
+    crs: str | None
+    transform: Transform | None
+    raster_shape: tuple[int, int]
+    window: tuple[int, int, int, int]
+    resolution: float
+    origin: tuple[float, float]
+
+    def to_projected(
+        self, x: np.ndarray | float, y: np.ndarray | float
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The file's CRS coordinates (its units: metres for a projected CRS) of local-frame
+        points ``(x, y)`` (m), e.g. where on Mars a rover pose of the simulator lies."""
+        if self.transform is None:
+            raise DemError(
+                f"DEM {self.path} has no geotransform, so its local frame (m from the "
+                "south-west corner) is its only frame; georeference the file (e.g. "
+                "gdal_translate -a_srs <CRS> -a_ullr <ulx uly lrx lry>) to map it"
+            )
+        a, _, c, _, e, f = self.transform
+        col = (np.asarray(x, dtype=np.float64) - self.origin[0]) / self.resolution
+        cells_north = (np.asarray(y, dtype=np.float64) - self.origin[1]) / self.resolution
+        row = self.raster_shape[0] - cells_north if e < 0 else cells_north
+        return c + a * col, f + e * row
+
+
+@dataclass(frozen=True)
+class _Source:
+    """A DEM file opened but not yet read: its size and georeference, and a window reader."""
+
+    path: Path
+    shape: tuple[int, int]  # (rows, cols) of the whole file
+    north_first: bool  # the file's row 0 is its northern edge
+    transform: Transform | None
+    crs: Any  # rasterio.crs.CRS or None
+    nodata: float | None  # the file's no-data value, for messages
+    # (col_off, row_off, width, height) in file pixels -> float32 heights in file row order,
+    # the cells the file masks as NaN
+    read: Callable[[int, int, int, int], np.ndarray]
 
 
 def load_dem(
@@ -49,123 +115,388 @@ def load_dem(
     rocks: float | Mapping[str, Any] | None = None,
     seed: int = 0,
     origin: tuple[float, float] = (0.0, 0.0),
-    crop: tuple[float, float, float, float] | None = None,
+    crop: Sequence[float] | None = None,
+    window: Sequence[float] | None = None,
     max_cells: float | None = None,
 ) -> Grid:
-    """Load a DEM (``.npy`` or GeoTIFF) as a ``Grid`` of heights in metres (NaN = unknown).
+    """The ``Grid`` of :func:`read_dem` (same arguments), without its :class:`DemInfo`."""
+    grid, _ = read_dem(
+        path,
+        resolution=resolution,
+        target_resolution=target_resolution,
+        nodata=nodata,
+        rocks=rocks,
+        seed=seed,
+        origin=origin,
+        crop=crop,
+        window=window,
+        max_cells=max_cells,
+    )
+    return grid
+
+
+def read_dem(
+    path: str | Path,
+    resolution: float | None = None,
+    target_resolution: float | None = None,
+    nodata: float | None = None,
+    rocks: float | Mapping[str, Any] | None = None,
+    seed: int = 0,
+    origin: tuple[float, float] = (0.0, 0.0),
+    crop: Sequence[float] | None = None,
+    window: Sequence[float] | None = None,
+    max_cells: float | None = None,
+) -> tuple[Grid, DemInfo]:
+    """Load a DEM (anything GDAL reads, or ``.npy``) as a ``Grid`` of heights in metres (NaN =
+    unknown) in the local frame, and the :class:`DemInfo` of where it lies in the file.
 
     Args:
-        path: the DEM file.
-        resolution: cell size (m). Required for ``.npy``; for a GeoTIFF, used only when the
-            file has no ``ModelPixelScaleTag`` (and must agree with it if both are given).
+        path: the DEM file (for a PDS3 image, its ``.IMG`` or its ``.LBL``).
+        resolution: cell size (m). Required for ``.npy``, for a raster without geotransform
+            and for a geographic CRS (degrees); otherwise the geotransform's, and it must
+            agree with it if both are given.
         target_resolution: resample to this cell size (m) with ``Grid.resampled`` (area
             average when coarsening, bilinear when refining); None keeps the file's.
-        nodata: a height value meaning "no data", in addition to the file's GDAL_NODATA tag.
+        nodata: a height value meaning "no data", in addition to the cells the file masks.
         rocks: overlay a Golombek rock population after resampling: a rock abundance ``k``,
             or a mapping ``{"k": 0.05, <terrain.rocks keys>...}``. Rocks drape on the DEM
             (layer ``"rock_height"``); unknown cells stay unknown.
         seed: seed of the rock draw.
-        origin: world (x, y) of the map's south-west corner (m).
-        crop: ``(x0, y0, width, height)`` (m from the south-west corner) of a window to keep,
-            cut before resampling; the window keeps its position in the map frame.
-        max_cells: refuse a map (after ``crop``) of more cells than this at
-            ``target_resolution``, before resampling allocates it.
+        origin: local (x, y) of the file's south-west corner (m).
+        crop: ``(x0, y0, width, height)`` (m from the file's south-west corner) of a window
+            to read; the window keeps its position in the local frame.
+        window: ``(left, bottom, right, top)`` of a window to read, in the file's CRS units
+            (metres for a projected CRS); at most one of ``crop`` and ``window``.
+        max_cells: refuse a window of more cells than this at ``target_resolution``, before
+            any cell is read.
 
     Raises:
-        DemError: missing/unreadable file, unsupported extension, not a single 2-D band,
-            missing or non-positive resolution, or no valid cell.
+        DemError: missing or unreadable file, not a single band of numbers, missing, rotated,
+            non-square or non-positive cells, a geographic CRS without ``resolution``, a
+            window off the raster or too large, or no valid cell.
     """
     path = Path(path)
-    height, file_resolution, file_nodata = _read_dem_file(path)
-    res = _resolve_resolution(path, file_resolution, resolution)
-    grid = Grid(_masked_heights(height, file_nodata, nodata, path), res, origin)
-    if crop is not None:
-        grid = _crop_window(grid, crop, path)
-    if max_cells is not None:
-        _check_size(grid, res if target_resolution is None else target_resolution, max_cells, path)
-
-    if target_resolution is not None:
-        if not np.isfinite(target_resolution) or target_resolution <= 0:
-            raise DemError(
-                f"target_resolution must be > 0 m/cell, got {target_resolution!r}; pass the "
-                "simulator's cell size, e.g. 0.05"
-            )
-        if not np.isclose(target_resolution, res, rtol=1e-9, atol=0.0):
-            grid = grid.resampled(float(target_resolution))
-    if rocks is not None:
-        grid = overlay_rocks(grid, rocks, seed)
-    return grid
-
-
-def _read_dem_file(path: Path) -> tuple[np.ndarray, float | None, float | None]:
-    """(heights, the file's cell size or None, the file's no-data value or None)."""
-    ext = path.suffix.lower()
-    if ext not in SUPPORTED_EXTENSIONS:
+    if target_resolution is not None and (
+        not np.isfinite(target_resolution) or target_resolution <= 0
+    ):
         raise DemError(
-            f"unsupported DEM format {ext or '(no extension)'!r} for {path}; convert it to a "
-            f"GeoTIFF (.tif) or a NumPy array (.npy): supported {', '.join(SUPPORTED_EXTENSIONS)}"
+            f"target_resolution must be > 0 m/cell, got {target_resolution!r}; pass the "
+            "simulator's cell size, e.g. 0.05"
+        )
+    if crop is not None and window is not None:
+        raise DemError(
+            f"both crop={crop!r} and window={window!r} were given for DEM {path}; pass one: "
+            "crop in m from the south-west corner or window in the file's CRS"
         )
     if not path.is_file():
         raise DemError(
             f"DEM file {path} does not exist; check the path (relative paths resolve from "
             f"{Path.cwd()}; under Hydra, pass an absolute path)"
         )
-    if ext == ".npy":
-        return _read_npy(path), None, None
-    return _read_geotiff(path)
+    with _open_dem(path) as source:
+        res = _resolve_resolution(source, resolution)
+        col0, row0, cols, rows = _cell_box(source, res, crop, window)
+        if max_cells is not None:
+            target = res if target_resolution is None else float(target_resolution)
+            _check_size(source.path, rows, cols, res, target, max_cells)
+        row_off = source.shape[0] - row0 - rows if source.north_first else row0
+        height = source.read(col0, row_off, cols, rows)
+    if source.north_first:
+        height = height[::-1]  # north-up rows -> row grows with y
+    x0, y0 = (float(v) for v in origin)
+    grid = Grid(_masked_heights(height, nodata, source), res, (x0 + col0 * res, y0 + row0 * res))
+    info = DemInfo(
+        path=source.path,
+        crs=None if source.crs is None else source.crs.to_wkt(),
+        transform=source.transform,
+        raster_shape=source.shape,
+        window=(col0, row_off, cols, rows),
+        resolution=res,
+        origin=(x0, y0),
+    )
+    if target_resolution is not None and not np.isclose(
+        target_resolution, res, rtol=1e-9, atol=0.0
+    ):
+        grid = grid.resampled(float(target_resolution))
+    if rocks is not None:
+        grid = overlay_rocks(grid, rocks, seed)
+    return grid, info
 
 
-def _masked_heights(
-    height: np.ndarray, file_nodata: float | None, nodata: float | None, path: Path
-) -> np.ndarray:
-    """float32 heights with no-data values and non-finite cells as NaN; DemError if none is
-    left."""
-    height = height.astype(np.float32)
-    for value in (file_nodata, nodata):
-        if value is not None:
-            height[height == np.float32(value)] = np.nan
+@contextmanager
+def _open_dem(path: Path) -> Iterator[_Source]:
+    if path.suffix.lower() == ".npy":
+        yield _npy_source(path)
+    else:
+        with _raster_source(path) as source:
+            yield source
+
+
+def _npy_source(path: Path) -> _Source:
+    try:
+        # Memory-mapped, so that a window costs only its own cells.
+        data = np.load(path, mmap_mode="r", allow_pickle=False)
+    except (OSError, ValueError) as err:
+        raise DemError(
+            f"could not read DEM {path} as .npy ({err}); save it with np.save(path, heights)"
+        ) from err
+    data = np.squeeze(data)
+    if data.ndim != 2:
+        raise DemError(
+            f"DEM {path} has shape {data.shape}, not a single 2-D elevation band; pass a "
+            "single-band DEM (e.g. save arr[..., 0])"
+        )
+    if not (np.issubdtype(data.dtype, np.floating) or np.issubdtype(data.dtype, np.integer)):
+        raise DemError(
+            f"DEM {path} holds {data.dtype} values, not numbers; pass a single-band DEM of "
+            "heights in metres"
+        )
+
+    def read(col_off: int, row_off: int, width: int, height: int) -> np.ndarray:
+        return np.array(data[row_off : row_off + height, col_off : col_off + width], np.float32)
+
+    return _Source(
+        path=path,
+        shape=data.shape,
+        north_first=False,
+        transform=None,
+        crs=None,
+        nodata=None,
+        read=read,
+    )
+
+
+@contextmanager
+def _raster_source(path: Path) -> Iterator[_Source]:
+    import rasterio
+    from rasterio.errors import NotGeoreferencedWarning, RasterioIOError
+    from rasterio.windows import Window
+
+    # A PDS3 image with a detached label opens through its label.
+    candidates = [path]
+    if path.suffix.lower() == ".img":
+        candidates += [
+            p for p in (path.with_suffix(".LBL"), path.with_suffix(".lbl")) if p.is_file()
+        ]
+    errors = []
+    for candidate in candidates:
+        try:
+            with warnings.catch_warnings():
+                # A raster without geotransform is handled: resolution= gives its cell size.
+                warnings.simplefilter("ignore", NotGeoreferencedWarning)
+                src = rasterio.open(candidate)
+            break
+        except RasterioIOError as err:
+            errors.append(f"{candidate.name}: {err}")
+    else:
+        raise DemError(
+            f"could not read DEM {path} with GDAL ({'; '.join(errors)}); check it with gdalinfo, "
+            "put a PDS3 image's .LBL label beside it, convert it to a GeoTIFF "
+            "(gdal_translate in out.tif) or save the heights as .npy"
+        )
+    with src:
+        if src.count != 1:
+            raise DemError(
+                f"DEM {path} has {src.count} bands ({src.height} × {src.width} pixels), not a "
+                "single elevation band; pass a single-band DEM (e.g. extract band 1 with "
+                "gdal_translate -b 1)"
+            )
+        if not src.dtypes[0].startswith(("int", "uint", "float")):
+            raise DemError(
+                f"DEM {path} holds {src.dtypes[0]} values, not real numbers; pass a "
+                "single-band DEM of heights in metres"
+            )
+        # GDAL reports a missing geotransform as the identity.
+        transform = None if src.transform.is_identity else tuple(src.transform)[:6]
+        scale, offset = src.scales[0], src.offsets[0]
+
+        def read(col_off: int, row_off: int, width: int, height: int) -> np.ndarray:
+            try:
+                band = src.read(1, window=Window(col_off, row_off, width, height), masked=True)
+            except RasterioIOError as err:
+                raise DemError(
+                    f"could not read the window (col_off, row_off, width, height) = "
+                    f"{(col_off, row_off, width, height)} of DEM {path} ({err}); check the "
+                    "file with gdalinfo -checksum"
+                ) from err
+            heights = band.astype(np.float32).filled(np.nan)
+            return heights * np.float32(scale) + np.float32(offset)
+
+        yield _Source(
+            path=Path(src.name),
+            shape=(src.height, src.width),
+            north_first=transform is None or transform[4] < 0,
+            transform=transform,
+            crs=src.crs,
+            nodata=src.nodata,
+            read=read,
+        )
+
+
+def _resolve_resolution(source: _Source, given: float | None) -> float:
+    """Cell size (m): the geotransform's, or ``given`` where the file has none in metres."""
+    path = source.path
+    if source.transform is None:
+        if given is None:
+            raise DemError(
+                f"DEM {path} has no resolution; pass resolution=<metres per cell> (a .npy or a "
+                "raster without geotransform does not record its cell size)"
+            )
+        return _positive_resolution(given, path)
+    a, b, _, d, e, _ = source.transform
+    if b != 0 or d != 0:
+        raise DemError(
+            f"DEM {path} has a rotated geotransform {source.transform}; warp it onto a "
+            "north-up grid first (e.g. gdalwarp -tr <res> <res> in.tif out.tif)"
+        )
+    if not np.isclose(abs(a), abs(e), rtol=1e-6):
+        raise DemError(
+            f"DEM {path} has non-square cells ({abs(a)} x {abs(e)}); resample it to square "
+            f"cells first (e.g. gdalwarp -tr {min(abs(a), abs(e))} {min(abs(a), abs(e))})"
+        )
+    if a <= 0:
+        raise DemError(
+            f"DEM {path} has a pixel width of {a} (columns not growing east); warp it onto a "
+            "north-up, east-growing grid first (e.g. gdalwarp in.tif out.tif)"
+        )
+    if source.crs is not None and source.crs.is_geographic:
+        if given is None:
+            raise DemError(
+                f"DEM {path} is in a geographic CRS (cells of {a}°, not metres); reproject it "
+                "to a metric CRS first (e.g. gdalwarp -t_srs <UTM or Mars equirectangular in "
+                "metres>), or pass resolution=<metres per cell>"
+            )
+        return _positive_resolution(given, path)
+    # A projected CRS states its linear unit; a transform without CRS is taken in metres.
+    unit = source.crs.linear_units_factor[1] if source.crs is not None else 1.0
+    from_file = float(a * unit)
+    if given is not None and not np.isclose(from_file, given):
+        raise DemError(
+            f"DEM {path} says {from_file} m/cell but resolution={given} was passed; drop the "
+            "resolution argument (the file's geotransform is used) or fix the file"
+        )
+    return from_file
+
+
+def _positive_resolution(res: Any, path: Path) -> float:
+    if (
+        isinstance(res, bool)
+        or not isinstance(res, int | float)
+        or not np.isfinite(res)
+        or res <= 0
+    ):
+        raise DemError(
+            f"DEM {path} resolution must be a positive number of metres per cell, got "
+            f"{res!r}; pass the DEM's real cell size, e.g. resolution=0.05"
+        )
+    return float(res)
+
+
+def _cell_box(
+    source: _Source, res: float, crop: Sequence[float] | None, window: Sequence[float] | None
+) -> tuple[int, int, int, int]:
+    """``(col0, row0, cols, rows)``: the cells to read, counted from the south-west corner."""
+    n_rows, n_cols = source.shape
+    if crop is not None:
+        x0, y0, w, h = _four_numbers("crop", crop, "(x0, y0, width, height) in m", "[0,0,50,50]")
+        asked = f"crop {[x0, y0, w, h]} (x0, y0, width, height in m)"
+        box = (_cells(x0, res), _cells(y0, res), _cells(w, res), _cells(h, res))
+    elif window is not None:
+        if source.transform is None:
+            raise DemError(
+                f"window={window!r} needs a georeferenced DEM, and {source.path} has no "
+                "geotransform; give crop=(x0, y0, width, height) in m from its south-west "
+                "corner instead"
+            )
+        left, bottom, right, top = _four_numbers(
+            "window", window, "(left, bottom, right, top) in the file's CRS", "[x0,y0,x1,y1]"
+        )
+        asked = f"window {[left, bottom, right, top]} (left, bottom, right, top in its CRS)"
+        west, south, _, _ = _raster_bounds(source)
+        px, py = source.transform[0], abs(source.transform[4])
+        box = (_cells(left - west, px), _cells(bottom - south, py))
+        box += (_cells(right - left, px), _cells(top - bottom, py))
+    else:
+        return 0, 0, n_cols, n_rows
+    col0, row0, cols, rows = box
+    if min(col0, row0) < 0 or cols < 1 or rows < 1 or col0 + cols > n_cols or row0 + rows > n_rows:
+        raise DemError(
+            f"{asked} is empty or leaves the DEM {source.path}, which covers "
+            f"{_extent_text(source, res)}; pick a window inside it (terrain.crop or "
+            "terrain.window)"
+        )
+    return box
+
+
+def _cells(length: float, cell: float) -> int:
+    return int(round(length / cell))
+
+
+def _four_numbers(name: str, value: Any, meaning: str, example: str) -> tuple[float, ...]:
+    try:
+        numbers = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        numbers = ()
+    if isinstance(value, str) or len(numbers) != 4 or not np.all(np.isfinite(numbers)):
+        raise DemError(f"{name} must be four numbers {meaning}, got {value!r}; e.g. {example}")
+    return numbers
+
+
+def _raster_bounds(source: _Source) -> tuple[float, float, float, float]:
+    """(west, south, east, north) of the whole raster in its CRS units."""
+    a, _, c, _, e, f = source.transform
+    n_rows, n_cols = source.shape
+    north, south = (f, f + e * n_rows) if e < 0 else (f + e * n_rows, f)
+    return c, south, c + a * n_cols, north
+
+
+def _extent_text(source: _Source, res: float) -> str:
+    """The raster's extent as a crop (local metres) and, when georeferenced, as a window."""
+    n_rows, n_cols = source.shape
+    text = f"crop x 0–{_num(n_cols * res)} m, y 0–{_num(n_rows * res)} m from its south-west corner"
+    if source.transform is None:
+        return text
+    west, south, east, north = _raster_bounds(source)
+    return (
+        f"{text}, or window left {_num(west)}, bottom {_num(south)}, right {_num(east)}, "
+        f"top {_num(north)} in its CRS"
+    )
+
+
+def _num(value: float) -> str:
+    return np.format_float_positional(float(value), precision=3, trim="-")
+
+
+def _check_size(
+    path: Path, rows: int, cols: int, res: float, target: float, max_cells: float
+) -> None:
+    """DemError if ``rows x cols`` cells of ``res`` m resampled to ``target`` m/cell would
+    exceed ``max_cells`` cells."""
+    cells = rows * cols * (res / target) ** 2
+    if cells > max_cells:
+        raise DemError(
+            f"the DEM {path} window is {cols * res:.0f} × {rows * res:.0f} m: "
+            f"{cells:,.0f} cells at {target} m/cell (limit {max_cells:,.0f}); pick a smaller "
+            "window with crop=(x0, y0, width, height) in m (terrain.crop) or "
+            "window=(left, bottom, right, top) in the file's CRS (terrain.window)"
+        )
+
+
+def _masked_heights(height: np.ndarray, nodata: float | None, source: _Source) -> np.ndarray:
+    """C-contiguous float32 heights with ``nodata`` and non-finite cells as NaN; DemError if
+    none is left."""
+    height = np.array(height, dtype=np.float32, order="C")
+    if nodata is not None:
+        height[height == np.float32(nodata)] = np.nan
     height[~np.isfinite(height)] = np.nan
     if not np.isfinite(height).any():
         raise DemError(
-            f"DEM {path} has no valid cells (all NaN or no-data"
+            f"DEM {source.path} has no valid cells in the window read (all NaN or no-data"
             f"{f', nodata={nodata}' if nodata is not None else ''}"
-            f"{f', file nodata={file_nodata}' if file_nodata is not None else ''}); "
-            "check the nodata value and that the file holds elevations"
+            f"{f', file nodata={source.nodata}' if source.nodata is not None else ''}); "
+            "check the nodata value, the window and that the file holds elevations"
         )
     return height
-
-
-def _check_size(grid: Grid, target: float, max_cells: float, path: Path) -> None:
-    """DemError if ``grid`` resampled to ``target`` m/cell would exceed ``max_cells`` cells."""
-    res, target = grid.resolution, float(target)
-    cells = grid.shape[0] * grid.shape[1] * (res / target) ** 2
-    if cells > max_cells:
-        raise DemError(
-            f"the DEM {path} is {grid.shape[1] * res:.0f} × {grid.shape[0] * res:.0f} m: "
-            f"{cells:,.0f} cells at {target} m/cell (limit {max_cells:,.0f}); "
-            "pick a window with crop=(x0, y0, width, height) in m (terrain.crop)"
-        )
-
-
-def _crop_window(grid: Grid, crop: tuple[float, float, float, float], path: Path) -> Grid:
-    """The window ``(x0, y0, width, height)`` (m from the map's south-west corner)."""
-    x0, y0, w, h = (float(v) for v in crop)
-    res = grid.resolution
-    r0, c0 = int(round(y0 / res)), int(round(x0 / res))
-    rows, cols = int(round(h / res)), int(round(w / res))
-    if (
-        min(r0, c0) < 0
-        or rows < 1
-        or cols < 1
-        or r0 + rows > grid.shape[0]
-        or c0 + cols > grid.shape[1]
-    ):
-        raise DemError(
-            f"crop {[x0, y0, w, h]} (x0, y0, width, height in m) leaves the DEM {path}, "
-            f"{grid.shape[1] * res:.0f} × {grid.shape[0] * res:.0f} m; pick a window inside it "
-            "(terrain.crop)"
-        )
-    return grid.crop(r0, c0, rows, cols)
 
 
 def overlay_rocks(grid: Grid, rocks: float | Mapping[str, Any], seed: int = 0) -> Grid:
@@ -188,106 +519,3 @@ def overlay_rocks(grid: Grid, rocks: float | Mapping[str, Any], seed: int = 0) -
     population = sample_rocks(float(k), (x0, x1, y0, y1), np.random.default_rng(seed), params)
     domes = rock_height_map(grid.shape, grid.resolution, grid.origin, population)
     return Grid(grid.height + domes, grid.resolution, grid.origin, layers={"rock_height": domes})
-
-
-def _read_npy(path: Path) -> np.ndarray:
-    try:
-        data = np.load(path, allow_pickle=False)
-    except (OSError, ValueError) as err:
-        raise DemError(
-            f"could not read DEM {path} as .npy ({err}); save it with np.save(path, heights)"
-        ) from err
-    return _single_band(np.squeeze(data), path)
-
-
-def _read_geotiff(path: Path) -> tuple[np.ndarray, float | None, float | None]:
-    import tifffile
-
-    try:
-        with tifffile.TiffFile(path) as tif:
-            page = tif.pages[0]
-            data = page.asarray()
-            tags = {tag.code: tag.value for tag in page.tags.values()}
-    except Exception as err:  # tifffile raises many types for a corrupt file
-        raise DemError(
-            f"could not read DEM {path} as a GeoTIFF ({type(err).__name__}: {err}); check "
-            "that it is a valid TIFF (e.g. gdalinfo) or save the heights as .npy"
-        ) from err
-    data = _single_band(data, path)
-
-    geokeys = tags.get(_TAG_GEO_KEY_DIRECTORY)
-    if geokeys is not None and _geokey(geokeys, _GEOKEY_MODEL_TYPE) == _MODEL_TYPE_GEOGRAPHIC:
-        raise DemError(
-            f"DEM {path} is in geographic coordinates (pixel size in degrees); reproject it to "
-            "a metric CRS first (e.g. gdalwarp -t_srs <UTM or Mars equirectangular in metres>)"
-        )
-    file_resolution = None
-    scale = tags.get(_TAG_MODEL_PIXEL_SCALE)
-    if scale is not None:
-        sx, sy = float(scale[0]), float(scale[1])
-        if not np.isclose(sx, sy, rtol=1e-6):
-            raise DemError(
-                f"DEM {path} has non-square cells ({sx} x {sy} m); resample it to square cells "
-                f"first (e.g. gdalwarp -tr {min(sx, sy)} {min(sx, sy)})"
-            )
-        file_resolution = sx
-    file_nodata = None
-    raw_nodata = tags.get(_TAG_GDAL_NODATA)
-    if raw_nodata is not None:
-        try:
-            file_nodata = float(str(raw_nodata).strip().strip("\x00"))
-        except ValueError as err:
-            raise DemError(
-                f"DEM {path} has an unparseable GDAL_NODATA tag {raw_nodata!r}; pass the "
-                "no-data value explicitly with nodata=..."
-            ) from err
-    return data[::-1], file_resolution, file_nodata  # north-up rows -> row grows with y
-
-
-def _single_band(data: np.ndarray, path: Path) -> np.ndarray:
-    if data.ndim != 2:
-        raise DemError(
-            f"DEM {path} has shape {data.shape}, not a single 2-D elevation band; pass a "
-            "single-band DEM (e.g. extract band 1 with gdal_translate -b 1, or save arr[..., 0])"
-        )
-    if not (np.issubdtype(data.dtype, np.floating) or np.issubdtype(data.dtype, np.integer)):
-        raise DemError(
-            f"DEM {path} holds {data.dtype} values, not numbers; pass a single-band DEM of "
-            "heights in metres"
-        )
-    return data
-
-
-def _resolve_resolution(path: Path, from_file: float | None, given: float | None) -> float:
-    if from_file is not None and given is not None and not np.isclose(from_file, given):
-        raise DemError(
-            f"DEM {path} says {from_file} m/cell but resolution={given} was passed; drop the "
-            "resolution argument (the file's pixel scale is used) or fix the file"
-        )
-    res = from_file if from_file is not None else given
-    if res is None:
-        raise DemError(
-            f"DEM {path} has no resolution; pass resolution=<metres per cell> (a .npy or a "
-            "TIFF without ModelPixelScaleTag does not record its cell size)"
-        )
-    if (
-        isinstance(res, bool)
-        or not isinstance(res, int | float)
-        or not np.isfinite(res)
-        or res <= 0
-    ):
-        raise DemError(
-            f"DEM {path} resolution must be a positive number of metres per cell, got "
-            f"{res!r}; pass the DEM's real cell size, e.g. resolution=0.05"
-        )
-    return float(res)
-
-
-def _geokey(directory: Any, key_id: int) -> int | None:
-    """Value of a short GeoKey stored inline in a GeoKeyDirectoryTag (None if absent)."""
-    entries = np.asarray(directory, dtype=np.int64).ravel()
-    for i in range(4, len(entries) - 3, 4):  # 4-value header, then (key, location, count, value)
-        key, location, _, value = entries[i : i + 4]
-        if key == key_id and location == 0:
-            return int(value)
-    return None
