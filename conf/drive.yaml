@@ -1,4 +1,6 @@
 # python -m pipelines.drive experiment=mlnav terrain=complex seed=3 [video=true]
+# python -m pipelines.drive terrain=dem terrain.path=FILE 'terrain.crop=[x0,y0,w,h]' \
+#     terrain.rocks.k=0.05 experiment=baseline        (a real DEM: conf/terrain/dem.yaml)
 defaults:
   - terrain: complex
   - rover: perseverance
@@ -13,7 +15,8 @@ defaults:
 
 seed: 3
 terrain:
-  size_m: 70.0            # room for a 30-60 m drive with perception margins
+  size_m: 70.0            # room for a 30-60 m drive with perception margins (synthetic
+                          # terrains; a DEM's size is its crop or window)
 search:
   min_ace_checks: 275     # SPEC §6 (experiments override)
   budget_checks: 20000    # per cycle; then "no path" this cycle unless one passed
@@ -22,8 +25,8 @@ drive:
   min_distance_m: 30.0    # start-goal distance drawn in [min, max] (SPEC §8 / issue 5)
   max_distance_m: 60.0
   edge_margin_m: 6.0      # start and goal this far inside the terrain
-  start: null             # [x, y, psi] to fix the start; null = sampled from the seed
-  goal: null              # [x, y]
+  start: null             # [x, y, psi] (m, rad; a DEM: its crop's frame) to fix the start;
+  goal: null              # [x, y]; both null = sampled from the seed
 video: false
 out_dir: reports/drives
 threads: 1                # ONNX Runtime / OpenCV threads for the planner

@@ -1,6 +1,8 @@
-"""One closed-loop drive with pictures.
+"""One closed-loop drive with pictures, on a synthetic terrain or a DEM.
 
 python -m pipelines.drive experiment=mlnav terrain=complex seed=3 [video=true]
+python -m pipelines.drive terrain=dem terrain.path=FILE 'terrain.crop=[x0,y0,w,h]' \
+    terrain.rocks.k=0.05 [drive.start=[x,y,psi] drive.goal=[x,y]] experiment=baseline
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from mlnav.cli import run_stage
 
 def _drive(cfg: DictConfig) -> None:
     import json
+    import math
     from pathlib import Path
 
     import cv2
@@ -25,11 +28,13 @@ def _drive(cfg: DictConfig) -> None:
     m = trial.metrics()
     name = f"{cfg.experiment_name}_{cfg.terrain.name}_{cfg.seed}"
     out = Path(cfg.out_dir)
+    terrain = meta["terrain"]
+    slope = f", slope {terrain['slope_deg']:.1f}°" if math.isfinite(terrain["slope_deg"]) else ""
     title = (
         f"{cfg.experiment_name} on {cfg.terrain.name} seed {cfg.seed} "
-        f"({meta['terrain']['terrain_class']}, slope {meta['terrain']['slope_deg']:.1f}°, "
-        f"k = {meta['terrain']['k']:.3f}):\n{m['outcome']}, {m['driven_m']:.1f} m driven of "
-        f"{m['straight_m']:.1f} m, {m['ace_checks_per_cycle']:.0f} ACE checks/cycle"
+        f"({terrain['terrain_class']}{slope}, k = {terrain['k']:.3f}):\n{m['outcome']}, "
+        f"{m['driven_m']:.1f} m driven of {m['straight_m']:.1f} m, "
+        f"{m['ace_checks_per_cycle']:.0f} ACE checks/cycle"
     )
     png = plot_drive(trial, planner, truth, title, out / f"{name}.png")
     (out / f"{name}.json").write_text(json.dumps({**m, **meta}, indent=2, default=float))

@@ -1,5 +1,6 @@
 """One drive from a config (``pipelines.drive``): build the planner of an experiment, draw a
-start and goal on a seeded terrain and drive. :mod:`mlnav.report.drives` draws the drive."""
+start and goal on a seeded synthetic terrain or a real DEM and drive.
+:mod:`mlnav.report.drives` draws the drive."""
 
 from __future__ import annotations
 
@@ -74,7 +75,8 @@ def sample_start_goal(
                 return start, (gx, gy)
     raise NoStartError(
         f"no start/goal {d_min}-{d_max} m apart fits a {x1 - x0:.0f} m terrain with a {margin} m "
-        "margin where the rover can stand; raise terrain.size_m or lower drive.min_distance_m"
+        "margin where the rover can stand; raise terrain.size_m (a DEM: a larger terrain.crop or "
+        "terrain.window) or lower drive.min_distance_m"
     )
 
 
@@ -98,20 +100,55 @@ def passes_on_first_map(
     return accept
 
 
-def drive_from_config(cfg: Any) -> tuple[TrialResult, Planner, Grid, dict[str, Any]]:
-    """Run the drive of a ``conf/drive.yaml`` config; returns (trial, planner, truth, meta)."""
+def truth_from_config(cfg: dict[str, Any]) -> tuple[Grid, dict[str, Any]]:
+    """The drive's ground truth and a summary of it: a synthetic terrain drawn from ``seed``,
+    or with ``terrain=dem`` a real DEM loaded as the evaluation loads it
+    (:func:`mlnav.terrain.dem.load_dem_truth`)."""
+    terrain = cfg["terrain"]
+    if terrain["name"] == "dem":
+        from mlnav.terrain.dem import dem_summary, load_dem_truth
+
+        summary = {**dem_summary(terrain), "path": str(terrain["path"])}
+        summary.update({k: terrain[k] for k in ("crop", "window") if terrain.get(k) is not None})
+        return load_dem_truth(terrain), summary
     from mlnav.terrain.synthetic import generate_terrain, spec_from_config
 
+    generated = generate_terrain(spec_from_config(terrain), int(cfg["seed"]))
+    return generated.grid, generated.meta.summary()
+
+
+def _check_on_map(truth: Grid, start: Pose, goal: tuple[float, float]) -> None:
+    """ValueError naming the map's extent if a given start or goal lies off the terrain."""
+    x0, x1, y0, y1 = truth.extent
+    for name, (x, y) in (("drive.start", (start.x, start.y)), ("drive.goal", goal)):
+        if not (x0 <= x <= x1 and y0 <= y <= y1):
+            raise ValueError(
+                f"{name} ({x:g}, {y:g}) m lies off the terrain, which covers x {x0:g}-{x1:g} m, "
+                f"y {y0:g}-{y1:g} m (a DEM crop keeps the file's frame: metres from its "
+                "south-west corner); pick a point inside, or leave drive.start and drive.goal "
+                "null to draw them"
+            )
+
+
+def drive_from_config(cfg: Any) -> tuple[TrialResult, Planner, Grid, dict[str, Any]]:
+    """Run the drive of a ``conf/drive.yaml`` config on a synthetic terrain or a DEM; returns
+    (trial, planner, truth, meta)."""
     cfg = as_dict(cfg, "drive")
     seed = int(cfg["seed"])
-    terrain = generate_terrain(spec_from_config(cfg["terrain"]), seed)
-    truth = terrain.grid
+    truth, terrain_summary = truth_from_config(cfg)
     planner = build_planner(cfg, truth.resolution)
     rng = np.random.default_rng(np.random.SeedSequence([seed, 7]))
     perception, params = PerceptionConfig.from_config(cfg["perception"]), SimParams(**cfg["sim"])
     d = cfg["drive"]
-    if d.get("start") is not None and d.get("goal") is not None:
-        start, goal = Pose(*map(float, d["start"])), tuple(map(float, d["goal"]))
+    if (d.get("start") is None) != (d.get("goal") is None):
+        raise ValueError(
+            "drive.start and drive.goal go together: give both ([x, y, psi] and [x, y], m and "
+            "rad in the terrain's frame) or neither (drawn from the seed)"
+        )
+    if d.get("start") is not None:
+        start = Pose(*map(float, d["start"]))
+        goal = (float(d["goal"][0]), float(d["goal"][1]))
+        _check_on_map(truth, start, goal)
     else:
         start, goal = sample_start_goal(
             truth,
@@ -122,10 +159,12 @@ def drive_from_config(cfg: Any) -> tuple[TrialResult, Planner, Grid, dict[str, A
             d["edge_margin_m"],
             passes_on_first_map(truth, planner.ace, perception, params, rng),
         )
-    trial = run_trial(truth, start, goal, planner, perception, rng, params)  # type: ignore[arg-type]
+    trial = run_trial(truth, start, goal, planner, perception, rng, params)
     meta = {
         "seed": seed,
-        "terrain": terrain.meta.summary(),
+        "terrain": terrain_summary,
         "experiment": cfg.get("experiment_name"),
+        "start": [start.x, start.y, start.psi],
+        "goal": list(goal),
     }
     return trial, planner, truth, meta

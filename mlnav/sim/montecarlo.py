@@ -171,11 +171,9 @@ def load_truth(spec: TrialSpec, cfg: Mapping[str, Any]) -> tuple[Grid, dict[str,
     """The ground-truth terrain of a trial and a summary of what was drawn (class, slope, k)."""
     terrain = cfg["terrain"]
     if spec.terrain_name == "dem":
-        return load_dem_truth(terrain), {
-            "terrain_class": f"dem:{Path(str(terrain['path'])).stem}",
-            "slope_deg": float("nan"),
-            "k": float((terrain.get("rocks") or {}).get("k") or 0.0),
-        }
+        from mlnav.terrain.dem import dem_summary, load_dem_truth
+
+        return load_dem_truth(terrain), dem_summary(terrain)
     from mlnav.terrain.synthetic import generate_terrain, load_preset
 
     overrides = {"size_m": float(cfg["eval"]["terrain_size_m"])}
@@ -184,36 +182,6 @@ def load_truth(spec: TrialSpec, cfg: Mapping[str, Any]) -> tuple[Grid, dict[str,
     t = generate_terrain(load_preset(spec.terrain_name, **overrides), spec.terrain_seed)
     m = t.meta
     return t.grid, {"terrain_class": m.terrain_class, "slope_deg": m.slope_deg, "k": m.k}
-
-
-def load_dem_truth(terrain: Mapping[str, Any]) -> Grid:
-    """A real DEM as the simulator's truth (``conf/terrain/dem.yaml``): optionally a window of
-    it (``crop`` in its local frame or ``window`` in its CRS), resampled to
-    ``target_resolution``, with Golombek rocks overlaid (:func:`mlnav.terrain.dem.load_dem`
-    does each step)."""
-    from mlnav.terrain.dem import DemError, load_dem
-
-    if not terrain.get("path") or str(terrain["path"]) == "???":
-        raise DemError("terrain=dem needs a file: terrain.path=/abs/path/dem.tif (or .npy)")
-    rocks = terrain.get("rocks") or {}
-    grid = load_dem(
-        terrain["path"],
-        resolution=terrain.get("resolution"),
-        target_resolution=float(terrain["target_resolution"]),
-        nodata=terrain.get("nodata"),
-        rocks=dict(rocks) if rocks.get("k") else None,
-        seed=int(terrain.get("rock_seed", 0)),
-        crop=terrain.get("crop"),
-        window=terrain.get("window"),
-        max_cells=float(terrain["max_cells"]),
-    )
-    # The truth must be known everywhere: the simulator checks every motion on it.
-    if np.isnan(grid.height).any():
-        raise DemError(
-            "the DEM window has no-data cells; crop them away with terrain.crop=[x0,y0,w,h] "
-            "(or terrain.window=[left,bottom,right,top] in the file's CRS)"
-        )
-    return grid
 
 
 # --- one trial --------------------------------------------------------------------------------
@@ -440,6 +408,8 @@ def evaluate(
     specs = plan_trials(cfg)
     check_disjoint_from_training(specs, cfg)
     if cfg["terrain"]["name"] == "dem":
+        from mlnav.terrain.dem import load_dem_truth
+
         load_dem_truth(cfg["terrain"])  # a bad file or window fails here, before any worker
     runner = runner or make_runner(cfg.get("runner") or {"kind": "local", "workers": 1})
     store = TrialStore(

@@ -190,8 +190,8 @@ def read_dem(
         )
     if not path.is_file():
         raise DemError(
-            f"DEM file {path} does not exist; check the path (relative paths resolve from "
-            f"{Path.cwd()}; under Hydra, pass an absolute path)"
+            f"DEM file {path} does not exist; check the path (a relative path resolves from the "
+            f"directory the command runs in, {Path.cwd()}) or pass an absolute one"
         )
     with _open_dem(path) as source:
         res = _resolve_resolution(source, resolution)
@@ -221,6 +221,49 @@ def read_dem(
     if rocks is not None:
         grid = overlay_rocks(grid, rocks, seed)
     return grid, info
+
+
+# --- the simulator's truth from a config ------------------------------------------------------
+def load_dem_truth(terrain: Mapping[str, Any]) -> Grid:
+    """A real DEM as the simulator's truth (a ``conf/terrain/dem.yaml`` config): optionally a
+    window of it (``crop`` in its local frame or ``window`` in its CRS), resampled to
+    ``target_resolution``, with Golombek rocks overlaid (:func:`load_dem` does each step).
+
+    Raises:
+        DemError: no ``path``, anything :func:`read_dem` refuses, or no-data cells in the
+            window (the simulator checks every motion on the truth, so it must be known
+            everywhere).
+    """
+    if not terrain.get("path") or str(terrain["path"]) == "???":
+        raise DemError("terrain=dem needs a file: terrain.path=/abs/path/dem.tif (or .npy)")
+    rocks = terrain.get("rocks") or {}
+    grid = load_dem(
+        terrain["path"],
+        resolution=terrain.get("resolution"),
+        target_resolution=float(terrain["target_resolution"]),
+        nodata=terrain.get("nodata"),
+        rocks=dict(rocks) if rocks.get("k") else None,
+        seed=int(terrain.get("rock_seed", 0)),
+        crop=terrain.get("crop"),
+        window=terrain.get("window"),
+        max_cells=float(terrain["max_cells"]),
+    )
+    if np.isnan(grid.height).any():
+        raise DemError(
+            "the DEM window has no-data cells; crop them away with terrain.crop=[x0,y0,w,h] "
+            "(or terrain.window=[left,bottom,right,top] in the file's CRS)"
+        )
+    return grid
+
+
+def dem_summary(terrain: Mapping[str, Any]) -> dict[str, Any]:
+    """What a results row records of a DEM truth, as of a synthetic terrain: its class
+    ``dem:<file stem>``, no drawn slope (NaN) and the overlaid rock abundance ``k`` (0: none)."""
+    return {
+        "terrain_class": f"dem:{Path(str(terrain['path'])).stem}",
+        "slope_deg": float("nan"),
+        "k": float((terrain.get("rocks") or {}).get("k") or 0.0),
+    }
 
 
 @contextmanager
