@@ -1,16 +1,21 @@
-"""Pictures of a closed-loop drive: the driven path on the hillshaded terrain with one
-cycle's evaluated candidate paths (paper Fig. 4 style), and a video of every cycle."""
+"""Pictures of a closed-loop drive: the driven path on the terrain's shaded relief (synthetic or
+DEM) with one cycle's evaluated candidate paths (paper Fig. 4 style), and a video of every
+cycle."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from mlnav.grid import Grid
 from mlnav.planner.planner import Planner
-from mlnav.report.pictures import hillshade, save_figure
+from mlnav.report.pictures import add_scale_bar, save_figure, shaded_relief
 from mlnav.sim.closed_loop import TrialResult
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def busiest_cycle(trial: TrialResult) -> int:
@@ -18,28 +23,30 @@ def busiest_cycle(trial: TrialResult) -> int:
     return int(np.argmax([c.ace_checks for c in trial.cycles])) if trial.cycles else 0
 
 
-def plot_drive(
+def drive_figure(
     trial: TrialResult,
     planner: Planner,
     truth: Grid,
     title: str,
-    path: str | Path,
     cycle: int | None = None,
-) -> Path:
-    """Hillshaded terrain, driven path, start and goal; for one cycle the evaluated candidate
-    paths coloured by ACE outcome and the chosen path highlighted (paper Fig. 4)."""
+) -> Figure:
+    """The matplotlib figure of :func:`plot_drive`: the terrain's shaded relief (elevation
+    colours under a hillshade, a colour bar of heights in metres, a metre scale bar), driven
+    path, start and goal; beside it one cycle (the busiest by default) zoomed in, its evaluated
+    candidate paths coloured by ACE outcome and the chosen path highlighted (paper Fig. 4)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from mpl_toolkits.axes_grid1 import make_axes_locatable
 
     fig, (ax, zoom) = plt.subplots(1, 2, figsize=(14, 6.5))
-    shade = hillshade(truth.height, truth.resolution)
+    relief, heights = shaded_relief(truth.height, truth.resolution)
     for a in (ax, zoom):
-        a.imshow(shade, origin="lower", extent=truth.extent, cmap="gray")
+        a.imshow(relief, origin="lower", extent=truth.extent)
         a.plot(trial.path[:, 0], trial.path[:, 1], color="tab:blue", lw=2, label="driven")
-        a.plot(trial.start.x, trial.start.y, "o", color="lime", ms=9, label="start")
-        a.plot(*trial.goal, "*", color="gold", ms=14, label="goal")
+        a.plot(trial.start.x, trial.start.y, "o", color="lime", mec="black", ms=9, label="start")
+        a.plot(*trial.goal, "*", color="gold", mec="black", ms=14, label="goal")
         a.set_xlabel("x east (m)")
         a.set_ylabel("y north (m)")
     if trial.cycles:
@@ -64,23 +71,41 @@ def plot_drive(
             fontsize=9,
         )
         zoom.legend(loc="lower right", fontsize=7)
+    for a in (ax, zoom):
+        add_scale_bar(a)
+    # Both panels share the colours; the bar sits at the figure's right edge.
+    cax = make_axes_locatable(zoom).append_axes("right", size="3%", pad=0.1)
+    bar = fig.colorbar(heights, cax=cax, label="height (m)")
+    bar.formatter.set_useOffset(False)  # a DEM's heights (e.g. -4450 m) as they are
     ax.legend(loc="lower right", fontsize=8)
     ax.set_title(title, fontsize=9)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return fig
+
+
+def plot_drive(
+    trial: TrialResult,
+    planner: Planner,
+    truth: Grid,
+    title: str,
+    path: str | Path,
+    cycle: int | None = None,
+) -> Path:
+    """Save :func:`drive_figure` (a PNG at ``path``)."""
+    return save_figure(drive_figure(trial, planner, truth, title, cycle), path)
 
 
 def write_video(
     trial: TrialResult, planner: Planner, truth: Grid, path: str | Path, fps: int = 4
 ) -> Path:
-    """MP4 of the drive: one frame per cycle (hillshade, trail, candidates, chosen path)."""
+    """MP4 of the drive: one frame per cycle (the shaded relief of :func:`drive_figure`, trail,
+    candidates, chosen path)."""
     import cv2
 
-    shade = hillshade(truth.height, truth.resolution)
-    base = np.nan_to_num(shade * 255, nan=0).astype(np.uint8)[::-1]  # image rows: north up
-    scale = max(1, 1000 // max(base.shape))
+    relief, _ = shaded_relief(truth.height, truth.resolution)
+    base = np.round(relief[::-1, :, ::-1] * 255).astype(np.uint8)  # rows north up, BGR
+    scale = max(1, 1000 // max(base.shape[:2]))
     base = cv2.resize(base, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-    base = cv2.cvtColor(base, cv2.COLOR_GRAY2BGR)
     h = base.shape[0]
 
     def px(xy: np.ndarray) -> np.ndarray:
