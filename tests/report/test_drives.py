@@ -11,6 +11,7 @@ from mlnav.grid import Grid
 from mlnav.report.drives import drive_figure, plot_drive
 from mlnav.report.pictures import NO_DATA_RGB, shaded_relief
 from mlnav.sim.drive import drive_from_config
+from tests.sim.test_drive import SMALL
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -18,16 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 @pytest.fixture(scope="module")
 def small_drive():
     """A 10 m baseline drive on a 24 m benign terrain (tests/sim/test_drive.py's SMALL)."""
-    overrides = [
-        "experiment=baseline",
-        "seed=2",
-        "terrain=benign",
-        "terrain.size_m=24",
-        "drive.min_distance_m=8",
-        "drive.max_distance_m=10",
-        "drive.edge_margin_m=5",
-        "sim.max_cycles=14",
-    ]
+    overrides = ["experiment=baseline", "seed=2", *SMALL]
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("drive", overrides=overrides)
     trial, planner, truth, _ = drive_from_config(OmegaConf.to_container(cfg, resolve=True))
