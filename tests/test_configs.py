@@ -105,3 +105,33 @@ def test_evaluate_config_composes_for_every_variant(scale, experiment):
     assert (
         c["heuristic"].get("resolution", c["terrain"]["resolution"]) == c["terrain"]["resolution"]
     )
+
+
+def test_real_terrain_suite_composes_and_every_window_loads():
+    """conf/terrain/real.yaml: distinct windows and trial ids, none checked against training
+    seeds; every window loads from the shared Gale DEM (its paths are relative to the repo
+    root, ../shared/...; $MLNAV_SHARED points elsewhere)."""
+    from mlnav.sim.montecarlo import check_disjoint_from_training
+    from mlnav.terrain.real import load_window_truth
+    from tests.terrain.test_dem import _shared_dir
+
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        cfg = compose("evaluate", overrides=["scale=demo", "terrain=real"])
+    c = OmegaConf.to_container(cfg, resolve=True)
+    windows = c["terrain"]["windows"]
+    specs = plan_trials(c)
+    assert len(windows) >= 4 and len(specs) == sum(w["n_pairs"] for w in windows)
+    assert len({s.trial_id for s in specs}) == len(specs)
+    assert all(s.trial_id.startswith(f"real-{s.terrain_name}-") for s in specs)
+    assert [180, 60, 70, 70] in [w["crop"] for w in windows]
+    check_disjoint_from_training(specs, c)  # real windows are never training terrains
+    shared = _shared_dir()
+    if shared is None:
+        pytest.skip("shared Gale DEM absent (set MLNAV_SHARED to the folder holding data/)")
+    for w in windows:
+        w["path"] = str(shared / Path(w["path"]).relative_to("../shared"))
+    for i, w in enumerate(windows):
+        grid, summary = load_window_truth(c["terrain"], i)
+        assert grid.shape == (1400, 1400) and grid.origin == tuple(map(float, w["crop"][:2]))
+        assert summary["terrain_class"] == f"dem:{w['name']}" and summary["k"] == 0.05
+        assert "rock_height" in grid.layers

@@ -2,9 +2,12 @@
 
 A run is a list of :class:`TrialSpec` (terrain × start/goal pair), planned from the ``eval``
 config alone, so every variant evaluated with the same ``eval`` section drives the same
-terrains and the same start/goal pairs. Test terrains draw their seeds from ``eval.seed``,
-and :func:`check_disjoint_from_training` proves they are none of the training dataset's
-terrain seeds (from the dataset config, and from the dataset's ``index.json`` when present).
+terrains and the same start/goal pairs. Synthetic test terrains draw their seeds from
+``eval.seed``, and :func:`check_disjoint_from_training` proves they are none of the training
+dataset's terrain seeds (from the dataset config, and from the dataset's ``index.json`` when
+present). Real terrains (``terrain=dem``, the windows of ``terrain=real``) are never in a
+training dataset; each window of the real-terrain suite is its own terrain class
+``dem:<name>``, and the aggregates pool them as class ``real``.
 
 Each finished trial is one JSON file under ``<out_dir>/trials/`` (written to a temporary
 file, then renamed), so a killed run resumes where it stopped: finished trials are skipped,
@@ -61,6 +64,8 @@ NO_START_ROW = {
     "safety_violations": 0,
     "cycles": 0,
 }
+# Terrain sources of real elevation data: never in a training dataset.
+REAL_TERRAINS = ("dem", "real")
 # Fields of a trial row that differ between identical runs (wall-clock timings).
 TIMING_FIELDS = ("wall_s", "planning_ms_per_cycle", "terrain_s")
 CSV_FIELDS = (
@@ -105,9 +110,9 @@ class TrialSpec:
     """One drive to run: which terrain, which start/goal pair (drawn from ``pair_seed``)."""
 
     trial_id: str
-    terrain_name: str  # a preset name (benign, complex, ...) or "dem"
-    terrain_index: int
-    terrain_seed: int
+    terrain_name: str  # a preset name (benign, complex, ...), "dem", or a real window's name
+    terrain_index: int  # of the preset's terrains, or of the real suite's windows
+    terrain_seed: int  # a real window's: its seed (rock draw and pairs)
     pair_index: int
     pair_seed: int
 
@@ -121,6 +126,8 @@ def _pair_seed(terrain_seed: int, pair: int) -> int:
 def plan_trials(cfg: Mapping[str, Any]) -> list[TrialSpec]:
     """The trials of an evaluation config (``terrain`` and ``eval`` sections)."""
     ev, terrain = cfg["eval"], cfg["terrain"]
+    if terrain["name"] == "real":
+        return _real_trials(terrain)
     names = list(terrain["presets"]) if terrain["name"] == "suite" else [terrain["name"]]
     n_terrains = 1 if terrain["name"] == "dem" else int(ev["n_terrains"])
     n_pairs = len(ev["pairs"]) if ev.get("pairs") else int(ev["pairs_per_terrain"])
@@ -139,6 +146,28 @@ def plan_trials(cfg: Mapping[str, Any]) -> list[TrialSpec]:
     return specs
 
 
+def _real_trials(suite: Mapping[str, Any]) -> list[TrialSpec]:
+    """The trials of the real-terrain suite: ``real-<window>-<pair>`` for each window's pairs."""
+    from mlnav.terrain.real import suite_windows
+
+    specs = []
+    for i, window in enumerate(suite_windows(suite)):
+        seed = int(window["seed"])
+        n_pairs = len(window["pairs"]) if window.get("pairs") else int(window["n_pairs"])
+        for p in range(n_pairs):
+            tid = f"real-{window['name']}-{p:02d}"
+            specs.append(TrialSpec(tid, window["name"], i, seed, p, _pair_seed(seed, p)))
+    return specs
+
+
+def explicit_pairs(spec: TrialSpec, cfg: Mapping[str, Any]) -> list[Any] | None:
+    """The given start/goal pairs of a trial's terrain (``[[sx, sy, spsi, gx, gy], ...]``):
+    a real window's ``pairs``, else ``eval.pairs``; None where they are sampled."""
+    if cfg["terrain"]["name"] == "real":
+        return cfg["terrain"]["windows"][spec.terrain_index].get("pairs") or None
+    return cfg["eval"].get("pairs") or None
+
+
 def training_terrain_seeds(cfg: Mapping[str, Any]) -> set[int]:
     """Terrain seeds of the training dataset: from its config and from its ``index.json``."""
     seeds: set[int] = set()
@@ -155,7 +184,7 @@ def training_terrain_seeds(cfg: Mapping[str, Any]) -> set[int]:
 def check_disjoint_from_training(specs: Iterable[TrialSpec], cfg: Mapping[str, Any]) -> int:
     """Raise if a test terrain reuses a training terrain seed; returns how many were checked."""
     train = training_terrain_seeds(cfg)
-    specs = [s for s in specs if s.terrain_name != "dem"]
+    specs = [] if cfg["terrain"]["name"] in REAL_TERRAINS else list(specs)
     shared = sorted({s.terrain_seed for s in specs} & train)
     if shared:
         raise ValueError(
@@ -170,7 +199,11 @@ def check_disjoint_from_training(specs: Iterable[TrialSpec], cfg: Mapping[str, A
 def load_truth(spec: TrialSpec, cfg: Mapping[str, Any]) -> tuple[Grid, dict[str, Any]]:
     """The ground-truth terrain of a trial and a summary of what was drawn (class, slope, k)."""
     terrain = cfg["terrain"]
-    if spec.terrain_name == "dem":
+    if terrain["name"] == "real":
+        from mlnav.terrain.real import load_window_truth
+
+        return load_window_truth(terrain, spec.terrain_index)
+    if terrain["name"] == "dem":
         from mlnav.terrain.dem import dem_summary, load_dem_truth
 
         return load_dem_truth(terrain), dem_summary(terrain)
@@ -222,8 +255,9 @@ class TrialWorker:
         rng = np.random.default_rng(spec.pair_seed)
         perception, sim = PerceptionConfig.from_config(cfg["perception"]), SimParams(**cfg["sim"])
         trial_seed = np.random.SeedSequence([spec.pair_seed, 13])
-        if ev.get("pairs"):
-            sx, sy, spsi, gx, gy = (float(v) for v in ev["pairs"][spec.pair_index])
+        pairs = explicit_pairs(spec, cfg)
+        if pairs:
+            sx, sy, spsi, gx, gy = (float(v) for v in pairs[spec.pair_index])
             start, goal = Pose(sx, sy, spsi), (gx, gy)
         else:
             try:
@@ -374,15 +408,20 @@ class EvalSummary:
 
 def aggregate_of_run(cfg: Mapping[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:
     """``aggregate.json`` of a finished run (without its ``run`` timings): per terrain class
-    and overall, with 95 % confidence intervals, and the config that decides the figures."""
+    and overall, with 95 % confidence intervals, and the config that decides the figures.
+    The real-terrain suite adds the class ``real``: all its windows pooled."""
     from mlnav.sim.metrics import aggregate
 
+    by_class = aggregate(rows, ci=True)
+    pooled = aggregate(rows, key="variant", ci=True).get(cfg["eval"]["name"], {})
+    if cfg["terrain"]["name"] == "real":
+        by_class["real"] = pooled
     return {
         "variant": cfg["eval"]["name"],
         "experiment": cfg.get("experiment_name"),
         "trials": len(rows),
-        "by_class": aggregate(rows, ci=True),
-        "all": aggregate(rows, key="variant", ci=True).get(cfg["eval"]["name"], {}),
+        "by_class": by_class,
+        "all": pooled,
         "config": {
             "tree": (cfg.get("tree") or {}).get("name"),
             "heuristic": (cfg.get("heuristic") or {}).get("kind"),
@@ -407,10 +446,16 @@ def evaluate(
     cfg = as_dict(cfg, "evaluate")
     specs = plan_trials(cfg)
     check_disjoint_from_training(specs, cfg)
+    # A bad file or window fails here, before any worker.
     if cfg["terrain"]["name"] == "dem":
         from mlnav.terrain.dem import load_dem_truth
 
-        load_dem_truth(cfg["terrain"])  # a bad file or window fails here, before any worker
+        load_dem_truth(cfg["terrain"])
+    if cfg["terrain"]["name"] == "real":
+        from mlnav.terrain.real import load_window_truth
+
+        for i in range(len(cfg["terrain"]["windows"])):
+            load_window_truth(cfg["terrain"], i)
     runner = runner or make_runner(cfg.get("runner") or {"kind": "local", "workers": 1})
     store = TrialStore(
         cfg["eval"]["out_dir"],

@@ -232,9 +232,10 @@ def generate_terrain(spec: TerrainSpec, seed: int) -> Terrain:
 # --- config -> spec ----------------------------------------------------------------------
 
 
-# Members of the Hydra ``terrain`` group that are not synthetic presets: the Monte Carlo suite
-# (a list of presets) and a real DEM, both read by pipelines.evaluate.
-TERRAIN_SOURCES = ("dem", "suite")
+# Members of the Hydra ``terrain`` group that are not synthetic presets, read by
+# pipelines.evaluate: a real DEM, the real-terrain suite (windows of DEMs) and the Monte Carlo
+# suite (a list of presets).
+TERRAIN_SOURCES = ("dem", "real", "suite")
 
 
 def available_presets() -> list[str]:

@@ -333,3 +333,72 @@ def test_map_heuristics_use_the_simulators_resolution_on_a_dem(tmp_path):
     rows = read_trials_csv(evaluate(cfg, LocalRunner(1)).out_dir / "trials.csv")
     assert len(rows) == 1 and rows[0]["terrain_class"] == "dem:hill"
     assert rows[0]["safety_violations"] == 0 and rows[0]["cycles"] > 0
+
+
+def test_evaluate_drives_a_real_terrain_suite_from_the_command_line(tmp_path):
+    """terrain=real: two windows of one GeoTIFF, each its own class, pooled as class real; a
+    repeated or interrupted run drives no trial twice; a bad window fails before any trial."""
+    from tests.terrain.test_dem import _write_geotiff
+
+    y, x = np.mgrid[0:40, 0:40].astype(float)
+    hill = 3.0 * np.exp(-((x - 20) ** 2 + (y - 20) ** 2) / 200.0)
+    dem = tmp_path / "hill.tif"
+    _write_geotiff(dem, hill.astype(np.float32), 1.0)
+
+    def windows(path=dem, crop=(16, 16, 24, 24)):
+        a = f"{{name:hill_sw,path:'{dem}',crop:[0,0,24,24],k:0.03,n_pairs:1,seed:1}}"
+        b = f"{{name:hill_ne,path:'{path}',crop:[{','.join(map(str, crop))}],k:0.03,n_pairs:1,seed:2}}"
+        return f"terrain.windows=[{a},{b}]"
+
+    def run(out, *overrides):
+        cmd = [
+            sys.executable,
+            "-m",
+            "pipelines.evaluate",
+            "scale=test",
+            "experiment=baseline",
+            "terrain=real",
+            "terrain.target_resolution=0.1",
+            f"eval.out_dir={out}",
+            "eval.progress=false",
+            "runner.workers=1",
+            *overrides,
+        ]
+        env = {**os.environ, "OMP_NUM_THREADS": "1"}
+        return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+
+    out = tmp_path / "real"
+    r = run(out, windows())
+    assert r.returncode == 0, r.stderr[-2000:]
+    rows = read_trials_csv(out / "trials.csv")
+    assert [x["trial_id"] for x in rows] == ["real-hill_sw-00", "real-hill_ne-00"]
+    assert [x["terrain_class"] for x in rows] == ["dem:hill_sw", "dem:hill_ne"]
+    assert all(x["safety_violations"] == 0 and x["cycles"] > 0 for x in rows)
+    assert 16.0 <= rows[1]["start_x"] <= 40.0  # the window keeps the file's frame
+    agg = json.loads((out / "aggregate.json").read_text())
+    assert set(agg["by_class"]) == {"dem:hill_sw", "dem:hill_ne", "real"}
+    assert agg["by_class"]["real"]["trials"] == 2 and agg["all"] == agg["by_class"]["real"]
+    # the same windows and pairs for every variant, the same ids on every planning
+    cfgs = [
+        eval_cfg(tmp_path, f"experiment={e}", "terrain=real", windows())
+        for e in ("baseline", "oracle_dagger")
+    ]
+    assert plan_trials(cfgs[0]) == plan_trials(cfgs[1])
+    assert [s.trial_id for s in plan_trials(cfgs[0])] == [x["trial_id"] for x in rows]
+    # repeated: nothing runs; a trial lost (a killed run): only it runs, to the same result
+    assert run(out, windows()).stdout.startswith("baseline: 2 trials (0 run now")
+    (out / "trials" / "real-hill_ne-00.json").unlink()
+    r = run(out, windows())
+    assert r.stdout.startswith("baseline: 2 trials (1 run now"), r.stdout
+    same_rows(rows, read_trials_csv(out / "trials.csv"))
+    # a missing file, a crop off the DEM: exit 2 naming the window and the fix, no trial
+    for i, (bad, hints) in enumerate(
+        (
+            (windows(path=tmp_path / "nope.tif"), ("terrain.windows[1].path", "does not exist")),
+            (windows(crop=(30, 30, 24, 24)), ("terrain.windows[1] (hill_ne)", "leaves the DEM")),
+        )
+    ):
+        r = run(tmp_path / f"bad{i}", bad)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        assert all(h in r.stderr for h in hints), r.stderr
+        assert not list((tmp_path / f"bad{i}").glob("trials/*.json"))
