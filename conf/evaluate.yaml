@@ -4,6 +4,7 @@
 #   python -m pipelines.evaluate -m experiment=mlnav_dagger planner.beta=20,60,180 \
 #       'eval.name=${experiment_name}_beta${planner.beta}'          (a sensitivity sweep)
 #   python -m pipelines.evaluate terrain=dem terrain.path=FILE terrain.resolution=1.0 ...
+#   python -m pipelines.evaluate terrain=real experiment=mlnav_dagger   (the real-DEM windows)
 # Results: <eval.out_dir>/trials.csv (one row per trial), aggregate.json (per terrain class,
 # 95 % CIs); pipelines.report gathers every variant into Table I.
 defaults:

@@ -3,6 +3,7 @@
 python -m pipelines.evaluate experiment=mlnav_dagger [scale=demo] [runner=ray]
 python -m pipelines.evaluate -m experiment=baseline,mlnav,baseline_dagger,mlnav_dagger
 python -m pipelines.evaluate terrain=dem terrain.path=/abs/dem.npy terrain.resolution=1.0
+python -m pipelines.evaluate terrain=real experiment=mlnav_dagger
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ def _evaluate(cfg: DictConfig) -> None:
     )
     for cls, m in s.aggregate["by_class"].items():
         print(
-            f"  {cls:10s} success {m['success_rate_pct']:5.1f} %  ACE checks/cycle "
+            f"  {cls:17s} success {m['success_rate_pct']:5.1f} %  ACE checks/cycle "
             f"{m['ace_checks_per_cycle']:6.1f}  overthink {m['overthink_rate_pct']:5.1f} %  "
             f"inefficiency {m['path_inefficiency_pct']:5.1f} %  "
             f"safety violations {m['safety_violations']}"
