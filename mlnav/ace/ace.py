@@ -42,7 +42,7 @@ from typing import Any, NamedTuple
 import cv2
 import numpy as np
 
-from mlnav.ace.footprint import Footprint, SeparableBlock, separable_blocks
+from mlnav.ace.footprint import Footprint, SeparableBlock, plane_at_offsets, separable_blocks
 from mlnav.ace.kinematics import (
     bogie_angle,
     bogie_pivot_height,
@@ -112,23 +112,30 @@ def reference_gradient(grid: Grid) -> tuple[float, float]:
     """
     height = grid.height
     known = np.isfinite(height)
-    if known.sum() < 3:
+    n = int(known.sum())
+    if n < 3:
         return 0.0, 0.0
-    r, c = np.nonzero(known)
-    x, y = c * grid.resolution, r * grid.resolution  # the origin cancels in a gradient
-    z = height[known].astype(np.float64)
-    a = np.stack([x - x.mean(), y - y.mean()], axis=1)
-    normal = a.T @ a
+    # The normal equations from row and column sums: no per-cell coordinate arrays, since the
+    # planner builds a FilteredMap of its whole map every cycle. Coordinates are centred on
+    # the map (the origin cancels in a gradient).
+    rows, cols = height.shape
+    y = (np.arange(rows) - (rows - 1) / 2) * grid.resolution
+    x = (np.arange(cols) - (cols - 1) / 2) * grid.resolution
+    w = known.astype(np.float32)
+    z = np.where(known, height, np.float32(0))
+    w_col, w_row = w.sum(0, dtype=np.float64), w.sum(1, dtype=np.float64)
+    z_col, z_row = z.sum(0, dtype=np.float64), z.sum(1, dtype=np.float64)
+    sx, sy, sz = w_col @ x, w_row @ y, z_col.sum()
+    sxx, syy = w_col @ (x * x), w_row @ (y * y)
+    sxy = y @ (w @ x.astype(np.float32)).astype(np.float64)
+    sxz, syz = z_col @ x, z_row @ y
+    normal = np.array(
+        [[sxx - sx * sx / n, sxy - sx * sy / n], [sxy - sx * sy / n, syy - sy * sy / n]]
+    )
     if np.linalg.cond(normal) > 1e12:  # all cells on one line
         return 0.0, 0.0
-    gx, gy = np.linalg.solve(normal, a.T @ (z - z.mean()))
+    gx, gy = np.linalg.solve(normal, [sxz - sx * sz / n, syz - sy * sz / n])
     return tuple(float(np.round(v / GRADIENT_STEP) * GRADIENT_STEP) + 0.0 for v in (gx, gy))
-
-
-def _plane_at_offsets(gradient, offsets: np.ndarray, resolution: float) -> np.ndarray:
-    """g·(world offset) (m) of (K, 2) (d_row, d_col) cell offsets."""
-    gx, gy = gradient
-    return (gx * offsets[..., 1] + gy * offsets[..., 0]) * resolution
 
 
 _BLOCK_CELLS = 16384
@@ -236,7 +243,7 @@ class FilteredMap:
         self.gradient = reference_gradient(grid)
         # max over the window of h(u) − g·(u − x): the window's maximum of h − g·u, + g·x.
         rows, cols = np.indices(grid.shape, dtype=np.float32)
-        plane = _plane_at_offsets(self.gradient, np.stack([rows, cols], -1), grid.resolution)
+        plane = plane_at_offsets(self.gradient, np.stack([rows, cols], -1), grid.resolution)
         plane = plane.astype(np.float32)
         kb = np.ones((2 * footprint.belly_half + 1,) * 2, np.uint8)
         self.belly_max = cv2.dilate(
@@ -777,11 +784,11 @@ class Ace:
         wheel_off, belly_off = self.heading_offsets[k]
         psi = float(heading_of_channel(k))
         res = self.resolution
-        cell_plane = _plane_at_offsets(gradient, wheel_off, res)
+        cell_plane = plane_at_offsets(gradient, wheel_off, res)
         body_lo, body_hi = fp.wheel_plane_range(psi, gradient)
         lo = body_lo - cell_plane - math.hypot(*gradient) * fp.cover
         hi = body_hi - cell_plane
-        belly = -_plane_at_offsets(gradient, belly_off, res)
+        belly = -plane_at_offsets(gradient, belly_off, res)
         side_lo, side_hi = fp.side_plane_range(psi, gradient)
         tilt_lo, tilt_hi = fp.plane_tilt(psi, gradient)
         shape, side = (6, 1, 1), (2, 1, 1)

@@ -171,6 +171,12 @@ def plane_across(u, g, e_d, e_r, half_width) -> np.ndarray:
     return np.where(np.abs(u) <= half_width + e_d + e_r, value, -np.inf)
 
 
+def plane_at_offsets(gradient, offsets: np.ndarray, resolution: float) -> np.ndarray:
+    """g·(world offset) (m) of (..., 2) (d_row, d_col) cell offsets (rows grow with y)."""
+    gx, gy = gradient
+    return (gx * offsets[..., 1] + gy * offsets[..., 0]) * resolution
+
+
 def plane_range(points_xy: np.ndarray, psi, gradient, margin: float):
     """(lo, hi): the range of g·R(ψ')·p over headings ψ' within ``margin`` of ``psi`` for
     body points ``points_xy`` (P, 2); scalar ψ → (P,), (N,) → (N, P). m."""
@@ -353,9 +359,7 @@ class Footprint:
     def lattice_values(self, gradient) -> np.ndarray:
         """(S,) −g·(lattice offset) (m) of :attr:`lower_samples`: a lower rest at a lattice
         point, moved onto the reference plane of the wheel's cell."""
-        gx, gy = gradient
-        off = self.lower_samples * self.resolution  # (d_row, d_col) → (y, x)
-        return -(gx * off[:, 1] + gy * off[:, 0])
+        return -plane_at_offsets(gradient, self.lower_samples, self.resolution)
 
     def cell_offsets(self, points_xy: np.ndarray, psi: float) -> np.ndarray:
         """(K, 2) integer (dr, dc) of body points from a pose at the centre of cell (0, 0).
