@@ -242,9 +242,11 @@ class FilteredMap:
         self.lower = np.pad(lower, p, constant_values=-BIG)
         self.gradient = reference_gradient(grid)
         # max over the window of h(u) − g·(u − x): the window's maximum of h − g·u, + g·x.
-        rows, cols = np.indices(grid.shape, dtype=np.float32)
-        plane = plane_at_offsets(self.gradient, np.stack([rows, cols], -1), grid.resolution)
-        plane = plane.astype(np.float32)
+        gx, gy = self.gradient
+        rows, cols = (
+            np.arange(n, dtype=np.float32) * np.float32(grid.resolution) for n in grid.shape
+        )
+        plane = np.float32(gy) * rows[:, None] + np.float32(gx) * cols[None, :]  # (H, W) float32
         kb = np.ones((2 * footprint.belly_half + 1,) * 2, np.uint8)
         self.belly_max = cv2.dilate(
             upper - plane, kb, borderType=cv2.BORDER_CONSTANT, borderValue=float(BIG)
