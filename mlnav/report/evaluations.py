@@ -39,6 +39,8 @@ VARIANT_LABELS = {
     "oracle_dagger_ff": "Oracle†-FF",
 }
 CLASS_ORDER = ("benign", "complex")
+# Classes that pool a whole run: every class ("all"), the real suite's windows ("real").
+POOLED_CLASSES = ("all", "real")
 
 
 @dataclass
@@ -71,6 +73,13 @@ class VariantRun:
     def interval(self, terrain_class: str, metric: str) -> tuple[float, float]:
         lo_hi = self._block(terrain_class).get(f"{metric}_ci") or (None, None)
         return _num(lo_hi[0]), _num(lo_hi[1])
+
+    def trials_of(self, terrain_class: str) -> list[dict[str, Any]]:
+        """The trial rows of ``terrain_class``; a pooled class ("all", the real suite's
+        "real") has every row of the run."""
+        if terrain_class in POOLED_CLASSES:
+            return list(self.trials)
+        return [t for t in self.trials if str(t.get("terrain_class")) == terrain_class]
 
     def _block(self, terrain_class: str) -> Mapping[str, Any]:
         if terrain_class == "all":
@@ -122,6 +131,39 @@ def load_runs(eval_dir: str | Path) -> list[VariantRun]:
 
 def run_classes(runs: Sequence[VariantRun]) -> list[str]:
     return class_order(c for r in runs for c in (r.aggregate.get("by_class") or {}))
+
+
+def paired_checks(a: VariantRun, b: VariantRun, terrain_class: str) -> dict[str, Any]:
+    """ACE checks per cycle of ``a`` / ``b`` on the trials both drove in ``terrain_class``,
+    with its paired 95 % bootstrap interval (:func:`mlnav.sim.metrics.paired_ratio`).
+
+    The bootstrap resamples what the Monte Carlo draws at random: synthetic terrains (with
+    their pairs), and on a real suite's fixed DEM windows their start/goal pairs, within each
+    window. Runs without trial rows give the aggregates' ratio and no interval.
+    """
+    from mlnav.sim.metrics import paired_ratio
+
+    ta, tb = a.trials_of(terrain_class), b.trials_of(terrain_class)
+    if ta and tb:
+        real = terrain_class == "real" or terrain_class.startswith("dem:")
+        if real:
+            return paired_ratio(ta, tb, unit="trial_id", strata="terrain_name")
+        return paired_ratio(ta, tb)
+    va, vb = (
+        a.metric(terrain_class, "ace_checks_per_cycle"),
+        b.metric(terrain_class, "ace_checks_per_cycle"),
+    )
+    nan = float("nan")
+    return {"ratio": ratio(va, vb), "ci": [nan, nan], "units": 0, "trials": 0, "a": va, "b": vb}
+
+
+def fmt_ratio(p: Mapping[str, Any], digits: int = 3) -> str:
+    """A paired ratio as "0.290 [0.21, 0.38] = 80.3 / 277" (no interval where none)."""
+    q, (lo, hi) = p["ratio"], p["ci"]
+    text = f"{q:.{digits}f}"
+    if math.isfinite(lo) and math.isfinite(hi):
+        text += f" [{lo:.{digits}f}, {hi:.{digits}f}]"
+    return f"{text} = {fmt(p['a'])} / {fmt(p['b'])}"
 
 
 def fmt(x: float) -> str:

@@ -8,8 +8,9 @@ Oracle† per terrain class, and the safety violations of every run.
 
 The same rows for MLNav†-FF (fail-first ACE order) against Baseline and Oracle†-FF follow
 when MLNav†-FF was evaluated. A target whose variants were not evaluated (or whose numbers
-are NaN) is "n/a". Both sides of a ratio are means over the same trials (same terrains,
-starts and goals: the Monte Carlo seeds are the variant's, not the planner's).
+are NaN) is "n/a". Both sides of a ratio are pooled over the same trials (same terrains,
+starts and goals: the Monte Carlo seeds are the eval section's, not the planner's), and its
+95 % interval is a paired bootstrap over terrains (:func:`mlnav.report.evaluations.paired_checks`).
 """
 
 from __future__ import annotations
@@ -21,7 +22,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from mlnav.report.document import Table
-from mlnav.report.evaluations import VARIANT_LABELS, VariantRun, fmt, ratio
+from mlnav.report.evaluations import (
+    VARIANT_LABELS,
+    VariantRun,
+    fmt,
+    fmt_ratio,
+    paired_checks,
+)
 
 CHECKS = "ace_checks_per_cycle"
 SUCCESS = "success_rate_pct"
@@ -46,15 +53,15 @@ def _verdict(value: float, ok: bool) -> str:
 
 
 def checks_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:
-    """(measured, status) of ACE checks MLNav / Baseline: the target is for complex terrain;
-    elsewhere the ratio is shown only ("info")."""
-    a, b = ml.metric(cls, CHECKS), base.metric(cls, CHECKS)
-    q = ratio(a, b)
+    """(measured, status) of ACE checks MLNav / Baseline, paired trial by trial with its 95 %
+    bootstrap interval: the target is for complex terrain; elsewhere it is shown only."""
+    p = paired_checks(ml, base, cls)
+    q = p["ratio"]
     if cls == "complex":
         status = _verdict(q, q <= 0.1)
     else:
         status = "info" if math.isfinite(q) else "n/a"
-    return f"{q:.3f} = {fmt(a)} / {fmt(b)}", status
+    return fmt_ratio(p), status
 
 
 def success_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:
@@ -63,9 +70,8 @@ def success_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str
 
 
 def checks_vs_oracle(ml: VariantRun, oracle: VariantRun, cls: str) -> tuple[str, str]:
-    a, b = ml.metric(cls, CHECKS), oracle.metric(cls, CHECKS)
-    q = ratio(a, b)
-    return f"{q:.2f} = {fmt(a)} / {fmt(b)}", _verdict(q, q <= 1.5)
+    p = paired_checks(ml, oracle, cls)
+    return fmt_ratio(p, digits=2), _verdict(p["ratio"], p["ratio"] <= 1.5)
 
 
 def _measured(

@@ -134,3 +134,72 @@ def aggregate(
                 )
         out[name] = m
     return out
+
+
+def paired_ratio(
+    a: Iterable[Mapping[str, Any]],
+    b: Iterable[Mapping[str, Any]],
+    metric: str = "ace_checks_per_cycle",
+    unit: str = "terrain_seed",
+    strata: str | None = None,
+    n_boot: int = 2000,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Ratio of two variants' cycle-pooled ``metric`` (A / B) over the trials both drove, and
+    its 95 % paired percentile bootstrap interval.
+
+    Trials pair by ``trial_id`` (every variant of one eval section drives the same terrains and
+    start/goal pairs); a trial either side could not start (``no_start``) is left out of both.
+    Each bootstrap draw resamples whole ``unit`` groups (the Monte Carlo's independent draws:
+    a synthetic terrain with its pairs) and evaluates both variants on the *same* draw, so the
+    terrain-to-terrain variation both share cancels in the ratio. With ``strata`` (e.g. a real
+    suite's fixed windows) units are resampled within each stratum, keeping its share.
+
+    Returns ``{"ratio", "ci": [lo, hi], "units", "trials", "a", "b"}`` (``a``, ``b`` the pooled
+    values); NaN where no trial pairs or B's value is 0.
+    """
+    a_by = {str(t["trial_id"]): t for t in a if t.get("outcome") != NO_START}
+    b_by = {str(t["trial_id"]): t for t in b if t.get("outcome") != NO_START}
+    ids = sorted(a_by.keys() & b_by.keys())
+    nan = float("nan")
+    if not ids:
+        return {"ratio": nan, "ci": [nan, nan], "units": 0, "trials": 0, "a": nan, "b": nan}
+
+    def sums(by: Mapping[str, Mapping[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+        # Per trial: metric × cycles and cycles, the two sums a pooled mean is made of.
+        v = np.array([float(by[i].get(metric, np.nan)) for i in ids])
+        w = np.array([float(by[i].get("cycles", 0.0)) for i in ids])
+        w = np.where(np.isfinite(v), w, 0.0)
+        return np.nan_to_num(v) * w, w
+
+    (av, aw), (bv, bw) = sums(a_by), sums(b_by)
+    # Units (and their strata) as integer codes; per-unit sums make each draw a bincount.
+    unit_of = [f"{a_by[i].get(strata, '') if strata else ''}\x00{a_by[i][unit]}" for i in ids]
+    units, code = np.unique(unit_of, return_inverse=True)
+    per_unit = np.stack([np.bincount(code, x, len(units)) for x in (av, aw, bv, bw)])
+    stratum_of = np.array([u.split("\x00", 1)[0] for u in units])
+
+    def ratio_of(counts: np.ndarray) -> np.ndarray:
+        # counts (..., units): how often each unit is drawn -> A / B of the pooled values.
+        sa, wa, sb, wb = np.moveaxis(counts @ per_unit.T, -1, 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where((wa > 0) & (wb > 0) & (sb > 0), (sa / wa) / (sb / wb), nan)
+
+    value = ratio_of(np.ones(len(units)))
+    rng = np.random.default_rng(seed)
+    draws = np.zeros((n_boot, len(units)))
+    for s in np.unique(stratum_of):
+        g = np.flatnonzero(stratum_of == s)
+        picks = g[rng.integers(0, g.size, (n_boot, g.size))]
+        np.add.at(draws, (np.arange(n_boot)[:, None], picks), 1.0)
+    boots = ratio_of(draws)
+    boots = boots[np.isfinite(boots)]
+    ci = [float(np.percentile(boots, q)) if boots.size else nan for q in (2.5, 97.5)]
+    return {
+        "ratio": float(value),
+        "ci": ci,
+        "units": len(units),
+        "trials": len(ids),
+        "a": float(av.sum() / aw.sum()) if aw.sum() else nan,
+        "b": float(bv.sum() / bw.sum()) if bw.sum() else nan,
+    }

@@ -27,16 +27,17 @@ Trained on **4** terrains.
 
 
 def trial(variant, cls, i, checks, success=True, ineff=5.0, violations=0):
-    """One trials.csv row; every trial has 10 cycles, so cycle-pooled means are plain means."""
+    """One trials.csv row; every trial has 10 cycles, so cycle-pooled means are plain means;
+    trial ``i`` of a class is on terrain ``i`` (paired ratios resample them)."""
     outcome = "success" if success else ("safety_violation" if violations else "no_path")
     return {
         "variant": variant,
-        "trial_id": f"{cls}-0000-{i:02d}",
+        "trial_id": f"{cls}-{i:04d}-00",
         "terrain_name": cls,
         "terrain_class": cls,
-        "terrain_index": 0,
-        "terrain_seed": 123,
-        "pair_index": i,
+        "terrain_index": i,
+        "terrain_seed": 123 + i,
+        "pair_index": 0,
         "slope_deg": 3.0,
         "k": 0.05,
         "start_x": 1.0,

@@ -68,9 +68,12 @@ def test_report_tables_targets_and_figures(tmp_path):
     #   success benign 50 < 100 MISS; complex 100 >= 50 PASS
     #   vs Oracle† benign 30 / 20 = 1.50 <= 1.5 PASS; complex 36 / 20 = 1.80 MISS
     #   safety violations 0 + 0 + 1 = 1 MISS
-    assert "| ACE checks MLNav† / Baseline | complex | 0.090 = 36.0 / 400 | ≤ 0.1 | PASS |" in md
     assert (
-        "| ACE checks MLNav† / Baseline | benign | 0.120 = 30.0 / 250 | ≤ 0.1 on complex only | info |"
+        "| ACE checks MLNav† / Baseline | complex | 0.090 [0.080, 0.100] = 36.0 / 400 | ≤ 0.1 | PASS |"
+        in md
+    )
+    assert (
+        "| ACE checks MLNav† / Baseline | benign | 0.120 [0.100, 0.150] = 30.0 / 250 | ≤ 0.1 on complex only | info |"
         in md
     )
     assert (
@@ -79,8 +82,14 @@ def test_report_tables_targets_and_figures(tmp_path):
     assert (
         "| Success rate MLNav† vs Baseline (%) | complex | 100 vs 50.0 | ≥ Baseline | PASS |" in md
     )
-    assert "| ACE checks MLNav† / Oracle† | benign | 1.50 = 30.0 / 20.0 | ≤ 1.5 | PASS |" in md
-    assert "| ACE checks MLNav† / Oracle† | complex | 1.80 = 36.0 / 20.0 | ≤ 1.5 | MISS |" in md
+    assert (
+        "| ACE checks MLNav† / Oracle† | benign | 1.50 [1.50, 1.50] = 30.0 / 20.0 | ≤ 1.5 | PASS |"
+        in md
+    )
+    assert (
+        "| ACE checks MLNav† / Oracle† | complex | 1.80 [1.60, 2.00] = 36.0 / 20.0 | ≤ 1.5 | MISS |"
+        in md
+    )
     assert "| Safety violations, all 3 variants | all | 1 | = 0 | MISS |" in md
     assert [t.status for t in r.targets] == ["info", "MISS", "PASS", "PASS", "PASS", "MISS", "MISS"]
 
@@ -187,7 +196,9 @@ def test_generated_blocks_name_the_scale_and_are_published(tmp_path):
     assert "old" not in head and r.blocks["headline"] in head
     # the compact Table I and the ratios against the targets, with their verdicts
     assert "| MLNav† (mlnav_dagger) | 50.0 (99.9) | 100 (69.3) | 30.0 (39) | 36.0 (90) |" in head
-    assert "| ACE checks MLNav† / Baseline | ≤ 0.1 (complex) | 0.120 = 30.0 / 250 **info** |" in head
+    assert (
+        "| ACE checks MLNav† / Baseline | ≤ 0.1 (complex) | 0.120 [0.100, 0.150] = 30.0 / 250 **info** |" in head
+    )
     assert "Safety violations, all 3 variants: 1 (goal = 0) **MISS**" in head
     assert "| unet | 1,234 | 80.1 / 85 |" in head  # compact Table II
     table1 = evaluation.read_text()
@@ -275,8 +286,12 @@ def test_fail_first_targets_follow_when_it_was_evaluated(tmp_path):
     md = (tmp_path / "reports" / "results.md").read_text()
     rows = [row[0] for row in class_tables(md)["complex"].rows]
     assert rows[-2:] == ["MLNav†-FF (mlnav_dagger_ff)", "Oracle†-FF (oracle_dagger_ff)"]
-    assert "| ACE checks MLNav†-FF / Baseline | complex | 0.075 = 30.0 / 400 | ≤ 0.1 | PASS |" in md
     assert (
-        "| ACE checks MLNav†-FF / Oracle†-FF | complex | 2.00 = 30.0 / 15.0 | ≤ 1.5 | MISS |" in md
+        "| ACE checks MLNav†-FF / Baseline | complex | 0.075 [0.075, 0.075] = 30.0 / 400 | ≤ 0.1 | PASS |"
+        in md
+    )
+    assert (
+        "| ACE checks MLNav†-FF / Oracle†-FF | complex | 2.00 [2.00, 2.00] = 30.0 / 15.0 | ≤ 1.5 | MISS |"
+        in md
     )
     assert len(r.targets) == 2 * 6 + 1  # two pairs × (3 targets × 2 classes) + safety

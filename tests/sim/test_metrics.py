@@ -1,8 +1,9 @@
 import math
 
+import numpy as np
 import pytest
 
-from mlnav.sim.metrics import aggregate
+from mlnav.sim.metrics import aggregate, paired_ratio
 
 
 def trial(cls, success, cycles, checks, overthink, ineff, violations=0):
@@ -54,3 +55,68 @@ def test_trials_without_a_start_are_left_out_and_counted():
     assert with_gap["trials"] == 2 and with_gap["no_start"] == 1
     assert with_gap["success_rate_pct"] == without["success_rate_pct"] == 100.0
     assert aggregate([none])["complex"] == {"trials": 0, "no_start": 1, "safety_violations": 0}
+
+
+def drive(tid, seed, cycles, checks, outcome="success", window="w"):
+    return {
+        "trial_id": tid,
+        "terrain_seed": seed,
+        "terrain_name": window,
+        "cycles": cycles,
+        "ace_checks_per_cycle": checks,
+        "outcome": outcome,
+    }
+
+
+def test_paired_ratio_pools_cycles_over_the_trials_both_drove():
+    a = [drive("t0", 0, 10, 30.0), drive("t1", 1, 30, 10.0), drive("t2", 2, 5, 99.0)]
+    b = [drive("t0", 0, 20, 100.0), drive("t1", 1, 20, 200.0), drive("t3", 3, 5, 1.0)]
+    r = paired_ratio(a, b)
+    # t2 and t3 have no partner: A (10·30 + 30·10) / 40 = 15, B (20·100 + 20·200) / 40 = 150
+    assert (r["trials"], r["units"]) == (2, 2)
+    assert r["a"] == pytest.approx(15.0) and r["b"] == pytest.approx(150.0)
+    assert r["ratio"] == pytest.approx(0.1)
+    assert r["ci"][0] <= r["ratio"] <= r["ci"][1]
+    # A trial either side could not start counts for neither.
+    a[1]["outcome"] = "no_start"
+    assert paired_ratio(a, b)["trials"] == 1 and paired_ratio(a, b)["ratio"] == pytest.approx(0.3)
+
+
+def test_paired_bootstrap_cancels_what_both_variants_share():
+    # Terrains from easy to very hard; A always needs 0.3 of B's checks on the same terrain.
+    rng = np.random.default_rng(1)
+    hard = rng.lognormal(0.0, 1.0, 40) * 100
+    b = [drive(f"t{i}", i, 20, h) for i, h in enumerate(hard)]
+    a = [drive(f"t{i}", i, 20, 0.3 * h) for i, h in enumerate(hard)]
+    r = paired_ratio(a, b, seed=3)
+    assert r["ci"] == pytest.approx([0.3, 0.3])
+    # Unpaired (A's terrains drawn apart from B's) the same data leave a wide interval.
+    shuffled = [
+        dict(t, trial_id=f"t{j}", terrain_seed=j)
+        for t, j in zip(a, rng.permutation(40), strict=True)
+    ]
+    wide = paired_ratio(shuffled, b, seed=3)
+    assert wide["ci"][1] - wide["ci"][0] > 0.1
+    assert paired_ratio(a, b, seed=3) == r  # seeded
+
+
+def test_paired_ratio_resamples_whole_units_within_strata():
+    # Two fixed windows, every pair on a window alike: with the windows as strata every draw
+    # keeps five pairs of each and the ratio cannot move; across windows it can.
+    a, b = [], []
+    for w, (ca, cb) in {"flat": (10.0, 100.0), "steep": (90.0, 100.0)}.items():
+        for p in range(5):
+            a.append(drive(f"{w}{p}", 7, 10, ca, window=w))
+            b.append(drive(f"{w}{p}", 7, 10, cb, window=w))
+    fixed = paired_ratio(a, b, unit="trial_id", strata="terrain_name")
+    assert fixed["ratio"] == pytest.approx(0.5) and fixed["ci"] == pytest.approx([0.5, 0.5])
+    assert fixed["units"] == 10
+    free = paired_ratio(a, b, unit="trial_id")
+    assert free["ci"][1] - free["ci"][0] > 0.1
+    # One unit (the windows share a seed): every draw is the whole suite.
+    assert paired_ratio(a, b)["units"] == 1
+
+
+def test_paired_ratio_without_common_trials_is_nan():
+    r = paired_ratio([drive("x", 0, 5, 1.0)], [drive("y", 0, 5, 1.0)])
+    assert r["trials"] == 0 and math.isnan(r["ratio"]) and all(map(math.isnan, r["ci"]))
