@@ -136,7 +136,9 @@ class HeuristicMetadata:
     hash; ``code_version``: git commit of the training code; ``model``: architecture name;
     ``output``: description of the output tensor (filled from ``crop_size`` when empty);
     ``pos_weight``: the fail-class weight w (class-weighted BCE learns the odds of
-    failing times w; :func:`calibrated_probability` divides it out).
+    failing times w; :func:`calibrated_probability` divides it out); ``ace_version``: the
+    version of ACE whose pass/fail labels the network learned (``mlnav.ace.ACE_VERSION`` at
+    export; 0: a file from before ACE was versioned).
     """
 
     resolution: float
@@ -149,6 +151,7 @@ class HeuristicMetadata:
     output: str = ""
     format_version: int = FORMAT_VERSION
     pos_weight: float = 1.0
+    ace_version: int = 0
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.resolution) or self.resolution <= 0:
@@ -180,6 +183,7 @@ class HeuristicMetadata:
         }
         props = {PROP_PREFIX + k: values[k] for k in PROP_KEYS}
         props[PROP_PREFIX + "pos_weight"] = repr(self.pos_weight)
+        props[PROP_PREFIX + "ace_version"] = str(self.ace_version)
         return props
 
     @staticmethod
@@ -215,6 +219,8 @@ class HeuristicMetadata:
                 format_version=version,
                 # optional key: a file without it is read uncorrected (w = 1)
                 pos_weight=float(props.get(PROP_PREFIX + "pos_weight", "1.0")),
+                # optional key: a file without it predates ACE versions (0)
+                ace_version=int(props.get(PROP_PREFIX + "ace_version", "0")),
             )
         except HeuristicLoadError:
             raise
@@ -256,12 +262,15 @@ def load_heuristic_file(
     threads: int,
     expected_resolution: float | None = None,
     expected_crop_size: int | None = None,
+    expected_ace_version: int | None = None,
 ) -> HeuristicFile:
     """Open ``path`` with :func:`open_session` and check it against the contract: metadata
     present and readable, heading convention, one (1|B, 3, S, S) input and one (1|B, 8, S, S)
-    output, and, when given, ``expected_resolution`` (m/cell) and ``expected_crop_size``
-    (cells). Raises :class:`HeuristicLoadError` (or :class:`HeuristicMismatchError`) naming the
-    problem and the fix, so a bad file is refused instead of giving plausible garbage."""
+    output, and, when given, ``expected_resolution`` (m/cell), ``expected_crop_size``
+    (cells) and ``expected_ace_version`` (the planner's ACE: a network trained on another
+    ACE's labels is stale). Raises :class:`HeuristicLoadError` (or
+    :class:`HeuristicMismatchError`) naming the problem and the fix, so a bad file is refused
+    instead of giving plausible garbage."""
     path = Path(path)
     if isinstance(threads, bool) or not isinstance(threads, int | np.integer) or threads < 1:
         raise ValueError(f"threads must be a positive int (ONNX Runtime threads), got {threads!r}")
@@ -278,6 +287,7 @@ def load_heuristic_file(
     props = session.get_modelmeta().custom_metadata_map
     metadata = HeuristicMetadata.from_props(props, source=str(path))
     _check_metadata(path, metadata, expected_resolution, expected_crop_size)
+    _check_ace_version(path, metadata, expected_ace_version)
     input_name, output_name = _check_signature(path, session, metadata.crop_size)
     return HeuristicFile(path, session, metadata, input_name, output_name)
 
@@ -302,6 +312,18 @@ def _check_metadata(
             f"heuristic {path} uses heading convention {m.heading_convention!r}, the "
             f"planner uses {HEADING_CONVENTION!r}; re-export it with this code version"
         )
+
+
+def _check_ace_version(path: Path, m: HeuristicMetadata, expected: int | None) -> None:
+    if expected is None or m.ace_version == expected:
+        return
+    made = f"ACE version {m.ace_version}" if m.ace_version else "an unversioned ACE"
+    raise HeuristicMismatchError(
+        f"heuristic {path} learned the pass/fail labels of {made}, the planner's ACE is "
+        f"version {expected}: the file is stale. Retrain and export it with this code "
+        "(`make demo`, or `dvc repro` at your scale), or check out the code it was made with "
+        f"(its commit is in the file's metadata: {m.code_version})"
+    )
 
 
 def _check_signature(path: Path, session: Any, s: int) -> tuple[str, str]:

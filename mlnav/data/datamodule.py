@@ -210,6 +210,8 @@ class AceMapDataModule(L.LightningDataModule):
         self.limit_train, self.limit_val = limit_train, limit_val
         index = schema.read_index(self.root)
         self.dataset_hash: str = index["config_hash"]
+        # The version of ACE whose labels the dataset holds (0: from before ACE had one).
+        self.ace_version: int = int(index.get("ace_version", 0))
         self.resolution: float = float(index["resolution"])
         self.crop_size: int = int(index["crop_size"])
         config = json.loads(schema.check_shard(schema.list_shards(self.root)[0])["config"])

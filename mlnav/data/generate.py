@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
+from mlnav.ace import ACE_VERSION
 from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
 from mlnav.config import as_dict, check_keys
@@ -433,6 +434,7 @@ def _build_index(
     return {
         "schema_version": schema.SCHEMA_VERSION,
         "config_hash": config_hash,
+        "ace_version": ACE_VERSION,  # the labels' meaning (mlnav.ace)
         "code_version": code_version(),
         "resolution": spec_from_config(cfg["terrain"]).resolution,
         "crop_size": spec.crop_size,

@@ -416,6 +416,8 @@ def load_model_from_checkpoint(path: str | Path) -> tuple[nn.Module, HeuristicMe
             heading_convention=str(hp.get("heading_convention") or _dataset_heading_convention()),
             # class-weighted BCE shifts the logits by ln(pos_weight) (heuristic_contract)
             pos_weight=float(hp.get("pos_weight") or 1.0),
+            # the labels' ACE (the dataset's); 0 for a checkpoint from before ACE versions
+            ace_version=int(hp.get("ace_version") or 0),
         )
     except (TypeError, ValueError) as e:
         raise ValueError(f"checkpoint {path} has unusable hyper-parameters: {e}") from e

@@ -191,6 +191,7 @@ class HeuristicModule(L.LightningModule):
         dataset_hash: str = "",
         code_version: str = "unknown",
         refiner: dict[str, Any] | None = None,
+        ace_version: int = 0,
     ):
         super().__init__()
         self.save_hyperparameters()

@@ -128,6 +128,7 @@ def _heuristic_module(mcfg: dict[str, Any], tcfg: dict[str, Any], dm: Any) -> An
         crop_size=dm.crop_size,
         dataset_hash=dm.dataset_hash,
         code_version=code_version(),
+        ace_version=dm.ace_version,
     )
 
 

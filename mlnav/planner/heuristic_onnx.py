@@ -34,7 +34,8 @@ class OnnxHeuristic:
 
     ``threads``: ONNX Runtime intra-op threads (required: the planner decides how many cores
     the heuristic may take from ACE and the search). ``expected_resolution`` (m/cell) and
-    ``expected_crop_size`` (cells), when given, must equal the file's metadata.
+    ``expected_crop_size`` (cells) and ``expected_ace_version`` (the labels' ACE), when
+    given, must equal the file's metadata.
     """
 
     def __init__(
@@ -44,12 +45,14 @@ class OnnxHeuristic:
         threads: int,
         expected_resolution: float | None = None,
         expected_crop_size: int | None = None,
+        expected_ace_version: int | None = None,
     ):
         f = load_heuristic_file(
             path,
             threads=threads,
             expected_resolution=expected_resolution,
             expected_crop_size=expected_crop_size,
+            expected_ace_version=expected_ace_version,
         )
         self.path = f.path
         self._session, self._metadata = f.session, f.metadata

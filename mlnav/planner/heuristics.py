@@ -39,6 +39,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from mlnav.ace import ACE_VERSION
 from mlnav.config import as_dict, check_keys
 from mlnav.grid import CEILING_LAYER, HEADING_STEP, N_HEADINGS, Grid, Pose, channel_of_heading
 
@@ -351,6 +352,7 @@ def _build_learned(cfg: dict[str, Any], ace: Any) -> Heuristic:
         threads=int(cfg["threads"]),
         expected_resolution=None if cfg.get("resolution") is None else float(cfg["resolution"]),
         expected_crop_size=None if cfg.get("crop_size") is None else int(cfg["crop_size"]),
+        expected_ace_version=ACE_VERSION,  # a network of another ACE's labels is stale
     )
     return LearnedHeuristic(
         model,

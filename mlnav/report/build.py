@@ -316,9 +316,7 @@ def generated_blocks(inp: Inputs) -> dict[str, str]:
     }
 
 
-def publish_blocks(
-    blocks: dict[str, str], documents: Sequence[str | Path]
-) -> dict[str, list[str]]:
+def publish_blocks(blocks: dict[str, str], documents: Sequence[str | Path]) -> dict[str, list[str]]:
     """Publish ``blocks`` into each existing document: document -> the blocks replaced."""
     from mlnav.report.publish import publish
 

@@ -13,6 +13,7 @@ import pytest
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from mlnav.ace import ACE_VERSION
 from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
 from mlnav.data import schema
@@ -48,6 +49,7 @@ def test_schema_and_counts(dataset):
     out, cfg, index = dataset
     spec = cfg["dataset"]
     assert index["n_pairs"] == spec["n_pairs"] == 8
+    assert index["ace_version"] == ACE_VERSION  # the labels' ACE, carried to the network
     assert index["splits"]["val"]["n_pairs"] == spec["n_val_pairs"] == 2
     assert index["splits"]["train"]["n_pairs"] == 6
     shards = schema.list_shards(out)

@@ -340,6 +340,21 @@ def test_loader_refuses_another_heading_convention(tiny, tmp_path):
         OnnxHeuristic(bad, threads=1)
 
 
+def test_loader_refuses_a_network_of_another_ace(tiny, tmp_path):
+    # The file records the ACE whose labels it learned; the planner's ACE must be that one.
+    _, path = tiny
+    versioned = rewrite_props(path, tmp_path / "v3.onnx", ace_version="3")
+    assert OnnxHeuristic(versioned, threads=1, expected_ace_version=3).metadata.ace_version == 3
+    with pytest.raises(
+        HeuristicMismatchError, match=r"ACE version 3.*version 4: the file is stale"
+    ):
+        OnnxHeuristic(versioned, threads=1, expected_ace_version=4)
+    # A file from before ACE versions reads as 0 and is stale for any versioned planner.
+    with pytest.raises(HeuristicMismatchError, match=r"an unversioned ACE.*abc123"):
+        OnnxHeuristic(path, threads=1, expected_ace_version=1)
+    assert OnnxHeuristic(path, threads=1).metadata.ace_version == 0  # no expectation: read
+
+
 def test_missing_file_names_path_and_fix(tmp_path):
     missing = tmp_path / "none.onnx"
     with pytest.raises(FileNotFoundError, match=rf"{missing}.*python -m pipelines.export"):
@@ -426,6 +441,10 @@ def test_checkpoint_to_onnx_to_planner(tmp_path):
     for (k, a), b in zip(model.state_dict().items(), loaded.state_dict().values(), strict=True):
         assert torch.equal(a, b), k
     assert (md.model, md.resolution, md.crop_size, md.dataset_hash) == ("unet", 0.1, S, "feedbeef")
+    assert md.ace_version == 0  # the checkpoint's hyper-parameters name no ACE version
+    versioned = write_checkpoint(tmp_path / "v.ckpt", model, ace_version=5)
+    assert load_model_from_checkpoint(versioned)[1].ace_version == 5
+    versioned.unlink()
     assert md.normalization == InputNormalization(0.5, 3.0)
     assert md.heading_convention == HEADING_CONVENTION
 

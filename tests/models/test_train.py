@@ -15,6 +15,7 @@ import torch.nn.functional as F
 from hydra import compose, initialize_config_dir
 from omegaconf import OmegaConf
 
+from mlnav.ace import ACE_VERSION
 from mlnav.data.datamodule import AceMapDataModule
 from mlnav.data.generate import make_dataset
 
@@ -591,7 +592,9 @@ def test_refine_fits_a_refiner_that_exports_and_scores_the_whole_split(
     assert report.parity_random <= 1e-4 and report.parity_dataset <= 1e-4
     model, _ = load_model_from_checkpoint(m["best_checkpoint"])
     assert isinstance(model, RefinedUNet) and m["refiner"]["tau"] == m["refine_tau"]
-    assert OnnxHeuristic(tmp_path / "r.onnx", threads=1).metadata.model == "unet"
+    # the refined network keeps its dataset's ACE version through training and export
+    onnx_file = OnnxHeuristic(tmp_path / "r.onnx", threads=1, expected_ace_version=ACE_VERSION)
+    assert onnx_file.metadata.model == "unet"
     # its latency on the dataset's validation crops, with ORT's per-operator profile
     import sys
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from omegaconf import OmegaConf
 
+from mlnav.ace import ACE_VERSION
 from mlnav.grid import CEILING_LAYER, Grid, Pose, channel_of_heading, heading_of_channel
 from mlnav.planner.heuristics import (
     HEURISTICS,
@@ -204,7 +205,7 @@ def tiny_model_path(tmp_path_factory) -> Path:
         torch.manual_seed(0)
         model = build_model("unet", base_channels=4, depth=2, input_stride=1).eval()
         path = tmp_path_factory.mktemp("heuristic") / "tiny.onnx"
-        meta = HeuristicMetadata(resolution=RES, crop_size=S, model="unet")
+        meta = HeuristicMetadata(resolution=RES, crop_size=S, model="unet", ace_version=ACE_VERSION)
         # legacy: the faster exporter; the file format is the same for the planner
         export_onnx(model, path, input_size=S, metadata=meta, exporter="legacy")
     finally:

@@ -51,7 +51,9 @@ def test_publish_benchmarks_writes_the_block_into_the_doc(tmp_path):
     bench.mkdir()
     (bench / "bench_x.json").write_text(json.dumps({"n": 4, "machine": "test CPU"}))
     doc = tmp_path / "benchmarks.md"
-    doc.write_text("# Benchmarks\n<!-- generated:begin benchmarks -->\n<!-- generated:end benchmarks -->\n")
+    doc.write_text(
+        "# Benchmarks\n<!-- generated:begin benchmarks -->\n<!-- generated:end benchmarks -->\n"
+    )
     args = ["--bench-dir", str(bench), "--out", str(tmp_path / "b.md"), "--doc", str(doc)]
     p = subprocess.run(
         [sys.executable, "-m", "pipelines.publish_benchmarks", *args],

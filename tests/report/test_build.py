@@ -197,7 +197,8 @@ def test_generated_blocks_name_the_scale_and_are_published(tmp_path):
     # the compact Table I and the ratios against the targets, with their verdicts
     assert "| MLNav† (mlnav_dagger) | 50.0 (99.9) | 100 (69.3) | 30.0 (39) | 36.0 (90) |" in head
     assert (
-        "| ACE checks MLNav† / Baseline | ≤ 0.1 (complex) | 0.120 [0.100, 0.150] = 30.0 / 250 **info** |" in head
+        "| ACE checks MLNav† / Baseline | ≤ 0.1 (complex) | 0.120 [0.100, 0.150] = 30.0 / 250 **info** |"
+        in head
     )
     assert "Safety violations, all 3 variants: 1 (goal = 0) **MISS**" in head
     assert "| unet | 1,234 | 80.1 / 85 |" in head  # compact Table II

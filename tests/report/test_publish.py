@@ -93,7 +93,10 @@ def test_a_malformed_marker_pair_is_refused_with_the_fix(tmp_path, text, problem
 
 def test_blocks_are_found_by_name_and_line():
     spans = find_blocks(DOC)
-    assert {n: (s.begin, s.end) for n, s in spans.items()} == {"table1": (4, 6), "targets": (10, 11)}
+    assert {n: (s.begin, s.end) for n, s in spans.items()} == {
+        "table1": (4, 6),
+        "targets": (10, 11),
+    }
 
 
 def test_windows_line_ends_are_kept():
