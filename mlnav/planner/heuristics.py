@@ -335,6 +335,29 @@ def _build_oracle(cfg: dict[str, Any], ace: Any) -> Heuristic:
     )
 
 
+# The exported model a checkout trains (pipelines.export, from the working directory) and the
+# one shipped with the code (pretrained/, written by pipelines.release).
+TRAINED_MODEL = Path("models/heuristic.onnx")
+PRETRAINED_MODEL = Path(__file__).resolve().parents[2] / "pretrained" / "heuristic.onnx"
+
+
+def resolve_model_path(value: str | Path | None) -> Path:
+    """The ONNX file ``heuristic.model_path`` names: ``auto`` is this checkout's trained model
+    (``models/heuristic.onnx``) when there is one, else the shipped ``pretrained/heuristic.onnx``;
+    any other value is that path."""
+    if value is None or str(value) != "auto":
+        return Path(value) if value is not None else TRAINED_MODEL
+    if TRAINED_MODEL.is_file():
+        return TRAINED_MODEL
+    if PRETRAINED_MODEL.is_file():
+        return PRETRAINED_MODEL
+    raise FileNotFoundError(
+        f"heuristic.model_path=auto found neither a trained {TRAINED_MODEL} nor the shipped "
+        f"{PRETRAINED_MODEL}: run `make demo` (trains and exports one) or give "
+        "heuristic.model_path=<an ONNX file from pipelines.export>"
+    )
+
+
 def _build_learned(cfg: dict[str, Any], ace: Any) -> Heuristic:
     from mlnav.planner.heuristic_onnx import OnnxHeuristic
 
@@ -348,7 +371,7 @@ def _build_learned(cfg: dict[str, Any], ace: Any) -> Heuristic:
             "(an ONNX file from pipelines.export) and heuristic.threads (ONNX Runtime threads)"
         )
     model = OnnxHeuristic(
-        Path(cfg["model_path"]),
+        resolve_model_path(cfg["model_path"]),
         threads=int(cfg["threads"]),
         expected_resolution=None if cfg.get("resolution") is None else float(cfg["resolution"]),
         expected_crop_size=None if cfg.get("crop_size") is None else int(cfg["crop_size"]),

@@ -335,10 +335,19 @@ def config_fingerprint(cfg: Mapping[str, Any]) -> str:
     keep["eval"] = ev
     keep["code"] = source_hash(*TRIAL_CODE)
     # A learned heuristic is its file: retrained weights under the same path are a new config.
-    model = (cfg.get("heuristic") or {}).get("model_path")
-    if (cfg.get("heuristic") or {}).get("kind") == "learned" and model and Path(model).is_file():
+    model = learned_model(cfg)
+    if model is not None and model.is_file():
         keep["model_sha256"] = file_sha256(model)
     return fingerprint(keep)
+
+
+def learned_model(cfg: Mapping[str, Any]) -> Path | None:
+    """The ONNX file a learned variant plans with (``heuristic.model_path``, ``auto``
+    resolved: :func:`mlnav.planner.heuristics.resolve_model_path`); None for other variants."""
+    from mlnav.planner.heuristics import resolve_model_path
+
+    h = cfg.get("heuristic") or {}
+    return resolve_model_path(h.get("model_path")) if h.get("kind") == "learned" else None
 
 
 class TrialStore:
@@ -430,8 +439,17 @@ def aggregate_of_run(cfg: Mapping[str, Any], rows: list[dict[str, Any]]) -> dict
             "min_ace_checks": (cfg.get("search") or {}).get("min_ace_checks"),
             "fingerprint": config_fingerprint(cfg),
             "code_version": code_version(),
+            **_model_provenance(cfg),
         },
     }
+
+
+def _model_provenance(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """Which heuristic file a learned variant used (the report says which table used which)."""
+    model = learned_model(cfg)
+    if model is None or not model.is_file():
+        return {}
+    return {"model_path": str(model), "model_sha256": file_sha256(model)}
 
 
 def evaluate(
