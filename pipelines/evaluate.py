@@ -22,6 +22,8 @@ def _evaluate(cfg: DictConfig) -> None:
         f"{cfg.eval.name}: {s.n_trials} trials ({s.n_run} run now, {s.wall_s:.0f} s) -> "
         f"{s.out_dir}/trials.csv, aggregate.json"
     )
+    for record in s.aggregate.get("skipped", []):
+        print(f"  {record['terrain_class']:17s} {record['reason']}")
     for cls, m in s.aggregate["by_class"].items():
         print(
             f"  {cls:17s} success {m['success_rate_pct']:5.1f} %  ACE checks/cycle "

@@ -7,7 +7,9 @@ terrains and the same start/goal pairs. Synthetic test terrains draw their seeds
 dataset's terrain seeds (from the dataset config, and from the dataset's ``index.json`` when
 present). Real terrains (``terrain=dem``, the windows of ``terrain=real``) are never in a
 training dataset; each window of the real-terrain suite is its own terrain class
-``dem:<name>``, and the aggregates pool them as class ``real``.
+``dem:<name>``, and the aggregates pool them as class ``real``. With
+``eval.skip_missing_terrain=true`` a window whose file is absent is not run and is recorded
+in ``aggregate.json``'s ``skipped``; by default a missing file is an error.
 
 Each finished trial is one JSON file under ``<out_dir>/trials/`` (written to a temporary
 file, then renamed), so a killed run resumes where it stopped: finished trials are skipped,
@@ -27,7 +29,7 @@ import json
 import math
 import shutil
 import time
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -330,7 +332,8 @@ def config_fingerprint(cfg: Mapping[str, Any]) -> str:
     }
     keep["search"], keep["sim"] = cfg.get("search"), cfg.get("sim")
     ev = dict(cfg["eval"])
-    for k in ("out_dir", "progress", "dataset_dir", "name", "on_config_change"):
+    for k in ("out_dir", "progress", "dataset_dir", "name", "on_config_change",
+              "skip_missing_terrain"):  # fmt: skip
         ev.pop(k, None)
     keep["eval"] = ev
     keep["code"] = source_hash(*TRIAL_CODE)
@@ -406,15 +409,21 @@ class EvalSummary:
     wall_s: float
 
 
-def aggregate_of_run(cfg: Mapping[str, Any], rows: list[dict[str, Any]]) -> dict[str, Any]:
+def aggregate_of_run(
+    cfg: Mapping[str, Any],
+    rows: list[dict[str, Any]],
+    skipped: Sequence[Mapping[str, str]] = (),
+) -> dict[str, Any]:
     """``aggregate.json`` of a finished run (without its ``run`` timings): per terrain class
     and overall, with 95 % confidence intervals, and the config that decides the figures.
-    The real-terrain suite adds the class ``real``: all its windows pooled."""
+    The real-terrain suite adds the class ``real`` (all its windows pooled, when any ran) and
+    ``skipped``: the windows not run (:func:`mlnav.terrain.real.missing_windows`)."""
     from mlnav.sim.metrics import aggregate
 
     by_class = aggregate(rows, ci=True)
     pooled = aggregate(rows, key="variant", ci=True).get(cfg["eval"]["name"], {})
-    if cfg["terrain"]["name"] == "real":
+    real = cfg["terrain"]["name"] == "real"
+    if real and rows:
         by_class["real"] = pooled
     return {
         "variant": cfg["eval"]["name"],
@@ -422,6 +431,7 @@ def aggregate_of_run(cfg: Mapping[str, Any], rows: list[dict[str, Any]]) -> dict
         "trials": len(rows),
         "by_class": by_class,
         "all": pooled,
+        **({"skipped": [dict(s) for s in skipped]} if real else {}),
         "config": {
             "tree": (cfg.get("tree") or {}).get("name"),
             "heuristic": (cfg.get("heuristic") or {}).get("kind"),
@@ -432,6 +442,17 @@ def aggregate_of_run(cfg: Mapping[str, Any], rows: list[dict[str, Any]]) -> dict
             "code_version": code_version(),
         },
     }
+
+
+def _skipped_windows(cfg: Mapping[str, Any]) -> list[tuple[int, dict[str, str]]]:
+    """(window index, skip record) of the real-terrain windows whose file is absent, when
+    ``eval.skip_missing_terrain`` is set; none otherwise (a missing file is then an error)."""
+    if cfg["terrain"]["name"] != "real" or not cfg["eval"].get("skip_missing_terrain"):
+        return []
+    from mlnav.terrain.real import missing_windows, suite_windows
+
+    index = {str(w["name"]): i for i, w in enumerate(suite_windows(cfg["terrain"]))}
+    return [(index[m["window"]], m) for m in missing_windows(cfg["terrain"])]
 
 
 def evaluate(
@@ -446,6 +467,8 @@ def evaluate(
     cfg = as_dict(cfg, "evaluate")
     specs = plan_trials(cfg)
     check_disjoint_from_training(specs, cfg)
+    skipped = _skipped_windows(cfg)
+    specs = [s for s in specs if s.terrain_index not in {i for i, _ in skipped}]
     # A bad file or window fails here, before any worker.
     if cfg["terrain"]["name"] == "dem":
         from mlnav.terrain.dem import load_dem_truth
@@ -454,7 +477,7 @@ def evaluate(
     if cfg["terrain"]["name"] == "real":
         from mlnav.terrain.real import load_window_truth
 
-        for i in range(len(cfg["terrain"]["windows"])):
+        for i in sorted({s.terrain_index for s in specs}):
             load_window_truth(cfg["terrain"], i)
     runner = runner or make_runner(cfg.get("runner") or {"kind": "local", "workers": 1})
     store = TrialStore(
@@ -495,7 +518,7 @@ def evaluate(
     rows = store.rows(specs)
     out = Path(cfg["eval"]["out_dir"])
     write_atomic(out / "trials.csv", rows_to_csv(rows))
-    agg = aggregate_of_run(cfg, rows)
+    agg = aggregate_of_run(cfg, rows, [record for _, record in skipped])
     # This call's wall time (a resumed run's covers only the trials it ran), and the runner.
     agg["run"] = {
         "wall_s": time.perf_counter() - t0,

@@ -76,6 +76,23 @@ def window_terrain(suite: Mapping[str, Any], index: int) -> dict[str, Any]:
     }
 
 
+def missing_windows(suite: Mapping[str, Any]) -> list[dict[str, str]]:
+    """The windows whose file does not exist, each as a skip record: ``window``,
+    ``terrain_class`` (``dem:<name>``), ``path`` and ``reason`` ("skipped: <path> not found").
+    The evaluation's ``eval.skip_missing_terrain=true`` drops them and keeps the records; by
+    default a missing file is an error (:func:`load_window_truth`)."""
+    return [
+        {
+            "window": str(w["name"]),
+            "terrain_class": f"dem:{w['name']}",
+            "path": str(w["path"]),
+            "reason": f"skipped: {w['path']} not found",
+        }
+        for w in suite_windows(suite)
+        if not Path(str(w["path"])).is_file()
+    ]
+
+
 def load_window_truth(suite: Mapping[str, Any], index: int) -> tuple[Grid, dict[str, Any]]:
     """The ground truth of window ``index`` and its results summary (class ``dem:<name>``).
 

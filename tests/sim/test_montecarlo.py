@@ -402,3 +402,46 @@ def test_evaluate_drives_a_real_terrain_suite_from_the_command_line(tmp_path):
         assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
         assert all(h in r.stderr for h in hints), r.stderr
         assert not list((tmp_path / f"bad{i}").glob("trials/*.json"))
+
+
+def test_a_missing_window_is_skipped_and_recorded_only_when_asked(tmp_path):
+    """eval.skip_missing_terrain=true (dvc.yaml's evaluate_real): a window whose file is absent
+    is not run and is recorded as "skipped: <file> not found"; the others run and pool as
+    class real. Every window absent: no trial, no class, the records. By default a missing
+    file stays an error."""
+    from tests.terrain.test_dem import _write_geotiff
+
+    y, x = np.mgrid[0:40, 0:40].astype(float)
+    dem = tmp_path / "hill.tif"
+    hill = 3.0 * np.exp(-((x - 20) ** 2 + (y - 20) ** 2) / 200.0)
+    _write_geotiff(dem, hill.astype(np.float32), 1.0)
+    absent = tmp_path / "absent.tif"
+
+    def suite(first, second):
+        a = f"{{name:hill_sw,path:'{first}',crop:[0,0,24,24],k:0.03,n_pairs:1,seed:1}}"
+        b = f"{{name:hill_ne,path:'{second}',crop:[16,16,24,24],k:0.03,n_pairs:1,seed:2}}"
+        return ["terrain=real", "terrain.target_resolution=0.1", f"terrain.windows=[{a},{b}]"]
+
+    with pytest.raises(ValueError, match=r"terrain.windows\[1\].path .* does not exist"):
+        evaluate(eval_cfg(tmp_path, *suite(dem, absent), name="strict"), LocalRunner(1))
+    cfg = eval_cfg(tmp_path, *suite(dem, absent), "eval.skip_missing_terrain=true", name="one")
+    s = evaluate(cfg, LocalRunner(1))
+    record = {
+        "window": "hill_ne",
+        "terrain_class": "dem:hill_ne",
+        "path": str(absent),
+        "reason": f"skipped: {absent} not found",
+    }
+    assert s.aggregate["skipped"] == [record]
+    assert set(s.aggregate["by_class"]) == {"dem:hill_sw", "real"}
+    rows = read_trials_csv(s.out_dir / "trials.csv")
+    assert [r["trial_id"] for r in rows] == ["real-hill_sw-00"]
+    on_disk = json.loads((s.out_dir / "aggregate.json").read_text())
+    assert on_disk["skipped"] == [record] and on_disk["trials"] == 1
+
+    cfg = eval_cfg(tmp_path, *suite(absent, absent), "eval.skip_missing_terrain=true", name="none")
+    s = evaluate(cfg, LocalRunner(1))
+    assert s.n_trials == 0 and s.aggregate["by_class"] == {}
+    assert [r["window"] for r in s.aggregate["skipped"]] == ["hill_sw", "hill_ne"]
+    assert read_trials_csv(s.out_dir / "trials.csv") == []
+    assert (s.out_dir / "trials.csv").read_text().startswith("variant,trial_id,")
