@@ -1,5 +1,6 @@
 # The MLNav pipeline: dataset -> train (each model) -> compare -> export -> evaluate (each
-# variant) -> report. `dvc repro` runs what is out of date; `make demo` runs it at demo scale.
+# variant; Table III's on real terrain) -> report. `dvc repro` runs what is out of date;
+# `make demo` runs it at demo scale.
 # Stages list their script, the code and config files they read (deps), the params.yaml keys
 # they use (params) and their outputs. Long stages keep their outputs between attempts
 # (persist) and resume; `on_config_change=restart` discards work of an older config or code.
@@ -245,13 +246,112 @@ stages:
         - reports/eval/${item}/aggregate.json:
             cache: false
 
-  # Table I, the targets, Table II and pictures: reports/results.md, index.html, blocks/.
+  # Table III: the real-terrain suite (conf/terrain/real.yaml), windows of the shared Gale
+  # DEM, held out from training and tuning. The DEM lies outside the repository
+  # (../shared/data/mars_dem/), so it is not a dep: `dvc repro` fails on a stage whose dep is
+  # missing ("No such file or directory"), and the pipeline must complete without it. Instead eval.skip_missing_terrain
+  # records each window whose file is absent in aggregate.json's `skipped`, and the report
+  # says Table III was not run and why. After the DEM appears (or changes), rerun with
+  # `dvc repro -f evaluate_real_classic evaluate_real_learned`.
+  evaluate_real_classic:
+    foreach: ${variants_real_classic}
+    do:
+      cmd: >-
+        python -m pipelines.evaluate terrain=real experiment=${item} scale=${scale}
+        runner=local runner.workers=${workers} eval.out_dir=reports/eval_real/${item}
+        eval.on_config_change=restart eval.progress=true eval.skip_missing_terrain=true
+      deps:
+        - pipelines/evaluate.py
+        - mlnav/sim
+        - mlnav/planner
+        - mlnav/ace
+        - mlnav/terrain
+        - mlnav/perception
+        - mlnav/grid.py
+        - mlnav/config.py
+        - mlnav/heuristic_contract.py
+        - mlnav/runs.py
+        - mlnav/io.py
+        - mlnav/workers.py
+        - conf/evaluate.yaml
+        - conf/eval/${scale}.yaml
+        - conf/experiment/${item}.yaml
+        - conf/planner
+        - conf/tree
+        - conf/heuristic
+        - conf/runner
+        - conf/rover
+        - conf/ace
+        - conf/perception
+        - conf/sim
+        - conf/terrain
+        - conf/dataset
+      params:
+        - scale
+        - workers
+      outs:
+        - reports/eval_real/${item}/trials:
+            persist: true
+        - reports/eval_real/${item}/trials.csv:
+            cache: false
+      metrics:
+        - reports/eval_real/${item}/aggregate.json:
+            cache: false
+
+  evaluate_real_learned:
+    foreach: ${variants_real_learned}
+    do:
+      cmd: >-
+        python -m pipelines.evaluate terrain=real experiment=${item} scale=${scale}
+        runner=local runner.workers=${workers} eval.out_dir=reports/eval_real/${item}
+        eval.on_config_change=restart eval.progress=true eval.skip_missing_terrain=true
+      deps:
+        - models/heuristic.onnx
+        - data/dataset/index.json
+        - pipelines/evaluate.py
+        - mlnav/sim
+        - mlnav/planner
+        - mlnav/ace
+        - mlnav/terrain
+        - mlnav/perception
+        - mlnav/grid.py
+        - mlnav/config.py
+        - mlnav/heuristic_contract.py
+        - mlnav/runs.py
+        - mlnav/io.py
+        - mlnav/workers.py
+        - conf/evaluate.yaml
+        - conf/eval/${scale}.yaml
+        - conf/experiment/${item}.yaml
+        - conf/planner
+        - conf/tree
+        - conf/heuristic
+        - conf/runner
+        - conf/rover
+        - conf/ace
+        - conf/perception
+        - conf/sim
+        - conf/terrain
+        - conf/dataset
+      params:
+        - scale
+        - workers
+      outs:
+        - reports/eval_real/${item}/trials:
+            persist: true
+        - reports/eval_real/${item}/trials.csv:
+            cache: false
+      metrics:
+        - reports/eval_real/${item}/aggregate.json:
+            cache: false
+
+  # Table I, the targets, Table II, Table III and pictures: reports/results.md, index.html, blocks/.
   # publish=true also rewrites the generated blocks of README.md and docs/*.md and the
   # README's picture (committed documents, not outputs: commit them after a run).
   report:
     cmd: >-
-      python -m pipelines.report eval_dir=reports/eval models_md=reports/models.md
-      dataset_dir=data/dataset out_dir=reports 'eval_overrides=["scale=${scale}"]' publish=true
+      python -m pipelines.report eval_dir=reports/eval real_eval_dir=reports/eval_real
+      models_md=reports/models.md dataset_dir=data/dataset out_dir=reports 'eval_overrides=["scale=${scale}"]' publish=true
     deps:
       - pipelines/report.py
       - mlnav/report
@@ -271,6 +371,10 @@ stages:
       - reports/eval/mlnav_dagger_dt/aggregate.json
       - reports/eval/mlnav_dagger_vlt/aggregate.json
       - reports/eval/mlnav_dagger_ff/aggregate.json
+      - reports/eval_real/baseline/aggregate.json
+      - reports/eval_real/baseline_dagger/aggregate.json
+      - reports/eval_real/oracle_dagger/aggregate.json
+      - reports/eval_real/mlnav_dagger/aggregate.json
     params:
       - scale
     outs:

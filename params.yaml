@@ -7,3 +7,6 @@ models: [unet, segnet, deeplabv3plus, pspnet]   # trained and compared (paper Ta
 variants_classic: [baseline, baseline_dagger, oracle_dagger, sobel_dagger, oracle_dagger_ff]
 variants_learned: [mlnav, mlnav_dagger, mlnav_dagger_bt, mlnav_dagger_dt, mlnav_dagger_vlt,
                    mlnav_dagger_ff]   # _ff: fail-first ACE order, beyond the paper
+# Table III's variants on the real-terrain suite (terrain=real), as Table I's lists.
+variants_real_classic: [baseline, baseline_dagger, oracle_dagger]
+variants_real_learned: [mlnav_dagger]

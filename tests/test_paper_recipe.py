@@ -1,6 +1,7 @@
 """The deployed heuristic's recipe, as `dvc exp run -S scale=paper` runs it: each stage's
 command in dvc.yaml composed with Hydra at that scale, and the chain checked (what is trained,
-what is refined, what is exported), beside the demo scale's."""
+what is refined, what is exported), beside the demo scale's; and Table III's stages on the
+real-terrain suite against params.yaml, the configs and the report stage."""
 
 from __future__ import annotations
 
@@ -20,10 +21,11 @@ PARAMS = yaml.safe_load((ROOT / "params.yaml").read_text())
 
 def stage_command(stage: str, scale: str, item: str | None = None) -> tuple[str, list[str]]:
     """(Hydra config name, overrides) of ``python -m pipelines.<name> ...`` in the stage's
-    command, with DVC's ``${scale}`` and ``${item}`` filled in."""
+    command, with DVC's ``${scale}``, ``${item}`` and ``${workers}`` filled in."""
     spec = DVC["stages"][stage]
     cmd = (spec["do"] if "foreach" in spec else spec)["cmd"]
     cmd = cmd.replace("${scale}", scale).replace("${item}", item or "")
+    cmd = cmd.replace("${workers}", str(PARAMS["workers"]))
     words = shlex.split(cmd.split("&&")[0])
     module = words[words.index("-m") + 1]
     assert module.startswith("pipelines.")
@@ -125,3 +127,41 @@ def test_every_recipe_names_a_model_and_a_scale():
     recipes = sorted(p.stem for p in (ROOT / "conf" / "recipe").glob("*.yaml"))
     assert recipes == ["unet_paper"]
     assert all(r in {f"{m}_{s}" for m in models for s in scales} for r in recipes), recipes
+
+
+@pytest.mark.parametrize("stage", ["evaluate_real_classic", "evaluate_real_learned"])
+def test_the_real_terrain_stages_run_the_suite_and_skip_an_absent_dem(stage):
+    """Table III's stages: each variant of its params.yaml list is an experiment, run on
+    terrain=real into reports/eval_real/<variant>, a missing window recorded (not an error);
+    only the learned variants depend on the ONNX model."""
+    kind = stage.removeprefix("evaluate_real_")
+    listed = PARAMS[f"variants_real_{kind}"]
+    assert DVC["stages"][stage]["foreach"] == f"${{variants_real_{kind}}}"
+    experiments = {p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml")}
+    for item in listed:
+        assert item in experiments
+        cfg = composed(stage, "test", item)
+        assert cfg["terrain"]["name"] == "real" and cfg["eval"]["skip_missing_terrain"] is True
+        assert cfg["eval"]["out_dir"] == f"reports/eval_real/{item}"
+        assert cfg["eval"]["on_config_change"] == "restart"
+        assert (cfg["heuristic"]["kind"] == "learned") == (kind == "learned"), item
+        assert ("models/heuristic.onnx" in deps(stage, item)) == (kind == "learned")
+        assert {"conf/terrain", "mlnav/terrain", f"conf/experiment/{item}.yaml"} <= set(
+            deps(stage, item)
+        )
+        kept = outs(stage, item)
+        assert kept[f"reports/eval_real/{item}/trials"]["persist"]
+    # the four variants of Table III, none twice
+    real = PARAMS["variants_real_classic"] + PARAMS["variants_real_learned"]
+    assert sorted(real) == ["baseline", "baseline_dagger", "mlnav_dagger", "oracle_dagger"]
+
+
+def test_the_report_stage_reads_every_real_terrain_run():
+    real = PARAMS["variants_real_classic"] + PARAMS["variants_real_learned"]
+    report = composed("report", "test")
+    assert report["real_eval_dir"] == "reports/eval_real"
+    for item in real:
+        assert f"reports/eval_real/{item}/aggregate.json" in deps("report")
+    # the default is the stage's folder: a plain `python -m pipelines.report` finds it too
+    with initialize_config_dir(config_dir=CONF, version_base="1.3"):
+        assert compose("report").real_eval_dir == report["real_eval_dir"]
