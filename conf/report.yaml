@@ -1,9 +1,11 @@
 # python -m pipelines.report [eval_dir=reports/eval] ['eval_overrides=["scale=test"]']
 # Gathers every <eval_dir>/<variant>/aggregate.json into Table I, adds Table II (models_md),
+# Table III (<real_eval_dir>/<variant>/aggregate.json, the real-terrain suite),
 # bar plots and example drives: <out_dir>/results.md (figures/ beside it), index.html and the
 # generated blocks <out_dir>/blocks/<name>.md. publish=true also rewrites those blocks in the
 # documents below (dvc.yaml's report stage does), so they show the last run's figures.
 eval_dir: reports/eval
+real_eval_dir: reports/eval_real  # Table III's runs on terrain=real; absent: the report says so
 models_md: reports/models.md
 dataset_dir: data/dataset # its index.json gives the dataset stage's run time
 out_dir: reports

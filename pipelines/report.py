@@ -1,5 +1,6 @@
 """The evaluation report: headline, targets, Table I of every evaluated variant, Table II,
-pictures; with publish=true also the generated blocks of README.md and docs/.
+Table III (real terrain), pictures; with publish=true also the generated blocks of README.md
+and docs/.
 
 python -m pipelines.report [eval_dir=reports/eval] ['eval_overrides=["scale=test"]'] [publish=true]
 """
@@ -24,6 +25,7 @@ def _report(cfg: DictConfig) -> None:
         cfg.eval_dir,
         cfg.models_md,
         cfg.out_dir,
+        real_eval_dir=cfg.real_eval_dir,
         drive_examples=bool(cfg.drive_examples),
         eval_overrides=[str(o) for o in cfg.eval_overrides],
         drive_variant=cfg.drive_variant,

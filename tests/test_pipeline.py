@@ -97,10 +97,21 @@ def test_pipeline_outputs_exist_and_are_well_formed(pipeline_repo):
     repo, out = pipeline_repo
     outs = declared_outputs(repo)
     assert len(outs) > 30  # 11 variants x 3 + 4 models x 4 + dataset, reports, onnx
+    # The copy has no ../shared DEM: Table III's runs record their windows as skipped.
+    skipped = {
+        p.parent
+        for p in (repo / "reports" / "eval_real").glob("*/aggregate.json")
+        if json.loads(p.read_text())["skipped"] and json.loads(p.read_text())["trials"] == 0
+    }
+    assert len(skipped) == 4
     for path in outs:
+        if path.parent in skipped:
+            assert path.exists(), f"declared output {path} missing"
+            continue
         check_file(path)
     assert "report: reports/index.html" in out
     results = (repo / "reports" / "results.md").read_text()
+    assert "Table III (real terrain) was not run: skipped: ../shared/" in results
     for variant in ("baseline", "mlnav_dagger", "oracle_dagger", "mlnav_dagger_vlt"):
         assert variant in results
     agg = json.loads((repo / "reports/eval/mlnav_dagger/aggregate.json").read_text())

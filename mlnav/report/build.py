@@ -3,7 +3,8 @@
 generated blocks that committed documents show.
 
 Inputs: ``<eval_dir>/<variant>/aggregate.json`` and ``trials.csv``
-(:func:`mlnav.sim.montecarlo.evaluate`), ``models.md`` (:mod:`mlnav.report.table2`) and,
+(:func:`mlnav.sim.montecarlo.evaluate`), the same of the real-terrain suite in
+``real_eval_dir``, ``models.md`` (:mod:`mlnav.report.table2`) and,
 for the stage times, ``models.csv`` beside it and the dataset's ``index.json``.
 
 Outputs, in ``out_dir``: ``results.md`` (pictures beside it in ``figures/``), ``index.html``
@@ -13,7 +14,8 @@ published into those documents (:mod:`mlnav.report.publish`) and, when one had a
 the first example drive is copied to ``drive_picture`` (the README's picture).
 
 The page reads top down: the headline results and the targets, Table I one table per
-terrain class, Table II, pictures, and the provenance (configs, fingerprints, code) last.
+terrain class, Table II, Table III (real terrain, :mod:`mlnav.report.table3`), pictures, and
+the provenance (configs, fingerprints, code) last.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from mlnav.io import write_atomic
-from mlnav.report import table1, table2
+from mlnav.report import table1, table2, table3
 from mlnav.report.document import (
     Block,
     Bullets,
@@ -42,13 +44,13 @@ from mlnav.report.document import (
     to_markdown,
 )
 from mlnav.report.evaluations import VARIANT_LABELS, VariantRun, load_runs, run_classes
-from mlnav.report.examples import draw_examples
+from mlnav.report.examples import draw_examples, pick_per_class
 from mlnav.report.plots import plot_figures
 from mlnav.report.targets import Target, ratios_table, safety_line, targets, targets_table
 
 # The generated blocks, by the document that shows each: README.md's headline,
-# docs/evaluation.md's table1 and targets, docs/models.md's table2.
-BLOCK_NAMES = ("headline", "table1", "targets", "table2")
+# docs/evaluation.md's table1, targets and table3, docs/models.md's table2.
+BLOCK_NAMES = ("headline", "table1", "targets", "table2", "table3")
 TITLE = "MLNav evaluation results"
 
 
@@ -73,6 +75,12 @@ class Inputs:
     models_md: Path
     scale: str | None
     stage_minutes: list[tuple[str, float]]
+    real: table3.RealTerrain = field(default_factory=lambda: table3.load_real(None))
+
+    @property
+    def all_targets(self) -> list[Target]:
+        """Table I's targets, then Table III's (none when it was not run)."""
+        return [*self.targets, *table3.targets_of(self.real)]
 
     @property
     def models_text(self) -> str | None:
@@ -239,6 +247,60 @@ def table_two_section(inp: Inputs) -> list[Block]:
     return [Heading(2, "Table II: heuristic models"), body]
 
 
+def table_three_body(inp: Inputs) -> list[Block]:
+    """Table III without its heading: the note, a table per window and pooled, the paper's
+    Table III, the pooled ratio and the targets; or why it was not run."""
+    real = inp.real
+    if real.not_run:
+        return [Paragraph(table3.not_run_line(real))]
+    blocks: list[Block] = [Paragraph(real_provenance_line(real)), Paragraph(table3.TABLE_NOTE)]
+    if line := table3.skipped_line(real):
+        blocks.append(Paragraph(line))
+    for cls, t in table3.window_tables(real):
+        title = "all windows pooled (real)" if cls == table3.REAL else cls
+        blocks += [Heading(3, f"Terrain: {title}"), t]
+    return blocks + [
+        Heading(3, "Paper Table III (Perseverance, Sols 122 and 178)"),
+        table3.paper_table(),
+        Paragraph(table3.checks_ratio_line(real)),
+        targets_table(table3.targets_of(real)),
+    ]
+
+
+def real_provenance_line(real: table3.RealTerrain) -> str:
+    code = ", ".join(f"`{_short(v)}`" for v in code_versions(real.runs))
+    return (
+        f"{len(real.runs)} variants evaluated in `{real.eval_dir}` on {len(real.windows)} "
+        f"windows, by code {code}."
+    )
+
+
+def table_three_section(
+    inp: Inputs, images: Sequence[Image], notes: Sequence[str]
+) -> list[Block]:
+    blocks: list[Block] = [Heading(2, "Table III: real terrain"), *table_three_body(inp)]
+    if images or notes:
+        drives = "A trial of each window driven again from its seed, over its shaded relief:"
+        blocks.append(Paragraph(drives))
+    return blocks + list(images) + ([Bullets(list(notes))] if notes else [])
+
+
+def draw_real_examples(
+    real: table3.RealTerrain, overrides: Sequence[str], fig_dir: Path
+) -> tuple[list[Image], list[str]]:
+    """A drive of each window by MLNav† (else the first variant), as the suite ran it."""
+    if real.not_run:
+        return [], []
+    chosen = choose_drive_variant(real.runs, None, real.eval_dir or Path())
+    return draw_examples(
+        chosen,
+        [*overrides, "terrain=real"],
+        fig_dir,
+        picks=pick_per_class(chosen.trials),
+        prefix="real_drive",
+    )
+
+
 def figure_section(inp: Inputs, figures: Sequence[Path]) -> list[Block]:
     blocks: list[Block] = [Heading(2, "Figures")]
     for png in figures:
@@ -289,6 +351,7 @@ def generated_blocks(inp: Inputs) -> dict[str, str]:
     the scale, the command and the code its figures are of."""
     about = f"*Generated by the report stage.* {provenance_line(inp)}"
     models_about = f"*Generated by the compare and report stages.* {scale_line(inp.scale)}."
+    real_about = f"*Generated by the report stage.* {scale_line(inp.scale)}."
     text = inp.models_text
     compact = table2.headline_table(text) if text else None
     headline = [
@@ -299,6 +362,7 @@ def generated_blocks(inp: Inputs) -> dict[str, str]:
         "Ratios of means over the same trials, against the project's targets:",
         markdown_table(ratios_table(inp.targets, inp.classes)),
         safety_line(inp.targets) + ".",
+        table3.headline_line(inp.real),
     ]
     if compact is not None:
         headline += ["Heuristic models (Table II):", markdown_table(compact)]
@@ -311,8 +375,9 @@ def generated_blocks(inp: Inputs) -> dict[str, str]:
     return {
         "headline": "\n\n".join(headline),
         "table1": "\n\n".join([about, table1.TABLE_NOTE, *tables]),
-        "targets": "\n\n".join([about, markdown_table(targets_table(inp.targets))]),
+        "targets": "\n\n".join([about, markdown_table(targets_table(inp.all_targets))]),
         "table2": "\n\n".join([models_about, models.strip()]),
+        "table3": "\n\n".join([real_about, to_markdown(table_three_body(inp), Path()).strip()]),
     }
 
 
@@ -331,6 +396,7 @@ def gather_inputs(
     models_md: str | Path,
     eval_overrides: Sequence[str],
     dataset_dir: str | Path | None,
+    real_eval_dir: str | Path | None = None,
 ) -> Inputs:
     runs = load_runs(eval_dir)
     classes = run_classes(runs)
@@ -345,6 +411,7 @@ def gather_inputs(
         stage_minutes(
             runs, models_md.with_suffix(".csv"), Path(dataset_dir) if dataset_dir else None
         ),
+        table3.load_real(real_eval_dir),
     )
 
 
@@ -358,6 +425,7 @@ def build_report(
     dataset_dir: str | Path | None = None,
     publish_to: Sequence[str | Path] = (),
     drive_picture: str | Path | None = None,
+    real_eval_dir: str | Path | None = None,
 ) -> Report:
     """Write ``out_dir/results.md`` (figures in ``out_dir/figures/``), ``out_dir/index.html``
     and ``out_dir/blocks/<name>.md``; publish the blocks into ``publish_to``.
@@ -366,9 +434,11 @@ def build_report(
     ``["scale=test"]``), needed to re-drive the example trials and naming the scale;
     ``drive_variant``: whose trials to draw (default ``mlnav_dagger`` if evaluated, else the
     first variant); ``dataset_dir``: the dataset whose generation time the provenance shows;
-    ``drive_picture``: where the first example drive is copied when a block was published.
+    ``drive_picture``: where the first example drive is copied when a block was published;
+    ``real_eval_dir``: Table III's runs on the real-terrain suite (absent or empty: the report
+    says Table III was not run, and why).
     """
-    inp = gather_inputs(eval_dir, models_md, eval_overrides, dataset_dir)
+    inp = gather_inputs(eval_dir, models_md, eval_overrides, dataset_dir, real_eval_dir)
     out_dir = Path(out_dir)
     fig_dir = out_dir / "figures"
     figures = plot_figures(inp.runs, inp.classes, fig_dir)
@@ -377,11 +447,15 @@ def build_report(
         Heading(1, TITLE),
         *headline_section(inp),
         Heading(2, "Targets"),
-        targets_table(inp.targets),
+        targets_table(inp.all_targets),
         *table_one_section(inp),
         *table_two_section(inp),
-        *figure_section(inp, figures),
     ]
+    real_images, real_notes = (
+        draw_real_examples(inp.real, eval_overrides, fig_dir) if drive_examples else ([], [])
+    )
+    blocks += table_three_section(inp, real_images, real_notes)
+    blocks += figure_section(inp, figures)
     if drive_examples:
         chosen = choose_drive_variant(inp.runs, drive_variant, inp.eval_dir)
         images, notes = draw_examples(chosen, list(eval_overrides), fig_dir)
@@ -396,4 +470,5 @@ def build_report(
     published = publish_blocks(generated, publish_to)
     if drive_picture and images and any(published.values()):
         write_atomic(drive_picture, images[0].path.read_bytes())
-    return Report(md, page, figures + [i.path for i in images], inp.targets, generated, published)
+    pictures = figures + [i.path for i in images] + [i.path for i in real_images]
+    return Report(md, page, pictures, inp.all_targets, generated, published)

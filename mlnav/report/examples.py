@@ -5,6 +5,7 @@ drawn (:func:`mlnav.report.drives.plot_drive`)."""
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -140,14 +141,29 @@ def _not_recorded(row: Mapping[str, Any], m: Mapping[str, Any]) -> str:
     )
 
 
-def draw_examples(
-    run: VariantRun, overrides: Sequence[str], fig_dir: Path
-) -> tuple[list[Image], list[str]]:
-    """Re-drive the example trials of ``run`` and draw them as ``fig_dir/drive_<run>_<kind>.png``
-    (kind: best, worst, failure); returns (pictures, notes).
+def pick_per_class(trials: Sequence[Mapping[str, Any]]) -> list[tuple[str, Mapping[str, Any]]]:
+    """(terrain class, row): one trial of each class, its first :func:`pick_examples` (the
+    best success, else a failure); classes in their order in ``trials``."""
+    by: dict[str, list[Mapping[str, Any]]] = {}
+    for r in trials:
+        by.setdefault(str(r["terrain_class"]), []).append(r)
+    return [(cls, pick_examples(rows)[0][1]) for cls, rows in by.items() if pick_examples(rows)]
 
-    The config is composed from the run's experiment and ``overrides``; when its fingerprint
-    differs from the run's, the drives would not be the recorded ones, so none is drawn.
+
+def draw_examples(
+    run: VariantRun,
+    overrides: Sequence[str],
+    fig_dir: Path,
+    picks: Sequence[tuple[str, Mapping[str, Any]]] | None = None,
+    prefix: str = "drive",
+) -> tuple[list[Image], list[str]]:
+    """Re-drive the example trials of ``run`` and draw them as
+    ``fig_dir/<prefix>_<run>_<kind>.png``; returns (pictures, notes).
+
+    ``picks``: (kind, trials.csv row) to draw, by default :func:`pick_examples` (kind: best,
+    worst, failure). The config is composed from the run's experiment and ``overrides``; when
+    its fingerprint differs from the run's, the drives would not be the recorded ones, so
+    none is drawn.
     """
     from mlnav.report.drives import plot_drive
     from mlnav.sim.montecarlo import plan_trials
@@ -159,7 +175,7 @@ def draw_examples(
         return [], [why]
     specs = {s.trial_id: s for s in plan_trials(cfg)}
     images, notes = [], []
-    for kind, row in pick_examples(run.trials):
+    for kind, row in pick_examples(run.trials) if picks is None else picks:
         try:
             trial, planner, truth = rerun_trial(cfg, _spec_of(row, specs))
         except (OSError, ValueError) as e:
@@ -167,7 +183,8 @@ def draw_examples(
             continue
         m = trial.metrics()
         title = _drive_title(run, kind, row, m)
-        png = plot_drive(trial, planner, truth, title, fig_dir / f"drive_{run.name}_{kind}.png")
+        stem = re.sub(r"[^A-Za-z0-9_-]", "_", f"{prefix}_{run.name}_{kind}")
+        png = plot_drive(trial, planner, truth, title, fig_dir / f"{stem}.png")
         images.append(Image(png, title))
         if not _same_drive(row, m):
             notes.append(_not_recorded(row, m))

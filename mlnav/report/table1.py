@@ -87,11 +87,15 @@ def table_cell(run: VariantRun, terrain_class: str, metric: str) -> str:
     return text if paper is None else f"{text} ({paper:g})"
 
 
-def class_table(runs: Sequence[VariantRun], terrain_class: str) -> Table:
-    """Table I on one terrain class: a row per variant, a column per metric."""
-    header = ["Variant", *(label for _, label in TABLE_ROWS)]
-    rows = [[r.title, *(table_cell(r, terrain_class, m) for m, _ in TABLE_ROWS)] for r in runs]
-    return Table(header, rows, ["l"] + ["r"] * len(TABLE_ROWS))
+def class_table(
+    runs: Sequence[VariantRun],
+    terrain_class: str,
+    metrics: Sequence[tuple[str, str]] = TABLE_ROWS,
+) -> Table:
+    """Table I on one terrain class: a row per variant, a column per (metric, label)."""
+    header = ["Variant", *(label for _, label in metrics)]
+    rows = [[r.title, *(table_cell(r, terrain_class, m) for m, _ in metrics)] for r in runs]
+    return Table(header, rows, ["l"] + ["r"] * len(metrics))
 
 
 def table_one(runs: Sequence[VariantRun], classes: Sequence[str]) -> list[tuple[str, Table]]:

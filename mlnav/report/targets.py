@@ -10,6 +10,10 @@ The same rows for MLNav†-FF (fail-first ACE order) against Baseline and Oracle
 when MLNav†-FF was evaluated. A target whose variants were not evaluated (or whose numbers
 are NaN) is "n/a". Both sides of a ratio are means over the same trials (same terrains,
 starts and goals: the Monte Carlo seeds are the variant's, not the planner's).
+
+On the real-terrain suite (Table III, its windows pooled as class ``real``,
+:func:`real_terrain_targets`): ACE checks of MLNav† / Baseline ≤ 0.2, success rate of MLNav†
+≥ Baseline's, no safety violation in any variant.
 """
 
 from __future__ import annotations
@@ -25,6 +29,8 @@ from mlnav.report.evaluations import VARIANT_LABELS, VariantRun, fmt, ratio
 
 CHECKS = "ace_checks_per_cycle"
 SUCCESS = "success_rate_pct"
+REAL = "real"  # the real-terrain suite's windows pooled
+REAL_CHECKS_LIMIT = 0.2  # MLNav† / Baseline ACE checks per cycle on real terrain, pooled
 
 
 @dataclass(frozen=True)
@@ -45,16 +51,27 @@ def _verdict(value: float, ok: bool) -> str:
     return "n/a" if not math.isfinite(value) else ("PASS" if ok else "MISS")
 
 
+def checks_ratio(ml: VariantRun, other: VariantRun, cls: str, digits: int) -> tuple[float, str]:
+    """(ACE checks per cycle of ``ml`` / ``other`` on ``cls``, "ratio = ml / other")."""
+    a, b = ml.metric(cls, CHECKS), other.metric(cls, CHECKS)
+    q = ratio(a, b)
+    return q, f"{q:.{digits}f} = {fmt(a)} / {fmt(b)}"
+
+
 def checks_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:
     """(measured, status) of ACE checks MLNav / Baseline: the target is for complex terrain;
     elsewhere the ratio is shown only ("info")."""
-    a, b = ml.metric(cls, CHECKS), base.metric(cls, CHECKS)
-    q = ratio(a, b)
+    q, text = checks_ratio(ml, base, cls, 3)
     if cls == "complex":
         status = _verdict(q, q <= 0.1)
     else:
         status = "info" if math.isfinite(q) else "n/a"
-    return f"{q:.3f} = {fmt(a)} / {fmt(b)}", status
+    return text, status
+
+
+def checks_vs_baseline_real(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:
+    q, text = checks_ratio(ml, base, cls, 3)
+    return text, _verdict(q, q <= REAL_CHECKS_LIMIT)
 
 
 def success_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:
@@ -63,9 +80,8 @@ def success_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str
 
 
 def checks_vs_oracle(ml: VariantRun, oracle: VariantRun, cls: str) -> tuple[str, str]:
-    a, b = ml.metric(cls, CHECKS), oracle.metric(cls, CHECKS)
-    q = ratio(a, b)
-    return f"{q:.2f} = {fmt(a)} / {fmt(b)}", _verdict(q, q <= 1.5)
+    q, text = checks_ratio(ml, oracle, cls, 2)
+    return text, _verdict(q, q <= 1.5)
 
 
 def _measured(
@@ -115,11 +131,14 @@ def pair_targets(
     return out
 
 
-def safety_target(runs: Sequence[VariantRun], classes: Sequence[str]) -> Target:
+def safety_target(
+    runs: Sequence[VariantRun], classes: Sequence[str], terrain_class: str = "all"
+) -> Target:
+    """Safety violations of ``runs`` summed over ``classes``, shown as ``terrain_class``."""
     total = sum(int(np.nansum([r.metric(c, "safety_violations") for c in classes])) for r in runs)
     return Target(
         f"Safety violations, all {len(runs)} variants",
-        "all",
+        terrain_class,
         str(total),
         "= 0",
         "PASS" if total == 0 else "MISS",
@@ -134,6 +153,34 @@ def targets(runs: Sequence[VariantRun], classes: Sequence[str]) -> list[Target]:
         pairs.append(("mlnav_dagger_ff", "oracle_dagger_ff"))
     out = [t for ml, oracle in pairs for t in pair_targets(by, ml, oracle, classes)]
     return [*out, safety_target(runs, classes)]
+
+
+def real_terrain_targets(runs: Sequence[VariantRun]) -> list[Target]:
+    """Table III's targets on the real-terrain suite, pooled (class ``real``): MLNav†'s ACE
+    checks per cycle ≤ 1/5 of Baseline's, its success rate ≥ Baseline's, and no safety
+    violation in any variant."""
+    by = {r.name: r for r in runs}
+    needs = ("mlnav_dagger", "baseline")
+    label = VARIANT_LABELS["mlnav_dagger"]
+    return [
+        _measured(
+            by,
+            f"ACE checks {label} / Baseline",
+            REAL,
+            f"≤ {REAL_CHECKS_LIMIT:g} (1/5)",
+            needs,
+            checks_vs_baseline_real,
+        ),
+        _measured(
+            by,
+            f"Success rate {label} vs Baseline (%)",
+            REAL,
+            "≥ Baseline",
+            needs,
+            success_vs_baseline,
+        ),
+        safety_target(runs, [REAL], REAL),
+    ]
 
 
 def targets_table(tg: Sequence[Target]) -> Table:

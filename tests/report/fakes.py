@@ -12,6 +12,7 @@ REPORT_SECTIONS = [
     "Targets",
     "Table I: closed-loop Monte Carlo evaluation",
     "Table II: heuristic models",
+    "Table III: real terrain",
     "Figures",
     "Provenance",
 ]
@@ -62,16 +63,23 @@ def trial(variant, cls, i, checks, success=True, ineff=5.0, violations=0):
     }
 
 
-def write_run(eval_dir, variant, rows):
+def write_run(eval_dir, variant, rows, skipped=None):
+    """``skipped``: a real-terrain suite's run (its windows pooled as class ``real``) with
+    these skip records."""
     out = eval_dir / variant
     out.mkdir(parents=True)
     (out / "trials.csv").write_text(rows_to_csv(rows))
+    by_class = aggregate(rows, ci=True)
+    pooled = aggregate(rows, key="variant", ci=True).get(variant, {})
+    if skipped is not None and rows:
+        by_class["real"] = pooled
     agg = {
         "variant": variant,
         "experiment": variant,
         "trials": len(rows),
-        "by_class": aggregate(rows, ci=True),
-        "all": aggregate(rows, key="variant", ci=True)[variant],
+        "by_class": by_class,
+        "all": pooled,
+        **({"skipped": skipped} if skipped is not None else {}),
         "config": {
             "tree": "default",
             "heuristic": "none",
@@ -123,6 +131,42 @@ def fake_eval_dir(tmp_path):
         ],
     )
     (ev / "notes").mkdir()  # a folder without aggregate.json is not a run
+    return ev
+
+
+def skip_record(window, path="../shared/dem.tif"):
+    return {
+        "window": window,
+        "terrain_class": f"dem:{window}",
+        "path": path,
+        "reason": f"skipped: {path} not found",
+    }
+
+
+def fake_real_eval_dir(tmp_path, skipped=()):
+    """Table III's four variants on two windows (classes dem:gale_a, dem:gale_b, pooled real),
+    every trial a success; ACE checks per cycle (gale_a | gale_b | real):
+    baseline        280 = (300 + 260)/2 | 310 = (320 + 300)/2 | 295
+    baseline_dagger 200                 | 200                 | 200
+    mlnav_dagger     30 = (40 + 20)/2   |  29 = (30 + 28)/2   |  29.5
+    oracle_dagger    25                 |  25                 |  25
+    ``skipped``: windows recorded as skipped beside them."""
+    ev = tmp_path / "eval_real"
+    checks = {
+        "baseline": (300, 260, 320, 300),
+        "baseline_dagger": (200, 200, 200, 200),
+        "mlnav_dagger": (40, 20, 30, 28),
+        "oracle_dagger": (25, 25, 25, 25),
+    }
+    records = [skip_record(w) for w in skipped]
+    for variant, (a0, a1, b0, b1) in checks.items():
+        rows = [
+            trial(variant, "dem:gale_a", 0, a0),
+            trial(variant, "dem:gale_a", 1, a1),
+            trial(variant, "dem:gale_b", 2, b0),
+            trial(variant, "dem:gale_b", 3, b1),
+        ]
+        write_run(ev, variant, rows, skipped=records)
     return ev
 
 

@@ -86,7 +86,7 @@ def test_report_tables_targets_and_figures(tmp_path):
 
     # Table II under one heading (models.md's own title dropped), figures beside the markdown
     headings = re.findall(r"^#+ (.*)$", md, flags=re.M)
-    assert [h for h in headings if "Table II" in h or "Heuristic models" in h] == [
+    assert [h for h in headings if h.startswith("Table II:") or "Heuristic models" in h] == [
         "Table II: heuristic models"
     ]
     body = MODELS_MD.split("\n", 2)[2].strip()

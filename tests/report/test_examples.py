@@ -7,7 +7,7 @@ from hydra import initialize_config_dir
 from hydra.core.global_hydra import GlobalHydra
 
 from mlnav.report.build import build_report
-from mlnav.report.examples import compose_eval_config, pick_examples
+from mlnav.report.examples import compose_eval_config, pick_examples, pick_per_class
 from mlnav.sim.montecarlo import config_fingerprint, evaluate
 from mlnav.sim.runners import LocalRunner
 from tests.report.fakes import trial
@@ -36,6 +36,21 @@ def test_the_examples_are_the_best_the_worst_success_and_a_safety_failure_first(
         ("best", "benign-0000-01"),
         ("worst", "benign-0000-02"),
         ("failure", "complex-0000-01"),
+    ]
+
+
+def test_one_example_per_class_its_best_success_else_a_failure():
+    rows = [
+        trial("v", "dem:a", 0, 30),
+        trial("v", "dem:a", 1, 10),  # a's fewest checks
+        trial("v", "dem:b", 2, 40, success=False),  # b has no success: its failure
+        trial("v", "dem:c", 3, 20),
+    ]
+    picks = pick_per_class(rows)
+    assert [(cls, row["pair_index"]) for cls, row in picks] == [
+        ("dem:a", 1),
+        ("dem:b", 2),
+        ("dem:c", 3),
     ]
 
 
