@@ -25,7 +25,7 @@ import datetime as dt
 import json
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -247,7 +247,16 @@ def table_two_section(inp: Inputs) -> list[Block]:
     return [Heading(2, "Table II: heuristic models"), body]
 
 
-def table_three_body(inp: Inputs) -> list[Block]:
+def _subheading(text: str) -> Block:
+    return Heading(3, text)
+
+
+def _bold(text: str) -> Block:
+    """A generated block's subheading: bold, so it sits under the document's own heading."""
+    return Paragraph(f"**{text}**")
+
+
+def table_three_body(inp: Inputs, subheading: Callable[[str], Block] = _subheading) -> list[Block]:
     """Table III without its heading: the note, a table per window and pooled, the paper's
     Table III, the pooled ratio and the targets; or why it was not run."""
     real = inp.real
@@ -258,9 +267,9 @@ def table_three_body(inp: Inputs) -> list[Block]:
         blocks.append(Paragraph(line))
     for cls, t in table3.window_tables(real):
         title = "all windows pooled (real)" if cls == table3.REAL else cls
-        blocks += [Heading(3, f"Terrain: {title}"), t]
+        blocks += [subheading(f"Terrain: {title}"), t]
     return blocks + [
-        Heading(3, "Paper Table III (Perseverance, Sols 122 and 178)"),
+        subheading("Paper Table III (Perseverance, Sols 122 and 178)"),
         table3.paper_table(),
         Paragraph(table3.checks_ratio_line(real)),
         targets_table(table3.targets_of(real)),
@@ -372,12 +381,13 @@ def generated_blocks(inp: Inputs) -> dict[str, str]:
         for cls, t in table1.table_one(inp.runs, inp.classes)
     ]
     models = models_body(text) if text else to_markdown([_missing_models(inp.models_md)], Path())
+    real_body = table_three_body(inp, _bold)
     return {
         "headline": "\n\n".join(headline),
         "table1": "\n\n".join([about, table1.TABLE_NOTE, *tables]),
         "targets": "\n\n".join([about, markdown_table(targets_table(inp.all_targets))]),
         "table2": "\n\n".join([models_about, models.strip()]),
-        "table3": "\n\n".join([real_about, to_markdown(table_three_body(inp), Path()).strip()]),
+        "table3": "\n\n".join([real_about, to_markdown(real_body, Path()).strip()]),
     }
 
 

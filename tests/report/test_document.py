@@ -74,7 +74,7 @@ def test_the_page_leads_with_the_results_and_no_table_is_too_wide(full_page):
     # 11 variants × 8 metrics: as rows and columns of one table per class, never 2 + 11 wide
     assert outline.row_widths and max(outline.row_widths) <= MAX_TABLE_COLUMNS
     page = full_page.read_text()
-    assert len(re.findall(r"<h\d>[^<]*(Table II|Heuristic models)", page)) == 1
+    assert len(re.findall(r"<h\d>[^<]*(Table II:|Heuristic models)", page)) == 1
 
 
 def browser() -> str | None:
