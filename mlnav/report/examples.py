@@ -125,8 +125,9 @@ def recorded_config(run: VariantRun, overrides: Sequence[str]) -> tuple[dict | N
 
 
 def _drive_title(run: VariantRun, kind: str, row: Mapping[str, Any], m: Mapping) -> str:
+    label = run.label if kind == row["terrain_class"] else f"{run.label} {kind}"
     return (
-        f"{run.label} {kind}: {row['trial_id']} ({row['terrain_class']}), {m['outcome']}, "
+        f"{label}: {row['trial_id']} ({row['terrain_class']}), {m['outcome']}, "
         f"{m['driven_m']:.1f} m driven of {m['straight_m']:.1f} m, "
         f"{m['ace_checks_per_cycle']:.0f} ACE checks/cycle"
     )
