@@ -251,8 +251,8 @@ stages:
   # (../shared/data/mars_dem/), so it is not a dep: `dvc repro` fails on a stage whose dep is
   # missing ("No such file or directory"), and the pipeline must complete without it. Instead eval.skip_missing_terrain
   # records each window whose file is absent in aggregate.json's `skipped`, and the report
-  # says Table III was not run and why. After the DEM appears (or changes), rerun with
-  # `dvc repro -f evaluate_real_classic evaluate_real_learned`.
+  # says Table III was not run and why. After the DEM appears (or changes), run
+  # `dvc repro -s -f evaluate_real_classic evaluate_real_learned`, then `dvc repro`.
   evaluate_real_classic:
     foreach: ${variants_real_classic}
     do:
