@@ -111,12 +111,14 @@ def load_real(eval_dir: str | Path | None) -> RealTerrain:
             eval_dir, not_run=f"`{eval_dir}` holds no `<variant>/aggregate.json` ({RUN_COMMAND})"
         )
     runs = load_runs(eval_dir)
-    classes = run_classes(runs)
+    classes = [c for c in run_classes(runs) if c == REAL or c.startswith("dem:")]
     skipped = skipped_windows(runs)
     why = None
-    if not classes:
-        reasons = sorted({s["reason"] for s in skipped}) or ["no trial ran"]
+    if not classes and skipped:
+        reasons = sorted({s["reason"] for s in skipped})
         why = f"{'; '.join(reasons)} (every window of the suite)"
+    elif not classes:
+        why = f"`{eval_dir}` holds no real-terrain results (classes dem:<window> and real)"
     return RealTerrain(eval_dir, runs, classes, skipped, why)
 
 

@@ -161,6 +161,13 @@ def test_the_report_says_table3_was_not_run_when_every_window_was_skipped(tmp_pa
     )
 
 
+def test_a_folder_of_synthetic_runs_is_not_table3(tmp_path):
+    ev = fake_eval_dir(tmp_path)  # benign and complex only
+    assert load_real(ev).not_run == (
+        f"`{ev}` holds no real-terrain results (classes dem:<window> and real)"
+    )
+
+
 def test_windows_skipped_beside_others_are_named(tmp_path):
     _, md = report(tmp_path, fake_real_eval_dir(tmp_path, skipped=["gale_c"]))
     assert "Windows not run: dem:gale_c: skipped: ../shared/dem.tif not found." in md
