@@ -11,6 +11,10 @@ when MLNav†-FF was evaluated. A target whose variants were not evaluated (or w
 are NaN) is "n/a". Both sides of a ratio are pooled over the same trials (same terrains,
 starts and goals: the Monte Carlo seeds are the eval section's, not the planner's), and its
 95 % interval is a paired bootstrap over terrains (:func:`mlnav.report.evaluations.paired_checks`).
+
+On the real-terrain suite (Table III, its windows pooled as class ``real``,
+:func:`real_terrain_targets`): ACE checks of MLNav† / Baseline ≤ 0.2, success rate of MLNav†
+≥ Baseline's, no safety violation in any variant.
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ from mlnav.report.evaluations import (
 
 CHECKS = "ace_checks_per_cycle"
 SUCCESS = "success_rate_pct"
+REAL = "real"  # the real-terrain suite's windows pooled
+REAL_CHECKS_LIMIT = 0.2  # MLNav† / Baseline ACE checks per cycle on real terrain, pooled
 
 
 @dataclass(frozen=True)
@@ -62,6 +68,11 @@ def checks_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str,
     else:
         status = "info" if math.isfinite(q) else "n/a"
     return fmt_ratio(p), status
+
+
+def checks_vs_baseline_real(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:
+    p = paired_checks(ml, base, cls)
+    return fmt_ratio(p), _verdict(p["ratio"], p["ratio"] <= REAL_CHECKS_LIMIT)
 
 
 def success_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:
@@ -121,11 +132,14 @@ def pair_targets(
     return out
 
 
-def safety_target(runs: Sequence[VariantRun], classes: Sequence[str]) -> Target:
+def safety_target(
+    runs: Sequence[VariantRun], classes: Sequence[str], terrain_class: str = "all"
+) -> Target:
+    """Safety violations of ``runs`` summed over ``classes``, shown as ``terrain_class``."""
     total = sum(int(np.nansum([r.metric(c, "safety_violations") for c in classes])) for r in runs)
     return Target(
         f"Safety violations, all {len(runs)} variants",
-        "all",
+        terrain_class,
         str(total),
         "= 0",
         "PASS" if total == 0 else "MISS",
@@ -140,6 +154,34 @@ def targets(runs: Sequence[VariantRun], classes: Sequence[str]) -> list[Target]:
         pairs.append(("mlnav_dagger_ff", "oracle_dagger_ff"))
     out = [t for ml, oracle in pairs for t in pair_targets(by, ml, oracle, classes)]
     return [*out, safety_target(runs, classes)]
+
+
+def real_terrain_targets(runs: Sequence[VariantRun]) -> list[Target]:
+    """Table III's targets on the real-terrain suite, pooled (class ``real``): MLNav†'s ACE
+    checks per cycle ≤ 1/5 of Baseline's, its success rate ≥ Baseline's, and no safety
+    violation in any variant."""
+    by = {r.name: r for r in runs}
+    needs = ("mlnav_dagger", "baseline")
+    label = VARIANT_LABELS["mlnav_dagger"]
+    return [
+        _measured(
+            by,
+            f"ACE checks {label} / Baseline",
+            REAL,
+            f"≤ {REAL_CHECKS_LIMIT:g} (1/5)",
+            needs,
+            checks_vs_baseline_real,
+        ),
+        _measured(
+            by,
+            f"Success rate {label} vs Baseline (%)",
+            REAL,
+            "≥ Baseline",
+            needs,
+            success_vs_baseline,
+        ),
+        safety_target(runs, [REAL], REAL),
+    ]
 
 
 def targets_table(tg: Sequence[Target]) -> Table:
