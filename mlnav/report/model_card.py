@@ -74,7 +74,7 @@ def _closed_loop(eval_dirs: Sequence[Path]) -> dict[str, dict[str, Any]]:
             continue
         runs = {r.name: r for r in load_runs(d) if r.name in CARD_VARIANTS}
         ml = runs.get("mlnav_dagger")
-        if ml is None or ml.aggregate.get("skipped"):
+        if ml is None:
             continue
         for cls in run_classes(list(runs.values())):
             block: dict[str, Any] = {

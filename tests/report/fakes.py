@@ -28,17 +28,19 @@ Trained on **4** terrains.
 
 
 def trial(variant, cls, i, checks, success=True, ineff=5.0, violations=0):
-    """One trials.csv row; every trial has 10 cycles, so cycle-pooled means are plain means;
-    trial ``i`` of a class is on terrain ``i`` (paired ratios resample them)."""
+    """One trials.csv row; every trial has 10 cycles, so cycle-pooled means are plain means.
+    Trial ``i`` of a synthetic class is on terrain ``i``; of a real window (``dem:<name>``),
+    pair ``i`` on the window (paired ratios resample terrains, or a window's pairs)."""
     outcome = "success" if success else ("safety_violation" if violations else "no_path")
+    window = cls.removeprefix("dem:") if cls.startswith("dem:") else None
     return {
         "variant": variant,
-        "trial_id": f"{cls}-{i:04d}-00",
-        "terrain_name": cls,
+        "trial_id": f"real-{window}-{i:02d}" if window else f"{cls}-{i:04d}-00",
+        "terrain_name": window or cls,
         "terrain_class": cls,
-        "terrain_index": i,
-        "terrain_seed": 123 + i,
-        "pair_index": 0,
+        "terrain_index": 0 if window else i,
+        "terrain_seed": 290000 + len(window) if window else 123 + i,
+        "pair_index": i if window else 0,
         "slope_deg": 3.0,
         "k": 0.05,
         "start_x": 1.0,

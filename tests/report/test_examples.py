@@ -33,9 +33,9 @@ def test_the_examples_are_the_best_the_worst_success_and_a_safety_failure_first(
     ]
     picked = [(kind, row["trial_id"]) for kind, row in pick_examples(rows)]
     assert picked == [
-        ("best", "benign-0000-01"),
-        ("worst", "benign-0000-02"),
-        ("failure", "complex-0000-01"),
+        ("best", "benign-0001-00"),
+        ("worst", "benign-0002-00"),
+        ("failure", "complex-0001-00"),
     ]
 
 

@@ -87,11 +87,14 @@ def test_table3_per_window_and_pooled_with_the_papers_beside(tmp_path):
     assert paper.rows[3] == ["Sol 178", "MLNav", "0.66", "28.3", "0"]
     # the pooled ratio 29.5 / 295 = 0.100, the paper's 42.7 / 284 = 0.150, 28.3 / 271 = 0.104
     assert (
-        "ACE checks per cycle, MLNav† / Baseline, the windows pooled: 0.100 = 29.5 / 295 "
+        "ACE checks per cycle, MLNav† / Baseline, the windows pooled: 0.100 [0.086, 0.113] = 29.5 / 295 "
         "(paper, MLNav / Baseline: Sol 122 0.150, Sol 178 0.104)." in md
     )
     # targets: 0.100 <= 0.2 PASS; success 100 >= 100 PASS; no violation in 4 variants PASS
-    assert "| ACE checks MLNav† / Baseline | real | 0.100 = 29.5 / 295 | ≤ 0.2 (1/5) | PASS |" in md
+    assert (
+        "| ACE checks MLNav† / Baseline | real | 0.100 [0.086, 0.113] = 29.5 / 295 | ≤ 0.2 (1/5) | PASS |"
+        in md
+    )
     assert "| Success rate MLNav† vs Baseline (%) | real | 100 vs 100 | ≥ Baseline | PASS |" in md
     assert "| Safety violations, all 4 variants | real | 0 | = 0 | PASS |" in md
     assert [(t.terrain_class, t.status) for t in r.targets][-3:] == [("real", "PASS")] * 3
@@ -118,7 +121,10 @@ def test_table3_targets_miss_when_mlnav_checks_exceed_a_fifth(tmp_path):
     assert real.classes == ["dem:w", "real"] and real.windows == ["dem:w"]
     r, md = report(tmp_path, ev)
     # 25 / 100 = 0.250 > 0.2 MISS; success 0 < 100 MISS; one violation MISS
-    assert "| ACE checks MLNav† / Baseline | real | 0.250 = 25.0 / 100 | ≤ 0.2 (1/5) | MISS |" in md
+    assert (
+        "| ACE checks MLNav† / Baseline | real | 0.250 [0.250, 0.250] = 25.0 / 100 | ≤ 0.2 (1/5) | MISS |"
+        in md
+    )
     assert [t.status for t in r.targets][-3:] == ["MISS", "MISS", "MISS"]
 
 
@@ -130,7 +136,7 @@ def test_the_table3_block_is_published_into_its_document(tmp_path):
     text = doc.read_text()
     assert r.blocks["table3"] in text
     assert "**Terrain: all windows pooled (real)**" in text or "### Terrain: all" in text
-    assert "| ACE checks MLNav† / Baseline | real | 0.100 = 29.5 / 295 |" in text
+    assert "| ACE checks MLNav† / Baseline | real | 0.100 [0.086, 0.113] = 29.5 / 295 |" in text
     assert (tmp_path / "reports" / "blocks" / "table3.md").read_text().strip() == r.blocks[
         "table3"
     ].strip()
