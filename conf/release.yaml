@@ -11,7 +11,7 @@ models_csv: reports/models.csv          # Table II (the compare stage)
 eval_dirs: [reports/eval, reports/eval_real]   # Table I and the real-terrain suite, if run
 dataset_index: data/dataset/index.json
 out_dir: pretrained
-recipe: make demo                       # the command that made the run, for the card
+command: make demo                      # the command that made the run, for the card
 max_mb: 5.0
 
 hydra:

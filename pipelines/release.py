@@ -1,7 +1,7 @@
 """Ship a finished pipeline run's heuristic: ``pretrained/`` gets the deployed ONNX file, its
 model card and its metrics (:mod:`mlnav.report.model_card`).
 
-python -m pipelines.release [scale=demo] [recipe="dvc exp run -S scale=paper"] [out_dir=...]
+python -m pipelines.release [scale=demo] ['command="dvc exp run -S scale=paper"'] [out_dir=...]
 
 Exit status 2 (message only) for a missing run output, a file over ``max_mb`` or one the
 planner would refuse (another ACE version, map conventions).
@@ -23,7 +23,7 @@ def _release(cfg: DictConfig) -> None:
         cfg.models_csv,
         [str(d) for d in cfg.eval_dirs],
         cfg.out_dir,
-        recipe=str(cfg.recipe),
+        recipe=str(cfg.command),
         scale=str(cfg.scale_name),
         dataset_index=cfg.dataset_index,
         refined=str(cfg.deploy_model) == "unet_refined",
