@@ -272,6 +272,7 @@ def release(
     card = _card(info, _closed_loop_table(loop) if loop else None)
     out_dir.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}-", dir=out_dir.parent))
+    tmp.chmod(0o755)  # mkdtemp's 0700 would hide the shipped folder from other users
     try:
         shutil.copyfile(onnx_path, tmp / MODEL_FILE)
         (tmp / "metrics.json").write_text(json.dumps(json_safe(info), indent=2) + "\n")

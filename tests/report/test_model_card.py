@@ -56,6 +56,7 @@ def test_release_writes_the_model_its_card_and_metrics(run, tmp_path):
         recipe="make demo", scale="demo", dataset_index=d / "index.json",
     )  # fmt: skip
     assert sorted(p.name for p in out.iterdir()) == ["README.md", "heuristic.onnx", "metrics.json"]
+    assert out.stat().st_mode & 0o777 == 0o755
     assert (out / "heuristic.onnx").read_bytes() == (d / "heuristic.onnx").read_bytes()
     assert not [p for p in tmp_path.iterdir() if p.name != "pretrained"]  # no temp folder left
     metrics = json.loads((out / "metrics.json").read_text())
@@ -98,6 +99,7 @@ def test_release_cli_names_a_missing_run(tmp_path):
             "pipelines.release",
             f"onnx={tmp_path}/none.onnx",
             f"out_dir={tmp_path}/pretrained",
+            "command=dvc exp run -S scale=paper",
         ],  # fmt: skip
         cwd=ROOT,
         capture_output=True,
