@@ -99,7 +99,7 @@ def test_release_cli_names_a_missing_run(tmp_path):
             "pipelines.release",
             f"onnx={tmp_path}/none.onnx",
             f"out_dir={tmp_path}/pretrained",
-            "command=dvc exp run -S scale=paper",
+            'command="dvc exp run -S scale=paper"',
         ],  # fmt: skip
         cwd=ROOT,
         capture_output=True,
