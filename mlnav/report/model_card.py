@@ -57,11 +57,11 @@ def _table2_row(models_csv: Path, metadata: HeuristicMetadata, refined: bool) ->
     with models_csv.open() as f:
         rows = list(csv.DictReader(f))
     for row in rows:
-        if row.get("Model", row.get("model")) == label:
+        if row.get("model") == label:
             return row
     raise ValueError(
         f"{models_csv} has no row for the deployed model {label!r} (rows: "
-        f"{', '.join(r.get('Model', '?') for r in rows)}): rerun the compare stage"
+        f"{', '.join(r.get('model', '?') for r in rows)}): rerun the compare stage"
     )
 
 
@@ -156,7 +156,7 @@ def _card(info: dict[str, Any], loop_table: Table | None) -> str:
                 ],  # fmt: skip
                 [
                     [
-                        t2.get("Model", "?"),
+                        t2.get("model", "?"),
                         t2.get("params", "?"),
                         _num(t2.get("onnx_mb"), 2),
                         _num(t2.get("val_acc"), 1),

@@ -43,7 +43,7 @@ def tiny_onnx(path: Path, ace_version: int) -> Path:
 def run(tmp_path_factory):
     d = tmp_path_factory.mktemp("run")
     tiny_onnx(d / "heuristic.onnx", ACE_VERSION)
-    (d / "models.csv").write_text(MODELS_CSV.replace("model,", "Model,", 1))
+    (d / "models.csv").write_text(MODELS_CSV)  # reports/models.csv's header
     (d / "index.json").write_text(json.dumps({"n_terrains": 24, "n_pairs": 192}))
     return d, fake_eval_dir(d)
 
@@ -61,7 +61,7 @@ def test_release_writes_the_model_its_card_and_metrics(run, tmp_path):
     assert not [p for p in tmp_path.iterdir() if p.name != "pretrained"]  # no temp folder left
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["metadata"]["ace_version"] == ACE_VERSION
-    assert metrics["table2"]["Model"] == "U-Net" and metrics["scale"] == "demo"
+    assert metrics["table2"]["model"] == "U-Net" and metrics["scale"] == "demo"
     # the closed loop of the fake runs: MLNav† 36 vs Baseline 400 checks on complex terrain
     ratio = metrics["closed_loop"]["complex"]["ratios"]["mlnav_dagger/baseline"]
     assert ratio["ratio"] == pytest.approx(0.09) and ratio["ci"] == pytest.approx([0.08, 0.10])
