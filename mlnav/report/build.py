@@ -366,7 +366,8 @@ def generated_blocks(inp: Inputs) -> dict[str, str]:
         "Success rate (%) and ACE checks per planning cycle: our mean, the paper's (1,500 "
         "terrains) in parentheses.",
         markdown_table(table1.headline_table(inp.runs, inp.classes)),
-        "Ratios of means over the same trials, against the project's targets:",
+        "Ratios of means over the same trials, with paired 95 % bootstrap intervals over "
+        "terrains, against the project's targets:",
         markdown_table(ratios_table(inp.targets, inp.classes)),
         safety_line(inp.targets) + ".",
         table3.headline_line(inp.real),
