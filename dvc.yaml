@@ -199,13 +199,15 @@ stages:
         - reports/eval/${item}/aggregate.json:
             cache: false
 
+  # The learned variants read models/heuristic.onnx through heuristic.model_path=auto (the
+  # default, as the report composes it), which picks this checkout's trained model.
   evaluate_learned:
     foreach: ${variants_learned}
     do:
       cmd: >-
         python -m pipelines.evaluate experiment=${item} scale=${scale} runner=local
         runner.workers=${workers} eval.out_dir=reports/eval/${item}
-        eval.on_config_change=restart eval.progress=true heuristic.model_path=models/heuristic.onnx
+        eval.on_config_change=restart eval.progress=true
       deps:
         - models/heuristic.onnx
         - data/dataset/index.json
@@ -305,7 +307,6 @@ stages:
         python -m pipelines.evaluate terrain=real experiment=${item} scale=${scale}
         runner=local runner.workers=${workers} eval.out_dir=reports/eval_real/${item}
         eval.on_config_change=restart eval.progress=true eval.skip_missing_terrain=true
-        heuristic.model_path=models/heuristic.onnx
       deps:
         - models/heuristic.onnx
         - data/dataset/index.json
