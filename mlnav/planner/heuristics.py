@@ -341,12 +341,12 @@ TRAINED_MODEL = Path("models/heuristic.onnx")
 PRETRAINED_MODEL = Path(__file__).resolve().parents[2] / "pretrained" / "heuristic.onnx"
 
 
-def resolve_model_path(value: str | Path | None) -> Path:
+def resolve_model_path(value: str | Path) -> Path:
     """The ONNX file ``heuristic.model_path`` names: ``auto`` is this checkout's trained model
     (``models/heuristic.onnx``) when there is one, else the shipped ``pretrained/heuristic.onnx``;
     any other value is that path."""
-    if value is None or str(value) != "auto":
-        return Path(value) if value is not None else TRAINED_MODEL
+    if str(value) != "auto":
+        return Path(value)
     if TRAINED_MODEL.is_file():
         return TRAINED_MODEL
     if PRETRAINED_MODEL.is_file():

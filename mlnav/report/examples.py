@@ -148,7 +148,7 @@ def pick_per_class(trials: Sequence[Mapping[str, Any]]) -> list[tuple[str, Mappi
     by: dict[str, list[Mapping[str, Any]]] = {}
     for r in trials:
         by.setdefault(str(r["terrain_class"]), []).append(r)
-    return [(cls, pick_examples(rows)[0][1]) for cls, rows in by.items() if pick_examples(rows)]
+    return [(cls, picks[0][1]) for cls, rows in by.items() if (picks := pick_examples(rows))]
 
 
 def draw_examples(

@@ -257,10 +257,7 @@ def release(
         "file": MODEL_FILE,
         "sha256": file_sha256(onnx_path),
         "size_mb": size_mb,
-        "metadata": {
-            **asdict(metadata),
-            "normalization": asdict(metadata.normalization),
-        },
+        "metadata": asdict(metadata),  # the normalization nested as a dict too
         "table2": _table2_row(Path(models_csv), metadata, refined),
         "closed_loop": loop,
         "recipe": recipe,

@@ -350,7 +350,7 @@ def learned_model(cfg: Mapping[str, Any]) -> Path | None:
     from mlnav.planner.heuristics import resolve_model_path
 
     h = cfg.get("heuristic") or {}
-    return resolve_model_path(h.get("model_path")) if h.get("kind") == "learned" else None
+    return resolve_model_path(h.get("model_path", "auto")) if h.get("kind") == "learned" else None
 
 
 class TrialStore:

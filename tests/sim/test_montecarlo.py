@@ -204,10 +204,14 @@ def test_wilson_and_bootstrap_intervals():
         assert lo < a[m] < hi
 
 
-def write_dem(path: Path) -> None:
-    """A 40 m × 40 m hill at 1 m/cell (.npy, Grid convention), 3 m high in the middle."""
+def hill() -> np.ndarray:
+    """A 40 m × 40 m hill at 1 m/cell (Grid convention), 3 m high in the middle."""
     y, x = np.mgrid[0:40, 0:40].astype(float)
-    np.save(path, (3.0 * np.exp(-((x - 20) ** 2 + (y - 20) ** 2) / 200.0)).astype(np.float32))
+    return (3.0 * np.exp(-((x - 20) ** 2 + (y - 20) ** 2) / 200.0)).astype(np.float32)
+
+
+def write_dem(path: Path) -> None:
+    np.save(path, hill())
 
 
 def test_evaluate_drives_a_real_dem_from_the_command_line(tmp_path):
@@ -340,10 +344,8 @@ def test_evaluate_drives_a_real_terrain_suite_from_the_command_line(tmp_path):
     repeated or interrupted run drives no trial twice; a bad window fails before any trial."""
     from tests.terrain.test_dem import _write_geotiff
 
-    y, x = np.mgrid[0:40, 0:40].astype(float)
-    hill = 3.0 * np.exp(-((x - 20) ** 2 + (y - 20) ** 2) / 200.0)
     dem = tmp_path / "hill.tif"
-    _write_geotiff(dem, hill.astype(np.float32), 1.0)
+    _write_geotiff(dem, hill(), 1.0)
 
     def windows(path=dem, crop=(16, 16, 24, 24)):
         a = f"{{name:hill_sw,path:'{dem}',crop:[0,0,24,24],k:0.03,n_pairs:1,seed:1}}"
