@@ -214,27 +214,25 @@ def write_dem(path: Path) -> None:
     np.save(path, hill())
 
 
+def run_evaluate(out: Path, *overrides: str) -> subprocess.CompletedProcess:
+    """`python -m pipelines.evaluate` of Baseline at test scale on a 0.1 m map, one worker."""
+    cmd = [sys.executable, "-m", "pipelines.evaluate", "scale=test", "experiment=baseline",
+           "terrain.target_resolution=0.1", f"eval.out_dir={out}", "eval.progress=false",
+           "runner.workers=1", *overrides]  # fmt: skip
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+
+
 def test_evaluate_drives_a_real_dem_from_the_command_line(tmp_path):
     dem = tmp_path / "hill.npy"
     write_dem(dem)
-    cmd = [
-        sys.executable,
-        "-m",
-        "pipelines.evaluate",
-        "scale=test",
-        "experiment=baseline",
+    on_dem = (
         "terrain=dem",
-        f"terrain.path={dem}",
         "terrain.resolution=1.0",
-        "terrain.target_resolution=0.1",
         "terrain.rocks.k=0.03",
-        f"eval.out_dir={tmp_path / 'dem'}",
-        "eval.progress=false",
         "eval.edge_margin_m=10",
-        "runner.workers=1",
-    ]
-    env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    r = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+    )
+    r = run_evaluate(tmp_path / "dem", *on_dem, f"terrain.path={dem}")
     assert r.returncode == 0, r.stderr[-2000:]
     rows = read_trials_csv(tmp_path / "dem" / "trials.csv")
     assert len(rows) == 2 and {x["terrain_class"] for x in rows} == {"dem:hill"}
@@ -248,9 +246,7 @@ def test_evaluate_drives_a_real_dem_from_the_command_line(tmp_path):
             ([f"terrain.path={dem}", "terrain.crop=[30,30,20,20]"], "terrain.crop"),
         )
     ):
-        keep = [a for a in cmd if not a.startswith(("terrain.path", "runner.", "eval.out_dir"))]
-        argv = [*keep, *bad, f"eval.out_dir={tmp_path / f'bad{i}'}"]
-        r = subprocess.run(argv, cwd=ROOT, capture_output=True, text=True, timeout=300, env=env)
+        r = run_evaluate(tmp_path / f"bad{i}", *on_dem, *bad)
         assert r.returncode == 2 and hint in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
@@ -353,21 +349,7 @@ def test_evaluate_drives_a_real_terrain_suite_from_the_command_line(tmp_path):
         return f"terrain.windows=[{a},{b}]"
 
     def run(out, *overrides):
-        cmd = [
-            sys.executable,
-            "-m",
-            "pipelines.evaluate",
-            "scale=test",
-            "experiment=baseline",
-            "terrain=real",
-            "terrain.target_resolution=0.1",
-            f"eval.out_dir={out}",
-            "eval.progress=false",
-            "runner.workers=1",
-            *overrides,
-        ]
-        env = {**os.environ, "OMP_NUM_THREADS": "1"}
-        return subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, env=env)
+        return run_evaluate(out, "terrain=real", *overrides)
 
     out = tmp_path / "real"
     r = run(out, windows())
