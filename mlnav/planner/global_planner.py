@@ -86,29 +86,39 @@ def coarse_cell_cost(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(R, C) traversal cost per metre of each factor × factor block, and its known mask.
 
-    The map is padded with unknown cells to a multiple of ``factor``. Block moments are
-    reshaped means (no loop over cells); the plane fit is
+    The map is padded with unknown cells to a multiple of ``factor``. The in-block
+    coordinates u (along a row) and v (along a column) are the same in every block, so each
+    moment is separable: a block's Σ vᵖ uᵠ a over its cells contracts a ∈ {w, z, z²} with the
+    powers [1, u, u²] along its rows (one matrix product over the contiguous axis), then that
+    3 / f as large result with [1, v, v²] along its columns: no full-size product per moment.
+    The plane fit is
     :func:`~mlnav.planner.plane_fit.plane_fit_from_moments`.
     """
     f = int(factor)
     h = np.asarray(grid.height, dtype=np.float64)
     rows, cols = -(-h.shape[0] // f), -(-h.shape[1] // f)
-    pad = np.full((rows * f, cols * f), np.nan)
-    pad[: h.shape[0], : h.shape[1]] = h
-    known = np.isfinite(pad)
-    w = known.astype(np.float64)
+    known = np.isfinite(h)
     # Heights about their mean (conditioning of the moments' differences), unknown cells 0.
-    z = np.where(known, pad - (np.nanmean(h) if known.any() else 0.0), 0.0)
-    # Coordinates inside a block (m), the same for every block: a row and a column vector.
-    u = ((np.arange(cols * f) % f - (f - 1) / 2) * grid.resolution)[None, :]
-    v = ((np.arange(rows * f) % f - (f - 1) / 2) * grid.resolution)[:, None]
-    wu, wv = w * u, w * v
+    z = np.zeros((rows * f, cols * f))
+    if known.any():
+        np.subtract(h, h[known].mean(), out=z[: h.shape[0], : h.shape[1]], where=known)
+    w = np.zeros_like(z)
+    w[: h.shape[0], : h.shape[1]] = known
+    # Powers 0, 1, 2 of the coordinates inside a block (m), centred on the block.
+    c = (np.arange(f) - (f - 1) / 2) * grid.resolution
+    powers = np.stack([np.ones(f), c, c * c])  # (3, f)
 
-    def block_mean(a: np.ndarray) -> np.ndarray:
-        a = np.broadcast_to(a, w.shape)
-        return a.reshape(rows, f, cols, f).sum(axis=(1, 3)) * (1.0 / (f * f))
+    def block_moments(a: np.ndarray) -> np.ndarray:
+        """(3, 3, R, C): [p, q] = block mean of vᵖ uᵠ a."""
+        along_u = (a.reshape(-1, f) @ powers.T).reshape(rows, f, cols, 3)  # [..., q]
+        m = np.tensordot(powers, along_u, axes=([1], [1]))  # (3 p, R, C, 3 q)
+        return m.transpose(0, 3, 1, 2) * (1.0 / (f * f))
 
-    moments = [block_mean(a) for a in (w, wu, wv, z, wu * u, wu * v, wv * v, z * u, z * v, z * z)]
+    mw, mz = block_moments(w), block_moments(z)
+    mzz = block_moments(z * z)[0, 0]
+    # E[w], E[wu], E[wv], E[wz], E[wuu], E[wuv], E[wvv], E[wuz], E[wvz], E[wzz]
+    moments = [mw[0, 0], mw[0, 1], mw[1, 0], mz[0, 0], mw[0, 2], mw[1, 1], mw[2, 0]]
+    moments += [mz[0, 1], mz[1, 0], mzz]
     slope, rms = plane_fit_from_moments(moments)
     known_block = moments[0] >= params.min_known_fraction - 1e-9
     slope = np.nan_to_num(slope, nan=0.0)

@@ -1,0 +1,3 @@
+# The deployed refiner at full scale: the paper scale's (conf/refiner/paper.yaml).
+defaults:
+  - paper
