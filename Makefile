@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: venv demo test test-slow lint bench report-screenshot clean-data
+.PHONY: venv demo full release test test-slow lint bench report-screenshot clean-data
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
@@ -27,6 +27,21 @@ demo: $(STAMP)
 	# changed; a killed run resumes. The stages call `python`: the venv goes first on PATH.
 	PATH="$(abspath $(VENV))/bin:$$PATH" $(VENV)/bin/dvc repro
 	@echo "report: $(abspath reports/index.html)  (Table I, Table II, drive pictures)"
+
+# The shipped heuristic's recipe (docs/reproduction.md): scale=full, every variant of Table I
+# and Table III on 30 test terrains per class; hours on 2 cores, resumable like the demo. Its
+# own clone: the outputs go to the demo's paths. Then `make release` ships its heuristic.
+ALL_VARIANTS := -S 'variants_classic=[baseline,baseline_dagger,oracle_dagger,sobel_dagger,oracle_dagger_ff]' \
+	-S 'variants_learned=[mlnav,mlnav_dagger,mlnav_dagger_bt,mlnav_dagger_dt,mlnav_dagger_vlt,mlnav_dagger_ff]' \
+	-S 'variants_real_classic=[baseline,baseline_dagger,oracle_dagger]'
+full: $(STAMP)
+	PATH="$(abspath $(VENV))/bin:$$PATH" $(VENV)/bin/dvc exp run -S scale=full $(ALL_VARIANTS)
+	@echo "report: $(abspath reports/index.html); ship its heuristic: make release"
+
+# pretrained/ from the finished `make full` (pipelines.release: the ONNX file, its model
+# card and metrics.json); commit them.
+release: $(STAMP)
+	$(PY) -m pipelines.release scale=full 'command="make full"'
 
 # The fast suite; `make test-slow` runs the few long end-to-end tests (marked slow: the DVC
 # pipeline at scale=test, the Ray backend), one test file per process so module fixtures run

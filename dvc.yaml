@@ -362,21 +362,9 @@ stages:
       - reports/models.csv
       - data/dataset/index.json
       - models/heuristic.onnx
-      - reports/eval/baseline/aggregate.json
-      - reports/eval/baseline_dagger/aggregate.json
-      - reports/eval/oracle_dagger/aggregate.json
-      - reports/eval/sobel_dagger/aggregate.json
-      - reports/eval/oracle_dagger_ff/aggregate.json
-      - reports/eval/mlnav/aggregate.json
-      - reports/eval/mlnav_dagger/aggregate.json
-      - reports/eval/mlnav_dagger_bt/aggregate.json
-      - reports/eval/mlnav_dagger_dt/aggregate.json
-      - reports/eval/mlnav_dagger_vlt/aggregate.json
-      - reports/eval/mlnav_dagger_ff/aggregate.json
-      - reports/eval_real/baseline/aggregate.json
-      - reports/eval_real/baseline_dagger/aggregate.json
-      - reports/eval_real/oracle_dagger/aggregate.json
-      - reports/eval_real/mlnav_dagger/aggregate.json
+      # every variant's folder (what the evaluate stages of params.yaml's lists write)
+      - reports/eval
+      - reports/eval_real
     params:
       - scale
     outs:

@@ -1,12 +1,13 @@
 # Parameters of the DVC pipeline (dvc.yaml); change them with `dvc exp run -S key=value`.
 # Everything else is in the Hydra configs under conf/, which the stages list as deps.
-scale: demo              # test | demo | paper (conf/scale/, conf/eval/)
+scale: demo              # test | demo | full | paper (conf/scale/, conf/eval/)
 workers: 2               # processes for the dataset and the Monte Carlo runs
 models: [unet, segnet, deeplabv3plus, pspnet]   # trained and compared (paper Table II)
-# Planner variants of Table I (conf/experiment/); the learned ones use the ONNX model.
-variants_classic: [baseline, baseline_dagger, oracle_dagger, sobel_dagger, oracle_dagger_ff]
-variants_learned: [mlnav, mlnav_dagger, mlnav_dagger_bt, mlnav_dagger_dt, mlnav_dagger_vlt,
-                   mlnav_dagger_ff]   # _ff: fail-first ACE order, beyond the paper
+# Planner variants of Table I (conf/experiment/); the learned ones use the ONNX model. The
+# demo drives the four its targets compare; `make full` (docs/reproduction.md) sets every
+# variant of Table I and Table III (the Makefile's ALL_VARIANTS).
+variants_classic: [baseline, baseline_dagger, oracle_dagger]
+variants_learned: [mlnav_dagger]
 # Table III's variants on the real-terrain suite (terrain=real), as Table I's lists.
-variants_real_classic: [baseline, baseline_dagger, oracle_dagger]
+variants_real_classic: [baseline, oracle_dagger]
 variants_real_learned: [mlnav_dagger]

@@ -4,10 +4,11 @@ on benign and complex maps, with the default tree and the VLT; and the ranking a
     python benchmarks/bench_planner.py [--json reports/bench_planner.json] [--cycles 12]
 
 Each case plans repeatedly on a rover map built the way the simulator builds it (a view fused
-over an approach view on a seeded terrain). The learned heuristic is ``models/heuristic.onnx``
-if it exists, else an untrained U-Net at the deployment defaults exported on the fly (its
-latency does not depend on its weights; its ranking does, so the ACE-check part of an
-untrained model's cycle is not representative — the column says which was used).
+over an approach view on a seeded terrain). The learned heuristic is the planner's own file
+(``models/heuristic.onnx``, else the shipped ``pretrained/heuristic.onnx``), else an untrained
+U-Net at the deployment defaults exported on the fly (its latency does not depend on its
+weights; its ranking does, so the ACE-check part of an untrained model's cycle is not
+representative — the column says which was used).
 """
 
 from __future__ import annotations
@@ -28,9 +29,16 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def learned_model(tmp: Path) -> tuple[Path, str]:
-    path = ROOT / "models" / "heuristic.onnx"
-    if path.is_file():
-        return path, "trained"
+    """The planner's own file (``heuristic.model_path=auto``: this checkout's trained model,
+    else the shipped one), or an untrained U-Net at the deployment defaults."""
+    from mlnav.planner.heuristics import resolve_model_path
+
+    try:
+        path = resolve_model_path("auto")
+        return path, "trained" if path.parent.name == "models" else "pretrained"
+    except FileNotFoundError:
+        pass
+    from mlnav.ace import ACE_VERSION
     from mlnav.heuristic_contract import HeuristicMetadata, InputNormalization
     from mlnav.models.export import export_onnx
     from mlnav.models.factory import build_model
@@ -43,6 +51,7 @@ def learned_model(tmp: Path) -> tuple[Path, str]:
         normalization=InputNormalization(),
         dataset_hash="untrained",
         code_version=code_version(),
+        ace_version=ACE_VERSION,
     )
     return export_onnx(
         build_model("unet").eval(), tmp / "u.onnx", input_size=320, metadata=meta

@@ -55,13 +55,14 @@ def outs(stage: str, item: str | None = None) -> dict[str, dict]:
     return out
 
 
-def test_paper_scale_trains_the_deployed_unet_directly_and_the_others_at_the_scale():
+@pytest.mark.parametrize("scale", ["full", "paper"])
+def test_the_deployed_scales_train_the_unet_by_its_recipe_and_the_others_at_the_scale(scale):
     from mlnav.models.components.unet import UNet
     from mlnav.models.factory import build_model
 
     assert DVC["stages"]["train"]["foreach"] == "${models}"
     assert PARAMS["models"] == ["unet", "segnet", "deeplabv3plus", "pspnet"]
-    unet = composed("train", "paper", "unet")
+    unet = composed("train", scale, "unet")
     assert unet["out_dir"] == "models/unet"
     assert unet["model"]["kwargs"]["widths"] == [8, 16, 32, 64, 128]
     data, train = unet["data"], unet["train"]
@@ -71,19 +72,21 @@ def test_paper_scale_trains_the_deployed_unet_directly_and_the_others_at_the_sca
     model = build_model("unet", **unet["model"]["kwargs"])
     assert isinstance(model, UNet) and model.widths == [8, 16, 32, 64, 128]
     for name in PARAMS["models"][1:]:  # the comparison's models: the scale's schedule only
-        other = composed("train", "paper", name)
+        other = composed("train", scale, name)
         assert other["model"]["name"] == name and "widths" not in other["model"]["kwargs"]
-        assert other["data"]["train_crop"] is None and other["train"]["ema_decay"] is None
+        assert other["data"]["train_crop"] == unet["data"]["train_crop"] or scale == "paper"
+        assert other["data"]["full_crop_epochs"] == 0 and other["train"]["ema_decay"] is None
     # resumable: a killed run keeps its checkpoints (persist) and resumes its own config
-    _, overrides = stage_command("train", "paper", "unet")
+    _, overrides = stage_command("train", scale, "unet")
     assert "train.on_config_change=restart" in overrides
     kept = outs("train", "unet")
     assert kept["models/unet/last.ckpt"]["persist"] and kept["models/unet/best.ckpt"]["persist"]
     assert "conf/recipe" in deps("train", "unet")
 
 
-def test_paper_scale_refines_the_trained_unet_and_exports_the_pair():
-    refine = composed("refine", "paper")
+@pytest.mark.parametrize("scale", ["full", "paper"])
+def test_the_deployed_scales_refine_the_trained_unet_and_export_the_pair(scale):
+    refine = composed("refine", scale)
     assert refine["checkpoint"] == "models/unet/best.ckpt"  # the train@unet output
     assert refine["checkpoint"] in outs("train", "unet") and refine["checkpoint"] in deps("refine")
     assert {k: refine["refiner"][k] for k in ("fraction", "hidden", "train_crops")} == {
@@ -94,7 +97,7 @@ def test_paper_scale_refines_the_trained_unet_and_exports_the_pair():
     assert refine["refiner"]["max_poses_per_crop"] == 60000
     refined = f"{refine['out_dir']}/best.ckpt"
     assert refined == "models/unet_refined/best.ckpt" and refined in outs("refine")
-    export = composed("export", "paper")
+    export = composed("export", scale)
     assert export["checkpoint"] == refined and refined in deps("export")
     assert export["out"] == "models/heuristic.onnx" in outs("export")
     for stage in ("evaluate_learned", "report"):
@@ -125,7 +128,7 @@ def test_every_recipe_names_a_model_and_a_scale():
     models = {p.stem for p in (ROOT / "conf" / "model").glob("*.yaml")}
     scales = {p.stem for p in (ROOT / "conf" / "scale").glob("*.yaml")}
     recipes = sorted(p.stem for p in (ROOT / "conf" / "recipe").glob("*.yaml"))
-    assert recipes == ["unet_paper"]
+    assert recipes == ["segnet_demo", "unet_full", "unet_paper"]
     assert all(r in {f"{m}_{s}" for m in models for s in scales} for r in recipes), recipes
 
 
@@ -151,17 +154,48 @@ def test_the_real_terrain_stages_run_the_suite_and_skip_an_absent_dem(stage):
         )
         kept = outs(stage, item)
         assert kept[f"reports/eval_real/{item}/trials"]["persist"]
-    # the four variants of Table III, none twice
+    # the demo's variants of Table III, none twice
     real = PARAMS["variants_real_classic"] + PARAMS["variants_real_learned"]
-    assert sorted(real) == ["baseline", "baseline_dagger", "mlnav_dagger", "oracle_dagger"]
+    assert sorted(real) == ["baseline", "mlnav_dagger", "oracle_dagger"]
 
 
 def test_the_report_stage_reads_every_real_terrain_run():
-    real = PARAMS["variants_real_classic"] + PARAMS["variants_real_learned"]
     report = composed("report", "test")
     assert report["real_eval_dir"] == "reports/eval_real"
-    for item in real:
-        assert f"reports/eval_real/{item}/aggregate.json" in deps("report")
+    # the folders of every variant's run, whichever the lists name
+    assert {"reports/eval", "reports/eval_real"} <= set(deps("report"))
     # the default is the stage's folder: a plain `python -m pipelines.report` finds it too
     with initialize_config_dir(config_dir=CONF, version_base="1.3"):
         assert compose("report").real_eval_dir == report["real_eval_dir"]
+
+
+def make_variable(name: str) -> str:
+    """A Makefile variable's value, its continuation lines joined."""
+    text = (ROOT / "Makefile").read_text().replace("\\\n", " ")
+    line = next(x for x in text.splitlines() if x.startswith(f"{name} :="))
+    return line.split(":=", 1)[1]
+
+
+def test_make_full_runs_every_variant_of_table_i_and_table_iii_at_full_scale():
+    """`make full`: the shipped heuristic's recipe sets every experiment of Table I (each
+    exactly once, classic and learned where their stages expect them) and Table III's four,
+    on eval=full's 30 terrains per class; the demo's lists are a subset."""
+    from mlnav.report.evaluations import PAPER_VARIANTS
+    from mlnav.report.table3 import TABLE3_VARIANTS
+
+    lists = {}
+    for word in shlex.split(make_variable("ALL_VARIANTS")):
+        if word != "-S":
+            key, value = word.split("=", 1)
+            lists[key] = value.strip("[]").split(",")
+    assert all(v.startswith("mlnav") for v in lists["variants_learned"])
+    assert not any(v.startswith("mlnav") for v in lists["variants_classic"])
+    table1 = lists["variants_classic"] + lists["variants_learned"]
+    assert sorted(table1) == sorted(PAPER_VARIANTS) and len(set(table1)) == len(table1)
+    table3 = lists["variants_real_classic"] + PARAMS["variants_real_learned"]
+    assert sorted(table3) == sorted(TABLE3_VARIANTS)
+    for key, listed in lists.items():
+        assert set(PARAMS[key]) <= set(listed), key
+    assert "-S scale=full $(ALL_VARIANTS)" in (ROOT / "Makefile").read_text()
+    evaluate = composed("evaluate_classic", "full", "baseline")
+    assert evaluate["eval"]["n_terrains"] >= 30 and evaluate["scale_name"] == "full"

@@ -3,7 +3,7 @@
 # start/goal pairs.
 name: ${experiment_name}          # results go to out_dir; sweeps set a distinct name
 seed: 900001                      # test terrains: seeds from here, checked against training
-n_terrains: 5                     # per preset of terrain=suite (DEM: 1)
+n_terrains: 8                     # per preset of terrain=suite (DEM: 1): 16 drives per variant
 terrain_size_m: 70.0              # synthetic test terrains (m); room for the drive + 10 m range
 pairs_per_terrain: 1
 pairs: null                       # explicit [[sx, sy, spsi, gx, gy], ...] instead of sampling

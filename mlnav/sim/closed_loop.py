@@ -222,12 +222,16 @@ def run_trial(
         rover_map = fuse(
             rover_map, perceive(truth, pose, perception, rng), inplace=True, method=params.fusion
         )
+        t_global = time.perf_counter()
         cost_to_go = CostToGoMap.build(rover_map, goal, planner.costs.global_planner)
+        global_ms = (time.perf_counter() - t_global) * 1e3
         # The rover plans from its pose estimate; the map is registered in the world frame.
         estimate = slip.localize(pose, rng)
         cycle = planner.plan(
             rover_map, estimate, goal, cost_to_go, params.goal_radius_m, params.execute_m
         )
+        # The cycle's cost-to-go, beside the local planner's own timings ("total").
+        cycle.timings_ms["global"] = global_ms
         result.cycles.append(cycle)
         if cycle.chosen is None:
             stuck += 1
