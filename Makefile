@@ -23,8 +23,9 @@ venv: $(STAMP)
 
 demo: $(STAMP)
 	# The DVC pipeline (dvc.yaml) at the scale in params.yaml (demo): dataset, four networks,
-	# Table II, ONNX export, every planner variant in Monte Carlo, report. Reruns only what
-	# changed; a killed run resumes. The stages call `python`: the venv goes first on PATH.
+	# Table II, ONNX export, the four planner variants the targets compare in Monte Carlo
+	# (synthetic and real terrain), report. Reruns only what changed; a killed run resumes.
+	# The stages call `python`: the venv goes first on PATH.
 	PATH="$(abspath $(VENV))/bin:$$PATH" $(VENV)/bin/dvc repro
 	@echo "report: $(abspath reports/index.html)  (Table I, Table II, drive pictures)"
 

@@ -1,9 +1,10 @@
-"""The project's targets, measured on the evaluated variants: MLNav† against Baseline and
-Oracle† per terrain class, and the safety violations of every run.
+"""The project's targets, measured on the evaluated variants: MLNav† against Baseline,
+Baseline† and Oracle† per terrain class, and the safety violations of every run.
 
 - ACE checks of MLNav† / Baseline ≤ 0.1 on complex terrain (other classes: shown only);
+- ACE checks of MLNav† / Baseline† ≤ 0.25 on complex terrain (other classes: shown only);
 - success rate of MLNav† ≥ Baseline's;
-- ACE checks of MLNav† / Oracle† ≤ 1.5;
+- ACE checks of MLNav† / Oracle† ≤ 1.1 on benign terrain, ≤ 1.25 elsewhere;
 - safety violations summed over every variant and class = 0.
 
 The same rows for MLNav†-FF (fail-first ACE order) against Baseline and Oracle†-FF follow
@@ -38,6 +39,10 @@ CHECKS = "ace_checks_per_cycle"
 SUCCESS = "success_rate_pct"
 REAL = "real"  # the real-terrain suite's windows pooled
 REAL_CHECKS_LIMIT = 0.2  # MLNav† / Baseline ACE checks per cycle on real terrain, pooled
+BASELINE_LIMIT = 0.1  # MLNav† / Baseline ACE checks on complex terrain
+BASELINE_DAGGER_LIMIT = 0.25  # MLNav† / Baseline† ACE checks on complex terrain
+ORACLE_LIMITS = {"benign": 1.1}  # MLNav† / Oracle† ACE checks, per class
+ORACLE_LIMIT = 1.25  # ... on every other class
 
 
 @dataclass(frozen=True)
@@ -58,16 +63,23 @@ def _verdict(value: float, ok: bool) -> str:
     return "n/a" if not math.isfinite(value) else ("PASS" if ok else "MISS")
 
 
-def checks_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:
-    """(measured, status) of ACE checks MLNav / Baseline, paired trial by trial with its 95 %
-    bootstrap interval: the target is for complex terrain; elsewhere it is shown only."""
-    p = paired_checks(ml, base, cls)
-    q = p["ratio"]
-    if cls == "complex":
-        status = _verdict(q, q <= 0.1)
-    else:
-        status = "info" if math.isfinite(q) else "n/a"
-    return fmt_ratio(p), status
+def _complex_only(limit: float) -> Measure:
+    """(measured, status) of ACE checks ml / other, paired trial by trial with its 95 %
+    bootstrap interval: the target ``limit`` is for complex terrain; elsewhere it is shown
+    only."""
+
+    def measure(ml: VariantRun, other: VariantRun, cls: str) -> tuple[str, str]:
+        p = paired_checks(ml, other, cls)
+        q = p["ratio"]
+        if cls == "complex":
+            return fmt_ratio(p), _verdict(q, q <= limit)
+        return fmt_ratio(p), "info" if math.isfinite(q) else "n/a"
+
+    return measure
+
+
+checks_vs_baseline = _complex_only(BASELINE_LIMIT)
+checks_vs_baseline_dagger = _complex_only(BASELINE_DAGGER_LIMIT)
 
 
 def checks_vs_baseline_real(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:
@@ -80,9 +92,13 @@ def success_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str
     return f"{fmt(a)} vs {fmt(b)}", _verdict(a - b, a >= b)
 
 
+def oracle_limit(cls: str) -> float:
+    return ORACLE_LIMITS.get(cls, ORACLE_LIMIT)
+
+
 def checks_vs_oracle(ml: VariantRun, oracle: VariantRun, cls: str) -> tuple[str, str]:
     p = paired_checks(ml, oracle, cls)
-    return fmt_ratio(p, digits=2), _verdict(p["ratio"], p["ratio"] <= 1.5)
+    return fmt_ratio(p, digits=2), _verdict(p["ratio"], p["ratio"] <= oracle_limit(cls))
 
 
 def _measured(
@@ -103,19 +119,28 @@ def _measured(
 def pair_targets(
     by: Mapping[str, VariantRun], ml: str, oracle: str, classes: Sequence[str]
 ) -> list[Target]:
-    """The three targets of the learned variant ``ml`` on every class: against Baseline
-    (checks, success) and against ``oracle`` (checks)."""
+    """The four targets of the learned variant ``ml`` on every class: against Baseline
+    (checks, success), Baseline† (checks) and ``oracle`` (checks)."""
     ml_l, or_l = VARIANT_LABELS[ml], VARIANT_LABELS[oracle]
     out = []
     for cls in classes:
+        on_complex = cls == "complex"
         out += [
             _measured(
                 by,
                 f"ACE checks {ml_l} / Baseline",
                 cls,
-                "≤ 0.1" if cls == "complex" else "≤ 0.1 on complex only",
+                f"≤ {BASELINE_LIMIT:g}" + ("" if on_complex else " on complex only"),
                 (ml, "baseline"),
                 checks_vs_baseline,
+            ),
+            _measured(
+                by,
+                f"ACE checks {ml_l} / Baseline†",
+                cls,
+                f"≤ {BASELINE_DAGGER_LIMIT:g}" + ("" if on_complex else " on complex only"),
+                (ml, "baseline_dagger"),
+                checks_vs_baseline_dagger,
             ),
             _measured(
                 by,
@@ -126,7 +151,12 @@ def pair_targets(
                 success_vs_baseline,
             ),
             _measured(
-                by, f"ACE checks {ml_l} / {or_l}", cls, "≤ 1.5", (ml, oracle), checks_vs_oracle
+                by,
+                f"ACE checks {ml_l} / {or_l}",
+                cls,
+                f"≤ {oracle_limit(cls):g}",
+                (ml, oracle),
+                checks_vs_oracle,
             ),
         ]
     return out

@@ -66,7 +66,8 @@ def test_report_tables_targets_and_figures(tmp_path):
     # Targets, by hand from the docstring of fake_eval_dir:
     #   complex 36 / 400 = 0.090 <= 0.1 PASS; benign 30 / 250 = 0.120 shown only (info)
     #   success benign 50 < 100 MISS; complex 100 >= 50 PASS
-    #   vs Oracle† benign 30 / 20 = 1.50 <= 1.5 PASS; complex 36 / 20 = 1.80 MISS
+    #   vs Baseline†: no baseline_dagger run, n/a
+    #   vs Oracle† benign 30 / 20 = 1.50 > 1.1 MISS; complex 36 / 20 = 1.80 > 1.25 MISS
     #   safety violations 0 + 0 + 1 = 1 MISS
     assert (
         "| ACE checks MLNav† / Baseline | complex | 0.090 [0.080, 0.100] = 36.0 / 400 | ≤ 0.1 | PASS |"
@@ -83,15 +84,19 @@ def test_report_tables_targets_and_figures(tmp_path):
         "| Success rate MLNav† vs Baseline (%) | complex | 100 vs 50.0 | ≥ Baseline | PASS |" in md
     )
     assert (
-        "| ACE checks MLNav† / Oracle† | benign | 1.50 [1.50, 1.50] = 30.0 / 20.0 | ≤ 1.5 | PASS |"
+        "| ACE checks MLNav† / Oracle† | benign | 1.50 [1.50, 1.50] = 30.0 / 20.0 | ≤ 1.1 | MISS |"
         in md
     )
     assert (
-        "| ACE checks MLNav† / Oracle† | complex | 1.80 [1.60, 2.00] = 36.0 / 20.0 | ≤ 1.5 | MISS |"
+        "| ACE checks MLNav† / Oracle† | complex | 1.80 [1.60, 2.00] = 36.0 / 20.0 | ≤ 1.25 | MISS |"
         in md
     )
+    assert (
+        "| ACE checks MLNav† / Baseline† | complex | no baseline_dagger run | ≤ 0.25 | n/a |" in md
+    )
     assert "| Safety violations, all 3 variants | all | 1 | = 0 | MISS |" in md
-    assert [t.status for t in r.targets] == ["info", "MISS", "PASS", "PASS", "PASS", "MISS", "MISS"]
+    statuses = [t.status for t in r.targets]
+    assert statuses == ["info", "n/a", "MISS", "MISS", "PASS", "n/a", "PASS", "MISS", "MISS"]
 
     # Table II under one heading (models.md's own title dropped), figures beside the markdown
     headings = re.findall(r"^#+ (.*)$", md, flags=re.M)
@@ -147,7 +152,7 @@ def test_missing_variants_and_models_are_said_not_failed(tmp_path):
         "zeta",
     ]
     t = targets(runs, ["benign"])
-    assert [x.status for x in t] == ["n/a", "n/a", "n/a", "PASS"]
+    assert [x.status for x in t] == ["n/a", "n/a", "n/a", "n/a", "PASS"]
     assert t[0].measured == "no mlnav_dagger or baseline run"
     r = build_report(ev, tmp_path / "missing.md", tmp_path / "out", drive_examples=False)
     md = (tmp_path / "out" / "results.md").read_text()
@@ -292,7 +297,7 @@ def test_fail_first_targets_follow_when_it_was_evaluated(tmp_path):
         in md
     )
     assert (
-        "| ACE checks MLNav†-FF / Oracle†-FF | complex | 2.00 [2.00, 2.00] = 30.0 / 15.0 | ≤ 1.5 | MISS |"
+        "| ACE checks MLNav†-FF / Oracle†-FF | complex | 2.00 [2.00, 2.00] = 30.0 / 15.0 | ≤ 1.25 | MISS |"
         in md
     )
-    assert len(r.targets) == 2 * 6 + 1  # two pairs × (3 targets × 2 classes) + safety
+    assert len(r.targets) == 2 * 8 + 1  # two pairs × (4 targets × 2 classes) + safety
