@@ -66,6 +66,7 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_dataset.py --json $(BENCH_OUT)/bench_dataset.json
 	$(PY) benchmarks/bench_heuristic.py --json $(BENCH_OUT)/bench_heuristic.json
 	$(PY) benchmarks/bench_planner.py --json $(BENCH_OUT)/bench_planner.json
+	$(PY) benchmarks/bench_cycle.py --json $(BENCH_OUT)/bench_cycle.json
 	$(PY) benchmarks/bench_ace_tightness.py --json $(BENCH_OUT)/bench_ace_tightness.json
 	$(PY) benchmarks/bench_ace_perceived.py --json $(BENCH_OUT)/bench_ace_perceived.json
 	$(PY) benchmarks/bench_montecarlo.py --json $(BENCH_OUT)/bench_montecarlo.json

@@ -9,5 +9,5 @@ models: [unet, segnet, deeplabv3plus, pspnet]   # trained and compared (paper Ta
 variants_classic: [baseline, baseline_dagger, oracle_dagger]
 variants_learned: [mlnav_dagger]
 # Table III's variants on the real-terrain suite (terrain=real), as Table I's lists.
-variants_real_classic: [baseline, oracle_dagger]
+variants_real_classic: [baseline]
 variants_real_learned: [mlnav_dagger]

@@ -3,12 +3,12 @@ the learned heuristic's one inference, the ranking and the ACE search, median an
 every cycle of the drives.
 
     python benchmarks/bench_cycle.py [--json reports/bench/bench_cycle.json]
-        [--experiment mlnav_dagger] [--terrains 3] [--model auto]
+        [--experiment mlnav_dagger] [--terrains 3] [--model auto] [--scale demo]
 
-Drives ``--terrains`` test terrains per class of the demo suite (conf/eval/demo.yaml's seeds,
-the first ones) with ``--experiment`` on one core (ONNX Runtime, OpenCV and BLAS at 1 thread),
-as the Monte Carlo drives them, and times each cycle: what a rover computes per step between
-perceiving and driving. ``--model``: the ONNX file (``auto``: the planner's own, this
+Drives ``--terrains`` test terrains per class of the scale's suite (conf/eval/<scale>.yaml's
+seeds, the first ones) with ``--experiment`` on one core (ONNX Runtime, OpenCV and BLAS at 1
+thread), as the Monte Carlo drives them, and times each cycle: what a rover computes per step
+between perceiving and driving. ``--model``: the ONNX file (``auto``: the planner's own, this
 checkout's ``models/heuristic.onnx`` else the shipped ``pretrained/heuristic.onnx``).
 Targets (MLNav†): heuristic ≤ 25 ms median, whole cycle ≤ 100 ms median; p95 reported.
 """
@@ -36,6 +36,7 @@ def main() -> None:
     ap.add_argument("--experiment", default="mlnav_dagger")
     ap.add_argument("--terrains", type=int, default=3, help="test terrains per class")
     ap.add_argument("--model", default="auto", help="heuristic.model_path")
+    ap.add_argument("--scale", default="demo", help="its test suite (conf/eval/<scale>.yaml)")
     args = ap.parse_args()
     import cv2
     from hydra import compose, initialize_config_dir
@@ -45,7 +46,7 @@ def main() -> None:
     from mlnav.sim.montecarlo import TrialWorker, plan_trials
 
     cv2.setNumThreads(1)
-    overrides = [f"experiment={args.experiment}", "scale=demo", "eval.progress=false"]
+    overrides = [f"experiment={args.experiment}", f"scale={args.scale}", "eval.progress=false"]
     with initialize_config_dir(str(ROOT / "conf"), version_base="1.3"):
         probe = compose("evaluate", overrides=overrides)
         learned = probe.heuristic.kind == "learned"

@@ -25,6 +25,10 @@ data:
   # window-to-crop gap (FixRes) in the same run, at the cosine schedule's tail learning rate;
   # 0 = windows throughout.
   full_crop_epochs: 0
+  # With train_crop: the whole training crops (spread over the split) that BatchNorm's
+  # statistics are re-estimated on before each validation, so validation and the export see
+  # whole-crop statistics.
+  bn_crops: 256
 
 train:
   seed: 0

@@ -156,7 +156,7 @@ def test_the_real_terrain_stages_run_the_suite_and_skip_an_absent_dem(stage):
         assert kept[f"reports/eval_real/{item}/trials"]["persist"]
     # the demo's variants of Table III, none twice
     real = PARAMS["variants_real_classic"] + PARAMS["variants_real_learned"]
-    assert sorted(real) == ["baseline", "mlnav_dagger", "oracle_dagger"]
+    assert sorted(real) == ["baseline", "mlnav_dagger"]
 
 
 def test_the_report_stage_reads_every_real_terrain_run():

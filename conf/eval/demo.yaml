@@ -4,11 +4,11 @@
 name: ${experiment_name}          # results go to out_dir; sweeps set a distinct name
 seed: 900001                      # test terrains: seeds from here, checked against training
 n_terrains: 8                     # per preset of terrain=suite (DEM: 1): 16 drives per variant
-terrain_size_m: 70.0              # synthetic test terrains (m); room for the drive + 10 m range
+terrain_size_m: 60.0              # synthetic test terrains (m); room for the drive + 10 m range
 pairs_per_terrain: 1
 pairs: null                       # explicit [[sx, sy, spsi, gx, gy], ...] instead of sampling
-min_distance_m: 30.0              # start-goal distance drawn in [min, max]
-max_distance_m: 60.0
+min_distance_m: 25.0              # start-goal distance drawn in [min, max]
+max_distance_m: 50.0
 edge_margin_m: 6.0                # start and goal this far inside the terrain
 # An ad-hoc run (a DEM, a sweep) writes here, apart from the pipeline's reports/eval/<variant>
 # (dvc.yaml passes eval.out_dir), so it never touches the pipeline's trials.

@@ -20,3 +20,5 @@ train:
 data:
   batch_size: 8
   train_crop: 160
+  val_subset: 16        # per-epoch validation on 2 batches spread over the 40 pairs
+  bn_crops: 48          # whole crops for the BatchNorm statistics of each validation

@@ -33,6 +33,9 @@ def train(cfg: Any) -> dict[str, Any]:
     tcfg, dcfg, mcfg = cfg["train"], cfg["data"], cfg["model"]
     ema_decay = tcfg.get("ema_decay")
     ema_decay = None if ema_decay is None else check_ema_decay(ema_decay)  # before any output
+    bn_crops = int(dcfg["bn_crops"])
+    if bn_crops < 1:
+        raise ValueError(f"data.bn_crops must be a whole number >= 1, got {dcfg['bn_crops']!r}")
     out = Path(cfg["out_dir"])
     if tcfg["accelerator"] == "cpu":
         torch.set_num_threads(int(tcfg["threads"]))
@@ -50,7 +53,7 @@ def train(cfg: Any) -> dict[str, Any]:
         tcfg.get("on_config_change", "error"),
         key="train.on_config_change",
     )
-    ckpt, callbacks = _callbacks(out, tcfg, ema_decay, dm)
+    ckpt, callbacks = _callbacks(out, tcfg, ema_decay, dm, bn_crops)
     trainer = _trainer(out, tcfg, dcfg, callbacks)
     resume = out / "last.ckpt"
     t0 = time.perf_counter()
@@ -132,7 +135,9 @@ def _heuristic_module(mcfg: dict[str, Any], tcfg: dict[str, Any], dm: Any) -> An
     )
 
 
-def _callbacks(out: Path, tcfg: dict[str, Any], ema_decay: float | None, dm: Any) -> tuple:
+def _callbacks(
+    out: Path, tcfg: dict[str, Any], ema_decay: float | None, dm: Any, bn_crops: int
+) -> tuple:
     """(the best-checkpoint callback, every callback in hook order): best.ckpt, last.ckpt,
     early stopping, the weight average, whole-crop BatchNorm statistics."""
     import lightning as L
@@ -158,7 +163,7 @@ def _callbacks(out: Path, tcfg: dict[str, Any], ema_decay: float | None, dm: Any
     if dm.window_mask is not None:
         # After the average: hooks run in list order, so the statistics are re-estimated
         # for the weights that are validated and saved, the average's when there is one.
-        callbacks.append(WholeCropBatchNorm(dm.whole_crop_loader()))
+        callbacks.append(WholeCropBatchNorm(dm.whole_crop_loader(bn_crops)))
     return ckpt, callbacks
 
 

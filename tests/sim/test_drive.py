@@ -168,3 +168,24 @@ def test_starts_pass_ace_on_the_first_perceived_map():
     assert ace.poses(m, start.as_array()[None]).passed[0]
     with pytest.raises(NoStartError):
         sample_start_goal(truth, ace, np.random.default_rng(0), 6, 8, 5.0, lambda s: False)
+
+
+def test_cycle_benchmark_times_every_part_of_the_closed_loop_cycle(tmp_path, monkeypatch):
+    """``bench_cycle.py``: every cycle of its drives carries the global planner's time beside
+    the local planner's parts, and the whole cycle is their sum."""
+    import json
+    import sys
+
+    from benchmarks import bench_cycle
+
+    out = tmp_path / "cycle.json"
+    argv = ["bench_cycle.py", "--scale", "test", "--experiment", "baseline_dagger"]
+    monkeypatch.setattr(sys, "argv", [*argv, "--terrains", "1", "--json", str(out)])
+    bench_cycle.main()
+    figures = json.loads(out.read_text())
+    assert figures["drives"] >= 1 and figures["model"] == "-"
+    assert figures["global_ms_median"] > 0 and figures["ace_search_ms_median"] > 0
+    # each cycle is the local planner's total (>= its ACE search) plus the global planner's
+    whole = figures["cycle_ms_median"]
+    assert whole >= max(figures["global_ms_median"], figures["ace_search_ms_median"])
+    assert figures["cycle_ms_p95"] >= whole
