@@ -6,6 +6,7 @@ seed: 900001                      # test terrains: seeds from here, checked agai
 n_terrains: 8                     # per preset of terrain=suite (DEM: 1): 16 drives per variant
 terrain_size_m: 60.0              # synthetic test terrains (m); room for the drive + 10 m range
 pairs_per_terrain: 1
+real_pairs_per_window: 3          # terrain=real: the first 3 start/goal pairs of each window
 pairs: null                       # explicit [[sx, sy, spsi, gx, gy], ...] instead of sampling
 min_distance_m: 25.0              # start-goal distance drawn in [min, max]
 max_distance_m: 50.0

@@ -9,6 +9,7 @@ seed: 900001                      # test terrains: seeds from here, checked agai
 n_terrains: 30                    # per preset of terrain=suite (DEM: 1)
 terrain_size_m: 70.0              # synthetic test terrains (m); room for the drive + 10 m range
 pairs_per_terrain: 1
+real_pairs_per_window: null       # terrain=real: every start/goal pair of each window (null)
 pairs: null                       # explicit [[sx, sy, spsi, gx, gy], ...] instead of sampling
 min_distance_m: 30.0              # start-goal distance drawn in [min, max]
 max_distance_m: 60.0

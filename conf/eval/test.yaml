@@ -4,6 +4,7 @@ seed: 900001
 n_terrains: 1
 terrain_size_m: 26.0              # synthetic test terrains (m); room for the drive + 10 m range
 pairs_per_terrain: 2
+real_pairs_per_window: null       # terrain=real: every start/goal pair of each window (null)
 pairs: null
 min_distance_m: 8.0
 max_distance_m: 11.0

@@ -129,7 +129,7 @@ def plan_trials(cfg: Mapping[str, Any]) -> list[TrialSpec]:
     """The trials of an evaluation config (``terrain`` and ``eval`` sections)."""
     ev, terrain = cfg["eval"], cfg["terrain"]
     if terrain["name"] == "real":
-        return _real_trials(terrain)
+        return _real_trials(terrain, ev.get("real_pairs_per_window"))
     names = list(terrain["presets"]) if terrain["name"] == "suite" else [terrain["name"]]
     n_terrains = 1 if terrain["name"] == "dem" else int(ev["n_terrains"])
     n_pairs = len(ev["pairs"]) if ev.get("pairs") else int(ev["pairs_per_terrain"])
@@ -148,14 +148,18 @@ def plan_trials(cfg: Mapping[str, Any]) -> list[TrialSpec]:
     return specs
 
 
-def _real_trials(suite: Mapping[str, Any]) -> list[TrialSpec]:
-    """The trials of the real-terrain suite: ``real-<window>-<pair>`` for each window's pairs."""
+def _real_trials(suite: Mapping[str, Any], at_most: int | None = None) -> list[TrialSpec]:
+    """The trials of the real-terrain suite: ``real-<window>-<pair>`` for each window's pairs,
+    the first ``at_most`` of them (``eval.real_pairs_per_window``; None: all)."""
     from mlnav.terrain.real import suite_windows
 
+    if at_most is not None and int(at_most) < 1:
+        raise ValueError(f"eval.real_pairs_per_window must be >= 1 or null, got {at_most!r}")
     specs = []
     for i, window in enumerate(suite_windows(suite)):
         seed = int(window["seed"])
         n_pairs = len(window["pairs"]) if window.get("pairs") else int(window["n_pairs"])
+        n_pairs = n_pairs if at_most is None else min(n_pairs, int(at_most))
         for p in range(n_pairs):
             tid = f"real-{window['name']}-{p:02d}"
             specs.append(TrialSpec(tid, window["name"], i, seed, p, _pair_seed(seed, p)))

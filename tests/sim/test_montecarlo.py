@@ -388,6 +388,20 @@ def test_evaluate_drives_a_real_terrain_suite_from_the_command_line(tmp_path):
         assert not list((tmp_path / f"bad{i}").glob("trials/*.json"))
 
 
+def test_real_pairs_per_window_takes_the_first_pairs_of_each_window(tmp_path):
+    """eval.real_pairs_per_window (the demo's 3): the first pairs of every window of the
+    suite, the same trials (ids, seeds) as the whole suite's; 0 is an error naming the key."""
+    whole = plan_trials(eval_cfg(tmp_path, "terrain=real"))
+    per_window = {}
+    for s in whole:
+        per_window.setdefault(s.terrain_name, []).append(s)
+    first = plan_trials(eval_cfg(tmp_path, "terrain=real", "eval.real_pairs_per_window=2"))
+    assert first == [s for specs in per_window.values() for s in specs[:2]]
+    assert len(per_window) == 4 and len(first) == 8 < len(whole)
+    with pytest.raises(ValueError, match="eval.real_pairs_per_window must be >= 1"):
+        plan_trials(eval_cfg(tmp_path, "terrain=real", "eval.real_pairs_per_window=0"))
+
+
 def test_a_missing_window_is_skipped_and_recorded_only_when_asked(tmp_path):
     """eval.skip_missing_terrain=true (dvc.yaml's evaluate_real): a window whose file is absent
     is not run and is recorded as "skipped: <file> not found"; the others run and pool as
