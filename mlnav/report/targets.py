@@ -231,9 +231,15 @@ def ratios_table(tg: Sequence[Target], classes: Sequence[str]) -> Table:
     rows = []
     for name in dict.fromkeys(t.name for t in per_class):
         goals = {t.goal for t in per_class if t.name == name}
-        goal = by[name, "complex"].goal if (name, "complex") in by else sorted(goals)[0]
-        if len(goals) > 1 and (name, "complex") in by:
-            goal += " (complex)"
+        # the goals judged per class (not "... on complex only"), in the classes' order
+        judged = [(c, by[name, c].goal) for c in classes if (name, c) in by]
+        judged = [(c, g) for c, g in judged if not g.endswith(" only")]
+        if len({g for _, g in judged}) > 1:
+            goal = ", ".join(f"{g} {c}" for c, g in judged)
+        else:
+            goal = by[name, "complex"].goal if (name, "complex") in by else sorted(goals)[0]
+            if len(goals) > 1 and (name, "complex") in by:
+                goal += " (complex)"
         cells = [f"{by[name, c].measured} **{by[name, c].status}**" if (name, c) in by else ""
                  for c in classes]  # fmt: skip
         rows.append([name, goal, *cells])

@@ -205,6 +205,8 @@ def test_generated_blocks_name_the_scale_and_are_published(tmp_path):
         "| ACE checks MLNav† / Baseline | ≤ 0.1 (complex) | 0.120 [0.100, 0.150] = 30.0 / 250 **info** |"
         in head
     )
+    # a goal that differs between the classes names each
+    assert "| ACE checks MLNav† / Oracle† | ≤ 1.1 benign, ≤ 1.25 complex | 1.50 [" in head
     assert "Safety violations, all 3 variants: 1 (goal = 0) **MISS**" in head
     assert "| unet | 1,234 | 80.1 / 85 |" in head  # compact Table II
     table1 = evaluation.read_text()
