@@ -116,11 +116,16 @@ def test_real_terrain_suite_composes_and_every_window_loads():
     from tests.terrain.test_dem import _shared_dir
 
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose("evaluate", overrides=["scale=demo", "terrain=real"])
+        cfg = compose("evaluate", overrides=["scale=full", "terrain=real"])
+        demo = compose("evaluate", overrides=["scale=demo", "terrain=real"])
     c = OmegaConf.to_container(cfg, resolve=True)
     windows = c["terrain"]["windows"]
     specs = plan_trials(c)
     assert len(windows) >= 4 and len(specs) == sum(w["n_pairs"] for w in windows)
+    # the demo drives the first eval.real_pairs_per_window pairs of each window
+    at_most = demo.eval.real_pairs_per_window
+    demo_specs = plan_trials(OmegaConf.to_container(demo, resolve=True))
+    assert len(demo_specs) == sum(min(w["n_pairs"], at_most) for w in windows) < len(specs)
     assert len({s.trial_id for s in specs}) == len(specs)
     assert all(s.trial_id.startswith(f"real-{s.terrain_name}-") for s in specs)
     assert [180, 60, 70, 70] in [w["crop"] for w in windows]
