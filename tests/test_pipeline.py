@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 # Minutes on 2 cores: `make test-slow` (CI's second line), not the fast suite.
 pytestmark = pytest.mark.slow
@@ -96,14 +97,15 @@ def pipeline_repo(tmp_path_factory):
 def test_pipeline_outputs_exist_and_are_well_formed(pipeline_repo):
     repo, out = pipeline_repo
     outs = declared_outputs(repo)
-    assert len(outs) > 30  # 11 variants x 3 + 4 models x 4 + dataset, reports, onnx
+    assert len(outs) > 30  # 6 runs x 3 + 4 models x 5 + dataset, refiner, reports, onnx
     # The copy has no ../shared DEM: Table III's runs record their windows as skipped.
     skipped = {
         p.parent
         for p in (repo / "reports" / "eval_real").glob("*/aggregate.json")
         if json.loads(p.read_text())["skipped"] and json.loads(p.read_text())["trials"] == 0
     }
-    assert len(skipped) == 4
+    params = yaml.safe_load((repo / "params.yaml").read_text())
+    assert len(skipped) == len(params["variants_real_classic"] + params["variants_real_learned"])
     for path in outs:
         if path.parent in skipped:
             assert path.exists(), f"declared output {path} missing"
@@ -112,8 +114,8 @@ def test_pipeline_outputs_exist_and_are_well_formed(pipeline_repo):
     assert "report: reports/index.html" in out
     results = (repo / "reports" / "results.md").read_text()
     assert "Table III (real terrain) was not run: skipped: ../shared/" in results
-    for variant in ("baseline", "mlnav_dagger", "oracle_dagger", "mlnav_dagger_vlt"):
-        assert variant in results
+    for variant in params["variants_classic"] + params["variants_learned"]:
+        assert f"({variant})" in results
     agg = json.loads((repo / "reports/eval/mlnav_dagger/aggregate.json").read_text())
     assert agg["all"]["safety_violations"] == 0
 
