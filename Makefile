@@ -30,13 +30,17 @@ demo: $(STAMP)
 	@echo "report: $(abspath reports/index.html)  (Table I, Table II, drive pictures)"
 
 # The shipped heuristic's recipe (docs/reproduction.md): scale=full, every variant of Table I
-# and Table III on 30 test terrains per class; hours on 2 cores, resumable like the demo. Its
-# own clone: the outputs go to the demo's paths. Then `make release` ships its heuristic.
-ALL_VARIANTS := -S 'variants_classic=[baseline,baseline_dagger,oracle_dagger,sobel_dagger,oracle_dagger_ff]' \
-	-S 'variants_learned=[mlnav,mlnav_dagger,mlnav_dagger_bt,mlnav_dagger_dt,mlnav_dagger_vlt,mlnav_dagger_ff]' \
-	-S 'variants_real_classic=[baseline,baseline_dagger,oracle_dagger]'
+# and Table III on 30 test terrains per class; hours on 2 cores. Its own clone: the outputs go
+# to the demo's paths. The parameters are set in params.yaml and `dvc repro` runs them, so a
+# killed run resumes with `make full` (`dvc exp run` would delete an unfinished stage's
+# outputs). Then `make release` ships its heuristic.
+FULL_PARAMS := scale=full \
+	'variants_classic=[baseline,baseline_dagger,oracle_dagger,sobel_dagger,oracle_dagger_ff]' \
+	'variants_learned=[mlnav,mlnav_dagger,mlnav_dagger_bt,mlnav_dagger_dt,mlnav_dagger_vlt,mlnav_dagger_ff]' \
+	'variants_real_classic=[baseline,baseline_dagger,oracle_dagger]'
 full: $(STAMP)
-	PATH="$(abspath $(VENV))/bin:$$PATH" $(VENV)/bin/dvc exp run -S scale=full $(ALL_VARIANTS)
+	$(PY) -m pipelines.set_params $(FULL_PARAMS)
+	PATH="$(abspath $(VENV))/bin:$$PATH" $(VENV)/bin/dvc repro
 	@echo "report: $(abspath reports/index.html); ship its heuristic: make release"
 
 # pretrained/ from the finished `make full` (pipelines.release: the ONNX file, its model

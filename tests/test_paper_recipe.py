@@ -176,26 +176,31 @@ def make_variable(name: str) -> str:
     return line.split(":=", 1)[1]
 
 
-def test_make_full_runs_every_variant_of_table_i_and_table_iii_at_full_scale():
+def test_make_full_runs_every_variant_of_table_i_and_table_iii_at_full_scale(tmp_path):
     """`make full`: the shipped heuristic's recipe sets every experiment of Table I (each
     exactly once, classic and learned where their stages expect them) and Table III's four,
-    on eval=full's 30 terrains per class; the demo's lists are a subset."""
+    on eval=full's 30 terrains per class, into params.yaml, then runs `dvc repro` (which
+    resumes); the demo's lists are a subset."""
     from mlnav.report.evaluations import PAPER_VARIANTS
     from mlnav.report.table3 import TABLE3_VARIANTS
+    from pipelines.set_params import set_params
 
-    lists = {}
-    for word in shlex.split(make_variable("ALL_VARIANTS")):
-        if word != "-S":
-            key, value = word.split("=", 1)
-            lists[key] = value.strip("[]").split(",")
+    assignments = shlex.split(make_variable("FULL_PARAMS"))
+    copy = tmp_path / "params.yaml"
+    copy.write_text((ROOT / "params.yaml").read_text())
+    set_params(copy, assignments)
+    lists = yaml.safe_load(copy.read_text())
+    assert lists["scale"] == "full"
     assert all(v.startswith("mlnav") for v in lists["variants_learned"])
     assert not any(v.startswith("mlnav") for v in lists["variants_classic"])
     table1 = lists["variants_classic"] + lists["variants_learned"]
     assert sorted(table1) == sorted(PAPER_VARIANTS) and len(set(table1)) == len(table1)
-    table3 = lists["variants_real_classic"] + PARAMS["variants_real_learned"]
+    table3 = lists["variants_real_classic"] + lists["variants_real_learned"]
     assert sorted(table3) == sorted(TABLE3_VARIANTS)
-    for key, listed in lists.items():
-        assert set(PARAMS[key]) <= set(listed), key
-    assert "-S scale=full $(ALL_VARIANTS)" in (ROOT / "Makefile").read_text()
+    for key in ("variants_classic", "variants_learned", "variants_real_classic"):
+        assert set(PARAMS[key]) <= set(lists[key]), key
+    makefile = (ROOT / "Makefile").read_text()
+    assert "-m pipelines.set_params $(FULL_PARAMS)\n" in makefile
+    assert "dvc exp run" not in makefile.split("\nfull:")[1].split("\n\n")[0]
     evaluate = composed("evaluate_classic", "full", "baseline")
     assert evaluate["eval"]["n_terrains"] >= 30 and evaluate["scale_name"] == "full"
