@@ -31,11 +31,11 @@ ROOT = Path(__file__).resolve().parents[1]
 def learned_model(tmp: Path) -> tuple[Path, str]:
     """The planner's own file (``heuristic.model_path=auto``: this checkout's trained model,
     else the shipped one), or an untrained U-Net at the deployment defaults."""
-    from mlnav.planner.heuristics import resolve_model_path
+    from mlnav.planner.heuristics import TRAINED_MODEL, resolve_model_path
 
     try:
         path = resolve_model_path("auto")
-        return path, "trained" if path.parent.name == "models" else "pretrained"
+        return path, "trained" if path == TRAINED_MODEL else "pretrained"
     except FileNotFoundError:
         pass
     from mlnav.ace import ACE_VERSION

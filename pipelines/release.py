@@ -1,7 +1,7 @@
 """Ship a finished pipeline run's heuristic: ``pretrained/`` gets the deployed ONNX file, its
 model card and its metrics (:mod:`mlnav.report.model_card`).
 
-python -m pipelines.release [scale=demo] ['command="dvc exp run -S scale=paper"'] [out_dir=...]
+python -m pipelines.release [scale=demo] ['command="make full"'] [out_dir=...]
 
 Exit status 2 (message only) for a missing run output, a file over ``max_mb`` or one the
 planner would refuse (another ACE version, map conventions).

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import yaml
 
+from mlnav.io import write_atomic
+
 PARAMS = Path("params.yaml")
 
 
@@ -50,7 +52,7 @@ def set_params(path: Path, assignments: list[str]) -> list[str]:
         done.append(lines[i])
     out = "\n".join(lines) + "\n"
     yaml.safe_load(out)  # still YAML
-    path.write_text(out)
+    write_atomic(path, out)  # a kill mid-write leaves the old file, never half of it
     return done
 
 

@@ -74,7 +74,8 @@ def test_the_deployed_scales_train_the_unet_by_its_recipe_and_the_others_at_the_
     for name in PARAMS["models"][1:]:  # the comparison's models: the scale's schedule only
         other = composed("train", scale, name)
         assert other["model"]["name"] == name and "widths" not in other["model"]["kwargs"]
-        assert other["data"]["train_crop"] == unet["data"]["train_crop"] or scale == "paper"
+        # full: 160² windows like the U-Net's; paper: whole crops (conf/scale/paper.yaml)
+        assert other["data"]["train_crop"] == (None if scale == "paper" else 160)
         assert other["data"]["full_crop_epochs"] == 0 and other["train"]["ema_decay"] is None
     # resumable: a killed run keeps its checkpoints (persist) and resumes its own config
     _, overrides = stage_command("train", scale, "unet")

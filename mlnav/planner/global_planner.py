@@ -91,8 +91,7 @@ def coarse_cell_cost(
     moment is separable: a block's Σ vᵖ uᵠ a over its cells contracts a ∈ {w, z, z²} with the
     powers [1, u, u²] along its rows (one matrix product over the contiguous axis), then that
     3 / f as large result with [1, v, v²] along its columns: no full-size product per moment.
-    The plane fit is
-    :func:`~mlnav.planner.plane_fit.plane_fit_from_moments`.
+    The plane fit is :func:`~mlnav.planner.plane_fit.plane_fit_from_moments`.
     """
     f = int(factor)
     h = np.asarray(grid.height, dtype=np.float64)

@@ -43,6 +43,7 @@ BASELINE_LIMIT = 0.1  # MLNav† / Baseline ACE checks on complex terrain
 BASELINE_DAGGER_LIMIT = 0.25  # MLNav† / Baseline† ACE checks on complex terrain
 ORACLE_LIMITS = {"benign": 1.1}  # MLNav† / Oracle† ACE checks, per class
 ORACLE_LIMIT = 1.25  # ... on every other class
+COMPLEX_ONLY = " on complex only"  # a goal's suffix on the classes it is shown, not judged, on
 
 
 @dataclass(frozen=True)
@@ -92,6 +93,10 @@ def success_vs_baseline(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str
     return f"{fmt(a)} vs {fmt(b)}", _verdict(a - b, a >= b)
 
 
+def _complex_goal(limit: float, cls: str) -> str:
+    return f"≤ {limit:g}" + ("" if cls == "complex" else COMPLEX_ONLY)
+
+
 def oracle_limit(cls: str) -> float:
     return ORACLE_LIMITS.get(cls, ORACLE_LIMIT)
 
@@ -124,13 +129,12 @@ def pair_targets(
     ml_l, or_l = VARIANT_LABELS[ml], VARIANT_LABELS[oracle]
     out = []
     for cls in classes:
-        on_complex = cls == "complex"
         out += [
             _measured(
                 by,
                 f"ACE checks {ml_l} / Baseline",
                 cls,
-                f"≤ {BASELINE_LIMIT:g}" + ("" if on_complex else " on complex only"),
+                _complex_goal(BASELINE_LIMIT, cls),
                 (ml, "baseline"),
                 checks_vs_baseline,
             ),
@@ -138,7 +142,7 @@ def pair_targets(
                 by,
                 f"ACE checks {ml_l} / Baseline†",
                 cls,
-                f"≤ {BASELINE_DAGGER_LIMIT:g}" + ("" if on_complex else " on complex only"),
+                _complex_goal(BASELINE_DAGGER_LIMIT, cls),
                 (ml, "baseline_dagger"),
                 checks_vs_baseline_dagger,
             ),
@@ -233,13 +237,13 @@ def ratios_table(tg: Sequence[Target], classes: Sequence[str]) -> Table:
         goals = {t.goal for t in per_class if t.name == name}
         # the goals judged per class (not "... on complex only"), in the classes' order
         judged = [(c, by[name, c].goal) for c in classes if (name, c) in by]
-        judged = [(c, g) for c, g in judged if not g.endswith(" only")]
+        judged = [(c, g) for c, g in judged if not g.endswith(COMPLEX_ONLY)]
         if len({g for _, g in judged}) > 1:
             goal = ", ".join(f"{g} {c}" for c, g in judged)
+        elif len(judged) == 1 and len(goals) > 1:
+            goal = f"{judged[0][1]} ({judged[0][0]})"
         else:
-            goal = by[name, "complex"].goal if (name, "complex") in by else sorted(goals)[0]
-            if len(goals) > 1 and (name, "complex") in by:
-                goal += " (complex)"
+            goal = sorted({g for _, g in judged} or goals)[0]
         cells = [f"{by[name, c].measured} **{by[name, c].status}**" if (name, c) in by else ""
                  for c in classes]  # fmt: skip
         rows.append([name, goal, *cells])
