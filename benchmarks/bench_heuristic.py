@@ -172,6 +172,16 @@ def bench_file(path: Path, runs: int, crops: list | None = None, profile: bool =
     }
 
 
+def onnx_labels(paths: list[Path], taken: list[str]) -> list[tuple[str, Path]]:
+    """A row name and JSON key prefix per ``--onnx`` file: its stem, or its path without the
+    suffix where two files share a stem or a stem is a benchmarked model's name."""
+    stems = [p.stem for p in paths]
+    return [
+        (p.stem if stems.count(p.stem) == 1 and p.stem not in taken else str(p.with_suffix("")), p)
+        for p in paths
+    ]
+
+
 def main() -> None:
     ap = parser(__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=30, help="timed calls per setting (≥ 20)")
@@ -229,7 +239,8 @@ def main() -> None:
         work = Path(tmp)
         results = [(n, bench_model(n, args.runs, work, overrides, args.profile)) for n in names]
         crops = None if args.dataset is None else spread_val_crops(args.dataset, args.val_crops)
-        results += [(p.stem, bench_file(p, args.runs, crops, args.profile)) for p in args.onnx]
+        labels = onnx_labels(args.onnx, names)
+        results += [(lb, bench_file(p, args.runs, crops, args.profile)) for lb, p in labels]
     for name, r in results:
         med = {k: float(np.median(r[k])) for k in ("ort1", "ort2")}
         p95 = {k: float(np.percentile(r[k], 95)) for k in ("ort1", "ort2")}
@@ -279,11 +290,8 @@ def main() -> None:
     if "unet_ort1_ms" in figures:
         ok = figures["unet_ort1_ms"] <= TARGET_MS and figures["unet_onnx_mb"] <= TARGET_MB
         print(f"deployed U-Net target {'met' if ok else 'NOT met'}")
-    for path in args.onnx:
-        ok = (
-            figures[f"{path.stem}_ort1_ms"] <= TARGET_MS
-            and figures[f"{path.stem}_onnx_mb"] <= TARGET_MB
-        )
+    for label, path in labels:
+        ok = figures[f"{label}_ort1_ms"] <= TARGET_MS and figures[f"{label}_onnx_mb"] <= TARGET_MB
         print(f"{path}: deployment target {'met' if ok else 'NOT met'}")
     write_json(args.json, {**figures, "size": SIZE, "runs": args.runs})
 

@@ -574,3 +574,17 @@ def test_latency_benchmark_times_an_exported_file(tiny, tmp_path, monkeypatch, c
     with pytest.raises(SystemExit):
         bench_heuristic.main()
     assert "no such file; export one with pipelines.export" in capsys.readouterr().err
+
+
+def test_latency_benchmark_names_files_apart():
+    """Two ``--onnx`` files with one stem (a trained and a shipped heuristic.onnx), or a stem
+    that is a benchmarked model's name, get their paths as names, so no figure overwrites
+    another in the JSON."""
+    from pathlib import Path
+
+    from benchmarks.bench_heuristic import onnx_labels
+
+    a, b, c = Path("models/heuristic.onnx"), Path("pretrained/heuristic.onnx"), Path("x/r.onnx")
+    assert onnx_labels([a, b, c], []) == [("models/heuristic", a), ("pretrained/heuristic", b),
+                                          ("r", c)]  # fmt: skip
+    assert onnx_labels([Path("d/unet.onnx")], ["unet"]) == [("d/unet", Path("d/unet.onnx"))]
