@@ -209,12 +209,25 @@ class FilteredMap:
     ``upper`` (m): a known cell's height + kσ, an occluded cell's ceiling, +BIG elsewhere;
     ``lower``: a known cell's height − kσ, −BIG elsewhere; both padded by ``pad`` cells of
     ±BIG (off the map nothing is known). ``gradient``: the reference plane
-    (:func:`reference_gradient`). ``belly_max`` (H, W): over the belly window centred on each
-    cell, the upper height's maximum relative to the reference plane through that cell (≥ BIG/2
+    (:func:`reference_gradient`). ``belly_max``: over the belly window centred on each cell,
+    the upper height's maximum relative to the reference plane through that cell (≥ BIG/2
     where the window holds an unknown cell).
+
+    ``window`` (r0, r1, c0, c1): the grid cells the layers cover (rows r0..r1-1, columns
+    c0..c1-1; default the whole grid). ``upper`` and ``lower`` are the whole map's padded
+    layers cut to the window and its pad, ``belly_max`` cut to the window, so every value
+    equals the whole map's; the gradient is always the whole map's. A planning cycle checks
+    poses within its tree's reach, and filters only the cells those poses read
+    (:meth:`Ace.filtered` ``around``).
     """
 
-    def __init__(self, grid: Grid, footprint: Footprint, noise_sigmas: float):
+    def __init__(
+        self,
+        grid: Grid,
+        footprint: Footprint,
+        noise_sigmas: float,
+        window: tuple[int, int, int, int] | None = None,
+    ):
         if not math.isclose(grid.resolution, footprint.resolution, rel_tol=1e-9):
             raise ValueError(
                 f"grid resolution {grid.resolution} m differs from the footprint's "
@@ -222,36 +235,87 @@ class FilteredMap:
             )
         self.grid = grid
         self.footprint = footprint
-        height = grid.height
+        rows, cols = grid.shape
+        r0, r1, c0, c1 = (0, rows, 0, cols) if window is None else window
+        if not (0 <= r0 < r1 <= rows and 0 <= c0 < c1 <= cols):
+            raise ValueError(f"window {window} is not a non-empty block of the {grid.shape} grid")
+        self.window = (r0, r1, c0, c1)
+        self.full = self.window == (0, rows, 0, cols)
+        self.pad = footprint.reach + 2
+        p, b = self.pad, footprint.belly_half
+        # The block of the grid whose cells the window's layers read: its pad for the wheels,
+        # its belly half-window for the belly maxima.
+        e = max(p, b)
+        er0, er1, ec0, ec1 = max(r0 - e, 0), min(r1 + e, rows), max(c0 - e, 0), min(c1 + e, cols)
+        block = (slice(er0, er1), slice(ec0, ec1))
+        height = grid.height[block]
         known = np.isfinite(height)
         margin = np.zeros(height.shape, np.float32)
         variance = grid.layers.get(VARIANCE_LAYER)
         if variance is not None and noise_sigmas > 0:
+            variance = variance[block]
             sigma = np.sqrt(np.where(known & np.isfinite(variance), variance, 0.0))
             margin = (noise_sigmas * np.maximum(sigma, 0.0)).astype(np.float32)
         ceiling = grid.layers.get(CEILING_LAYER)
+        ceiling = None if ceiling is None else ceiling[block]
         occluded = ~known & np.isfinite(ceiling) if ceiling is not None else np.zeros_like(known)
         upper = np.where(known, height + margin, BIG)
         if ceiling is not None:
             upper = np.where(occluded, ceiling, upper)
         upper = upper.astype(np.float32)
         lower = np.where(known, height - margin, -BIG).astype(np.float32)
-        self.pad = footprint.reach + 2
-        p = self.pad
-        self.upper = np.pad(upper, p, constant_values=BIG)
-        self.lower = np.pad(lower, p, constant_values=-BIG)
+        self.upper = _padded_block(upper, (er0, ec0), (rows, cols), self.window, p, BIG)
+        self.lower = _padded_block(lower, (er0, ec0), (rows, cols), self.window, p, -BIG)
         self.gradient = reference_gradient(grid)
         # max over the window of h(u) − g·(u − x): the window's maximum of h − g·u, + g·x.
         gx, gy = self.gradient
-        rows, cols = (
-            np.arange(n, dtype=np.float32) * np.float32(grid.resolution) for n in grid.shape
-        )
-        plane = np.float32(gy) * rows[:, None] + np.float32(gx) * cols[None, :]  # (H, W) float32
-        kb = np.ones((2 * footprint.belly_half + 1,) * 2, np.uint8)
-        self.belly_max = cv2.dilate(
+        res = np.float32(grid.resolution)
+        row_m = np.arange(er0, er1, dtype=np.float32) * res
+        col_m = np.arange(ec0, ec1, dtype=np.float32) * res
+        plane = np.float32(gy) * row_m[:, None] + np.float32(gx) * col_m[None, :]  # float32
+        kb = np.ones((2 * b + 1,) * 2, np.uint8)
+        belly = cv2.dilate(
             upper - plane, kb, borderType=cv2.BORDER_CONSTANT, borderValue=float(BIG)
         )
-        self.belly_max += plane
+        inner = (slice(r0 - er0, r1 - er0), slice(c0 - ec0, c1 - ec0))
+        # A block edge inside the map reads BIG past it, so only the cells at least b inside
+        # it are kept: the window's, b or more from every inner edge (e ≥ b).
+        self.belly_max = belly[inner] + plane[inner]
+
+    def covers(self, rows: np.ndarray, cols: np.ndarray) -> bool:
+        """Whether every cell (rows, cols) lies in the window (its layers hold them)."""
+        r0, r1, c0, c1 = self.window
+        return self.full or bool(
+            rows.size == 0
+            or (rows.min() >= r0 and rows.max() < r1 and cols.min() >= c0 and cols.max() < c1)
+        )
+
+
+def _padded_block(
+    layer: np.ndarray,
+    layer_origin: tuple[int, int],
+    shape: tuple[int, int],
+    window: tuple[int, int, int, int],
+    pad: int,
+    fill: float,
+) -> np.ndarray:
+    """The whole map's layer padded by ``pad`` cells of ``fill``, cut to ``window`` and its
+    pad: (r1 − r0 + 2·pad, c1 − c0 + 2·pad). ``layer`` holds the map's cells from
+    ``layer_origin`` on, at least the window and its pad where they lie on the map."""
+    r0, r1, c0, c1 = window
+    rows, cols = shape
+    out = np.full((r1 - r0 + 2 * pad, c1 - c0 + 2 * pad), fill, np.float32)
+    sr0, sr1, sc0, sc1 = (
+        max(r0 - pad, 0),
+        min(r1 + pad, rows),
+        max(c0 - pad, 0),
+        min(c1 + pad, cols),
+    )
+    lr, lc = layer_origin
+    out[sr0 - r0 + pad : sr1 - r0 + pad, sc0 - c0 + pad : sc1 - c0 + pad] = layer[
+        sr0 - lr : sr1 - lr, sc0 - lc : sc1 - lc
+    ]
+    return out
 
 
 def _shift_max(
@@ -635,9 +699,29 @@ class Ace:
     def resolution(self) -> float:
         return self.footprint.resolution
 
-    def filtered(self, grid: Grid) -> FilteredMap:
-        """Upper/lower heights of ``grid``; pass the result to :meth:`poses` to reuse it."""
-        return FilteredMap(grid, self.footprint, self.params.noise_sigmas)
+    def filtered(self, grid: Grid, around: np.ndarray | None = None) -> FilteredMap:
+        """Upper/lower heights of ``grid``; pass the result to :meth:`poses` to reuse it.
+
+        ``around`` (N, ≥2) world positions: filter only the cells that poses at them (any
+        heading) read, not the whole map. :meth:`poses` of a pose elsewhere filters the
+        whole map itself, so the results never depend on ``around``, only the time."""
+        if around is None or len(around) == 0:
+            return FilteredMap(grid, self.footprint, self.params.noise_sigmas)
+        around = np.asarray(around, dtype=np.float64)
+        r, c = grid.world_to_cell(around[:, 0], around[:, 1])
+        fp = self.footprint
+        body = max(np.hypot(*fp.wheel_xy.T).max(), np.hypot(*fp.belly_xy.T).max())
+        m = int(math.ceil(body / grid.resolution)) + 2  # any heading's wheel and belly cells
+        rows, cols = grid.shape
+        window = (
+            int(np.clip(r.min() - m, 0, rows - 1)),
+            int(np.clip(r.max() + m + 1, 1, rows)),
+            int(np.clip(c.min() - m, 0, cols - 1)),
+            int(np.clip(c.max() + m + 1, 1, cols)),
+        )
+        if window[0] >= window[1] or window[2] >= window[3]:  # every position is off the map
+            return FilteredMap(grid, self.footprint, self.params.noise_sigmas)
+        return FilteredMap(grid, self.footprint, self.params.noise_sigmas, window)
 
     # --- (a) any poses ----------------------------------------------------------------
     def poses(
@@ -692,8 +776,13 @@ class Ace:
         bx, by = grid.cell_to_world(np.clip(br, 0, h - 1), np.clip(bc, 0, w - 1))
         belly_plane = -(g[0] * (bx - xy[..., 0]) + g[1] * (by - xy[..., 1]))  # (N, M)
         tilt_lo, tilt_hi = fp.plane_tilt(psi, g)
-        wr, wc = np.clip(wr, 0, h - 1) + fm.pad, np.clip(wc, 0, w - 1) + fm.pad
+        wr, wc = np.clip(wr, 0, h - 1), np.clip(wc, 0, w - 1)
         br, bc = np.clip(br, 0, h - 1), np.clip(bc, 0, w - 1)
+        if not (fm.covers(wr, wc) and fm.covers(br, bc)):
+            fm = self.filtered(grid)  # a pose outside the window: the whole map's layers
+        r0, _, c0, _ = fm.window
+        wr, wc = wr - r0 + fm.pad, wc - c0 + fm.pad
+        br, bc = br - r0, bc - c0
         z_lo = np.empty((6, n), np.float32)
         z_hi = np.empty((6, n), np.float32)
         width = fm.upper.shape[1]
@@ -813,6 +902,8 @@ class Ace:
     def wheel_fields(self, fm: FilteredMap, k: int) -> tuple[np.ndarray, np.ndarray]:
         """(z⁺, z⁻) (H, W): a wheel whose centre lies in cell (r, c) at heading channel k has
         its centre height within [z⁻, z⁺] (m). The per-pose front end's bounds as fields."""
+        if not fm.full:
+            raise ValueError("wheel_fields needs the whole map's FilteredMap (Ace.filtered(grid))")
         shape = fm.grid.shape
         blocks = self.kernel_blocks(fm.gradient)
         upper = None

@@ -32,7 +32,7 @@ from __future__ import annotations
 import logging
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +42,7 @@ import numpy as np
 from mlnav.ace import ACE_VERSION
 from mlnav.config import as_dict, check_keys
 from mlnav.grid import CEILING_LAYER, HEADING_STEP, N_HEADINGS, Grid, Pose, channel_of_heading
+from mlnav.heuristic_contract import calibrated_probability
 
 log = logging.getLogger(__name__)
 
@@ -85,31 +86,36 @@ def lookup_scores(
     poses_world: np.ndarray,
     interpolation: str = "nearest",
     outside: float = OUTSIDE_SCORE,
+    transform: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> np.ndarray:
     """(U,) scores of world poses from a (K, S, S) score map on ``crop`` (K = 8 or 1).
 
     Cell: the crop cell containing (x, y) (:meth:`Grid.world_to_cell`). Channel: see the
-    module docstring (ignored when K = 1). Off the crop: ``outside``.
+    module docstring (ignored when K = 1). Off the crop: ``outside``. ``transform``: an
+    elementwise map from the map's values to scores, applied to the values read (before
+    the heading interpolation), so a map of logits is turned into probabilities only at
+    the poses asked for.
     """
+    f = (lambda v: v) if transform is None else transform
     poses = np.asarray(poses_world, dtype=np.float64).reshape(-1, 3)
     k_maps, rows, cols = score_map.shape
     r, c = crop.world_to_cell(poses[:, 0], poses[:, 1])
     inside = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
     r, c = np.clip(r, 0, rows - 1), np.clip(c, 0, cols - 1)
     if k_maps == 1:
-        s = score_map[0, r, c].astype(np.float64)
+        s = f(score_map[0, r, c]).astype(np.float64)
     elif k_maps != N_HEADINGS:
         raise ValueError(f"score map must have 1 or {N_HEADINGS} channels, got {k_maps}")
     elif interpolation == "nearest":
-        s = score_map[channel_of_heading(poses[:, 2]), r, c].astype(np.float64)
+        s = f(score_map[channel_of_heading(poses[:, 2]), r, c]).astype(np.float64)
     elif interpolation == "linear":
         t = np.mod(poses[:, 2], 2 * np.pi) / HEADING_STEP
         k0 = np.floor(t).astype(np.int64)
         frac = t - k0
         k0 %= N_HEADINGS
         k1 = (k0 + 1) % N_HEADINGS
-        s0 = score_map[k0, r, c].astype(np.float64)
-        s1 = score_map[k1, r, c].astype(np.float64)
+        s0 = f(score_map[k0, r, c]).astype(np.float64)
+        s1 = f(score_map[k1, r, c]).astype(np.float64)
         s = (1.0 - frac) * s0 + frac * s1
     else:
         raise ValueError(
@@ -123,7 +129,10 @@ class MapHeuristic(Heuristic):
     """A heuristic that scores a rover-centric crop once and looks poses up in it.
 
     Subclasses implement :meth:`score_map`, a function of the crop alone (so it can be
-    cached on the crop's contents).
+    cached on the crop's contents). One whose scores are an elementwise function of a
+    cheaper map (a network's logits) returns that map from :meth:`raw_map` and the function
+    from :meth:`scores_of`: the planner caches the raw map and turns only the looked-up
+    values into scores.
     """
 
     def __init__(self, crop_size: int, resolution: float, heading_interpolation: str = "nearest"):
@@ -147,6 +156,14 @@ class MapHeuristic(Heuristic):
     def score_map(self, crop: Grid) -> np.ndarray:
         """(K, S, S) float scores of the crop's cells, K = 8 headings or 1."""
 
+    def raw_map(self, crop: Grid) -> np.ndarray:
+        """(K, S, S): the map :meth:`scores_of` turns into :meth:`score_map` (default: it)."""
+        return self.score_map(crop)
+
+    def scores_of(self, raw: np.ndarray) -> np.ndarray:
+        """Scores of values of :meth:`raw_map`, elementwise (default: the values)."""
+        return raw
+
     def crop(self, local_map: Grid, rover_pose: Pose) -> Grid:
         if not math.isclose(local_map.resolution, self.resolution, rel_tol=1e-6):
             raise ValueError(
@@ -159,21 +176,21 @@ class MapHeuristic(Heuristic):
     def clear_cache(self) -> None:
         self._cached = None
 
-    def cached_score_map(self, crop: Grid) -> np.ndarray:
+    def cached_raw_map(self, crop: Grid) -> np.ndarray:
         if self._cached is not None and _same_crop(self._cached[0], crop):
             return self._cached[1]
-        scores = np.asarray(self.score_map(crop))
+        raw = np.asarray(self.raw_map(crop))
         self.n_score_maps += 1
-        self._cached = (crop, scores)
-        return scores
+        self._cached = (crop, raw)
+        return raw
 
     def failure_scores(
         self, local_map: Grid, rover_pose: Pose, poses_world: np.ndarray
     ) -> np.ndarray:
         crop = self.crop(local_map, rover_pose)
-        scores = self.cached_score_map(crop)
+        raw = self.cached_raw_map(crop)
         return lookup_scores(
-            scores, crop, poses_world, self.heading_interpolation, self.outside_score
+            raw, crop, poses_world, self.heading_interpolation, self.outside_score, self.scores_of
         )
 
 
@@ -224,8 +241,10 @@ class LearnedHeuristic(MapHeuristic):
 
     Input: the crop's heights and the ceilings of its occluded cells, both minus
     :func:`reference_height` (NaN unknown), as in training. ``model`` is an
-    :class:`OnnxHeuristic` (or anything with ``metadata.crop_size``, ``metadata.resolution``
-    and ``predict_proba(height (S, S), ceiling (S, S) | None) -> (8, S, S)``).
+    :class:`OnnxHeuristic` (or anything with ``metadata.crop_size``, ``metadata.resolution``,
+    ``metadata.pos_weight`` and ``predict_logits(height (S, S), ceiling (S, S) | None) ->
+    (8, S, S)``). The planner keeps the logits and calibrates only the poses it looks up
+    (:func:`calibrated_probability`, elementwise): the same scores as the whole map's.
     """
 
     name = "learned"
@@ -239,12 +258,18 @@ class LearnedHeuristic(MapHeuristic):
         self.model = model
         self.reference_radius_m = float(reference_radius_m)
 
-    def score_map(self, crop: Grid) -> np.ndarray:
+    def raw_map(self, crop: Grid) -> np.ndarray:
         z_ref = np.float32(reference_height(crop, self.reference_radius_m))
         ceiling = crop.layers.get(CEILING_LAYER)
-        return self.model.predict_proba(
+        return self.model.predict_logits(
             crop.height - z_ref, None if ceiling is None else ceiling - z_ref
         )
+
+    def scores_of(self, raw: np.ndarray) -> np.ndarray:
+        return calibrated_probability(raw, self.model.metadata.pos_weight)
+
+    def score_map(self, crop: Grid) -> np.ndarray:
+        return self.scores_of(self.raw_map(crop))
 
 
 def sobel_slope(height: np.ndarray, resolution: float) -> np.ndarray:

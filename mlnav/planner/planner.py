@@ -124,7 +124,9 @@ class Planner:
         order = np.argsort(total.cost, kind="stable")
         t3 = time.perf_counter()
         t["ranking"] = (t3 - t2) * 1e3
-        filtered = self.ace.filtered(grid)
+        # The cells the tree's poses read, not the whole map (equal values, a fraction of the
+        # time); a pose outside them (none of the tree's) makes ACE filter the whole map.
+        filtered = self.ace.filtered(grid, around=poses_w)
 
         def check(ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             res = self.ace.poses(grid, poses_w[ids], filtered=filtered)

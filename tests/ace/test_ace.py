@@ -391,3 +391,49 @@ def test_labels_only_map_matches_full_map(ace):
     np.testing.assert_array_equal(full.result.fail_bits, labels.result.fail_bits)
     np.testing.assert_array_equal(full.cost, labels.cost)
     assert labels.result.pitch_max.size == 0  # bounds not kept
+
+
+@pytest.mark.parametrize("seed", [5, 6, 7])
+def test_windowed_filters_give_the_whole_maps_results(ace, seed):
+    """``Ace.filtered(grid, around=...)`` filters only the cells near the given positions,
+    and ACE of any pose gives exactly the whole map's result with it: poses around the
+    positions (at every heading, near map edges, on unknown and occluded cells and a noisy
+    map) read the window; a pose elsewhere makes ACE filter the whole map itself."""
+    from dataclasses import fields
+
+    from mlnav.ace.ace import AceResult
+
+    rng = np.random.default_rng(seed)
+    shape = (220, 260)
+    truth = rough_terrain(rng, shape, RES, n_rocks=10, slope_deg=6.0)
+    h = rough_terrain(rng, shape, RES, n_rocks=0, unknown_fraction=0.01)  # its unknown blobs
+    unknown = np.isnan(h)
+    h = np.where(unknown, np.float32(np.nan), truth)
+    # Half the unknown cells occluded, under a ceiling 0.1 m over the terrain.
+    occluded = unknown & (rng.random(shape) < 0.5)
+    ceiling = np.where(occluded, truth + np.float32(0.1), np.float32(np.nan)).astype(np.float32)
+    variance = rng.uniform(0, 4e-4, shape).astype(np.float32)
+    grid = Grid(h, RES, layers={"variance": variance, "ceiling": ceiling})
+    # A cluster at a random place (one draw at a corner: the window is clipped to the map).
+    centre = (
+        np.array([0.4, 0.4]) if seed == 5 else rng.uniform([2, 2], [11, 9])
+    )  # metres from the origin
+    around = centre + rng.uniform(-1.5, 1.5, (200, 2))
+    fm = ace.filtered(grid, around=around)
+    assert not fm.full and fm.upper.size < ace.filtered(grid).upper.size
+    poses = np.concatenate(
+        [
+            np.column_stack([around, rng.uniform(-np.pi, np.pi, len(around))]),
+            random_poses(rng, grid, 60, margin=0.0),  # anywhere: most outside the window
+        ]
+    )
+    whole = ace.poses(grid, poses)
+    windowed = ace.poses(grid, poses, filtered=fm)
+    inside = ace.poses(grid, poses[: len(around)], filtered=fm)
+    assert whole.passed.any() and (~whole.passed).any()
+    for f in fields(AceResult):
+        a, b, c = getattr(whole, f.name), getattr(windowed, f.name), getattr(inside, f.name)
+        np.testing.assert_array_equal(a, b, err_msg=f.name)
+        np.testing.assert_array_equal(a[..., : len(around)], c, err_msg=f.name)
+    with pytest.raises(ValueError, match="whole map"):
+        ace.wheel_fields(fm, 0)

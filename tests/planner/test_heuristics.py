@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -309,14 +310,13 @@ def test_outside_score_is_configurable_for_map_heuristics(ace):
 
 def test_learned_input_carries_the_ceilings_of_occluded_cells():
     """The map's ceiling layer reaches the network, relative to the same ground height."""
-    from types import SimpleNamespace
 
     seen = {}
 
     class Recorder:
-        metadata = SimpleNamespace(crop_size=8, resolution=0.1)
+        metadata = SimpleNamespace(crop_size=8, resolution=0.1, pos_weight=1.0)
 
-        def predict_proba(self, height, ceiling=None):
+        def predict_logits(self, height, ceiling=None):
             seen["height"], seen["ceiling"] = height, ceiling
             return np.zeros((8, 8, 8), np.float32)
 
@@ -326,3 +326,40 @@ def test_learned_input_carries_the_ceilings_of_occluded_cells():
     ceiling[0, 0] = 2.5
     LearnedHeuristic(Recorder()).score_map(Grid(h, 0.1, layers={CEILING_LAYER: ceiling}))
     assert seen["height"][4, 4] == 0.0 and seen["ceiling"][0, 0] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("interpolation", ["nearest", "linear"])
+def test_learned_scores_calibrate_only_the_looked_up_logits(interpolation):
+    """The learned heuristic caches the network's logits and calibrates the poses it looks
+    up: exactly the scores the whole calibrated map gives those poses (NaN logits included),
+    with one inference per crop."""
+    from mlnav.heuristic_contract import calibrated_probability
+    from mlnav.planner.heuristics import lookup_scores
+
+    rng = np.random.default_rng(0)
+    s = 64
+    logits = rng.normal(0, 6, (8, s, s)).astype(np.float32)
+    logits[3, :5, :5] = np.nan
+
+    class Net:
+        metadata = SimpleNamespace(crop_size=s, resolution=0.1, pos_weight=3.2)
+        calls = 0
+
+        def predict_logits(self, height, ceiling=None):
+            Net.calls += 1
+            return logits
+
+    h = LearnedHeuristic(Net(), heading_interpolation=interpolation)
+    grid = Grid(np.zeros((100, 100), np.float32), 0.1)
+    pose = Pose(5.0, 5.0, 0.3)
+    poses = np.column_stack(
+        [rng.uniform(1.5, 8.5, 4000), rng.uniform(1.5, 8.5, 4000), rng.uniform(-7, 7, 4000)]
+    )
+    got = h.failure_scores(grid, pose, poses)
+    crop = h.crop(grid, pose)
+    whole = calibrated_probability(logits, 3.2)
+    want = lookup_scores(whole, crop, poses, interpolation, h.outside_score)
+    np.testing.assert_array_equal(got, want)
+    assert np.isnan(got).any() and np.array_equal(h.score_map(crop), whole, equal_nan=True)
+    h.failure_scores(grid, pose, poses[:10])
+    assert Net.calls == 2 and h.n_score_maps == 1  # score_map above is not cached
