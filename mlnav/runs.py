@@ -86,15 +86,18 @@ def source_hash(*parts: str) -> str:
 _SOURCE_HASH: dict[tuple[str, ...], str] = {}
 
 
-def code_version() -> str:
-    """Git commit of the code that produced an artifact ("unknown" outside a checkout)."""
-    root = Path(__file__).resolve().parent.parent
+def code_version(root: Path | None = None) -> str:
+    """Git commit of the code that produced an artifact ("unknown" outside a checkout), with
+    "-dirty" when a tracked file differs from it. ``params.yaml`` does not count: it holds the
+    pipeline's parameters (``make full`` sets them), which dvc.lock records per stage.
+    ``root``: the checkout (default: this code's)."""
+    root = Path(__file__).resolve().parent.parent if root is None else root
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=5
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"],
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", ".", ":!params.yaml"],
             cwd=root,
             capture_output=True,
             text=True,

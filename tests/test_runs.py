@@ -61,3 +61,24 @@ def test_json_is_written_whole_with_numpy_values(tmp_path):
     write_json_atomic(path, {"n": np.int64(3), "x": np.float32(0.5), "v": np.arange(2)})
     assert json.loads(path.read_text()) == {"n": 3, "x": 0.5, "v": [0, 1]}
     assert [p.name for p in path.parent.iterdir()] == ["m.json"]  # no temporary file left
+
+
+def test_code_version_is_dirty_for_code_not_for_params_yaml(tmp_path):
+    """A checkout whose params.yaml differs from its commit (``make full`` sets it) is the
+    commit's code; any other tracked change makes it dirty."""
+    import subprocess
+
+    def git(*args):
+        subprocess.run(["git", *args], cwd=tmp_path, check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "params.yaml").write_text("scale: demo\n")
+    (tmp_path / "a.py").write_text("x = 1\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "c")
+    sha = code_version(tmp_path)
+    assert len(sha) == 40 and not sha.endswith("-dirty")
+    (tmp_path / "params.yaml").write_text("scale: full\n")
+    assert code_version(tmp_path) == sha
+    (tmp_path / "a.py").write_text("x = 2\n")
+    assert code_version(tmp_path) == sha + "-dirty"
