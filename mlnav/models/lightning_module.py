@@ -19,6 +19,7 @@ its own Bayes decision of that one calibrated probability:
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import lightning as L
@@ -155,6 +156,29 @@ class WholeCropBatchNorm(L.Callback):
         # Lightning validates in inference mode; BatchNorm buffers must stay normal tensors.
         with torch.inference_mode(False), torch.no_grad():
             recalibrate_batchnorm(pl_module, self.loader)
+
+
+class TrainClock(L.Callback):
+    """Training seconds over every sitting of a run: the checkpoints carry the time trained
+    before them, so a run resumed from ``last.ckpt`` reports its whole training time (work
+    lost to a kill after the last checkpoint is not counted; the resumed sitting redoes it)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.before = 0.0  # seconds trained in earlier sittings (from the checkpoint)
+        self.start = time.perf_counter()
+
+    @property
+    def seconds(self) -> float:
+        return self.before + time.perf_counter() - self.start
+
+    def state_dict(self) -> dict[str, float]:
+        return {"seconds": self.seconds}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        # Restored at the start of a resumed fit: this sitting's time counts from here.
+        self.before = float(state_dict["seconds"])
+        self.start = time.perf_counter()
 
 
 def recalibrate_batchnorm(module: torch.nn.Module, loader: Any) -> int:

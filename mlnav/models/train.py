@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -53,13 +52,14 @@ def train(cfg: Any) -> dict[str, Any]:
         tcfg.get("on_config_change", "error"),
         key="train.on_config_change",
     )
+    from mlnav.models.lightning_module import TrainClock
+
     ckpt, callbacks = _callbacks(out, tcfg, ema_decay, dm, bn_crops)
-    trainer = _trainer(out, tcfg, dcfg, callbacks)
+    clock = TrainClock()
+    trainer = _trainer(out, tcfg, dcfg, [*callbacks, clock])
     resume = out / "last.ckpt"
-    t0 = time.perf_counter()
     trainer.fit(module, datamodule=dm, ckpt_path=str(resume) if resume.is_file() else None)
-    wall = time.perf_counter() - t0
-    metrics = _final_metrics(ckpt, resume, module, trainer, dm, cfg, wall)
+    metrics = _final_metrics(ckpt, resume, module, trainer, dm, cfg, clock.seconds)
     write_curves(out)
     write_json_atomic(out / "metrics.json", metrics)
     return metrics
@@ -206,7 +206,8 @@ def _final_metrics(
 ) -> dict[str, Any]:
     """``metrics.json`` of a finished run: the best checkpoint's figures (``last`` where
     no epoch ran, as in a resumed finished run) on the whole validation split, whatever the
-    per-epoch validations saw, and the run's model, data and ``wall`` time."""
+    per-epoch validations saw, and the run's model, data and ``wall`` time (training seconds
+    over every sitting of the run)."""
     import torch
 
     from mlnav.models.lightning_module import HeuristicModule

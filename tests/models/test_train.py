@@ -374,9 +374,14 @@ def test_train_writes_checkpoints_logs_metrics_and_resumes(dataset_dir, tmp_path
         assert key in saved
         assert np.isfinite(saved[key])
     assert 0 <= m["val_acc_pixel"] <= 1
-    # Started again with the same out_dir: resumes from last.ckpt (already at max_epochs).
+    # last.ckpt carries the seconds trained so far (TrainClock), for a resumed run's total.
+    state = torch.load(out / "last.ckpt", map_location="cpu", weights_only=False)["callbacks"]
+    trained = [v["seconds"] for k, v in state.items() if "TrainClock" in k]
+    assert len(trained) == 1 and 0 < trained[0] <= m["train_seconds"]
+    # Started again with the same out_dir: resumes from last.ckpt (already at max_epochs),
+    # and reports the training time of both sittings.
     again = train(train_cfg(dataset_dir, out))
-    assert again["epochs"] == m["epochs"]
+    assert again["epochs"] == m["epochs"] and again["train_seconds"] >= trained[0]
     assert (out / "logs" / "csv" / "version_0" / "metrics.csv").is_file()  # earlier log kept
 
 
