@@ -7,6 +7,9 @@ Baseline† and Oracle† per terrain class, and the safety violations of every 
 - ACE checks of MLNav† / Oracle† ≤ 1.1 on benign terrain, ≤ 1.25 elsewhere;
 - safety violations summed over every variant and class = 0.
 
+Under each ratio to Baseline or Baseline†, the same ratio of Oracle† is shown, not judged: the
+perfect heuristic's figure in this planner, the one a learned heuristic approaches.
+
 The same rows for MLNav†-FF (fail-first ACE order) against Baseline and Oracle†-FF follow
 when MLNav†-FF was evaluated. A target whose variants were not evaluated (or whose numbers
 are NaN) is "n/a". Both sides of a ratio are pooled over the same trials (same terrains,
@@ -83,6 +86,12 @@ checks_vs_baseline = _complex_only(BASELINE_LIMIT)
 checks_vs_baseline_dagger = _complex_only(BASELINE_DAGGER_LIMIT)
 
 
+def checks_ratio_info(a: VariantRun, b: VariantRun, cls: str) -> tuple[str, str]:
+    """(measured, "info") of ACE checks a / b, paired: a figure beside the targets."""
+    p = paired_checks(a, b, cls)
+    return fmt_ratio(p), "info" if math.isfinite(p["ratio"]) else "n/a"
+
+
 def checks_vs_baseline_real(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:
     p = paired_checks(ml, base, cls)
     return fmt_ratio(p), _verdict(p["ratio"], p["ratio"] <= REAL_CHECKS_LIMIT)
@@ -125,27 +134,36 @@ def pair_targets(
     by: Mapping[str, VariantRun], ml: str, oracle: str, classes: Sequence[str]
 ) -> list[Target]:
     """The four targets of the learned variant ``ml`` on every class: against Baseline
-    (checks, success), Baseline† (checks) and ``oracle`` (checks)."""
+    (checks, success), Baseline† (checks) and ``oracle`` (checks). Under each ratio to a
+    baseline, the same ratio of ``oracle`` (status "info"): the perfect heuristic's figure
+    in this planner, the one a learned heuristic approaches."""
     ml_l, or_l = VARIANT_LABELS[ml], VARIANT_LABELS[oracle]
     out = []
     for cls in classes:
+        for base, limit, measure in (
+            ("baseline", BASELINE_LIMIT, checks_vs_baseline),
+            ("baseline_dagger", BASELINE_DAGGER_LIMIT, checks_vs_baseline_dagger),
+        ):
+            base_l = VARIANT_LABELS[base]
+            out += [
+                _measured(
+                    by,
+                    f"ACE checks {ml_l} / {base_l}",
+                    cls,
+                    _complex_goal(limit, cls),
+                    (ml, base),
+                    measure,
+                ),
+                _measured(
+                    by,
+                    f"ACE checks {or_l} / {base_l}",
+                    cls,
+                    "shown: the perfect heuristic's",
+                    (oracle, base),
+                    checks_ratio_info,
+                ),
+            ]
         out += [
-            _measured(
-                by,
-                f"ACE checks {ml_l} / Baseline",
-                cls,
-                _complex_goal(BASELINE_LIMIT, cls),
-                (ml, "baseline"),
-                checks_vs_baseline,
-            ),
-            _measured(
-                by,
-                f"ACE checks {ml_l} / Baseline†",
-                cls,
-                _complex_goal(BASELINE_DAGGER_LIMIT, cls),
-                (ml, "baseline_dagger"),
-                checks_vs_baseline_dagger,
-            ),
             _measured(
                 by,
                 f"Success rate {ml_l} vs Baseline (%)",

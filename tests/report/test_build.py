@@ -94,9 +94,18 @@ def test_report_tables_targets_and_figures(tmp_path):
     assert (
         "| ACE checks MLNav† / Baseline† | complex | no baseline_dagger run | ≤ 0.25 | n/a |" in md
     )
+    # Under each ratio to a baseline, Oracle†'s (shown): complex 20 / 400 = 0.050.
+    assert (
+        "| ACE checks Oracle† / Baseline | complex | 0.050 [0.050, 0.050] = 20.0 / 400 "
+        "| shown: the perfect heuristic's | info |" in md
+    )
     assert "| Safety violations, all 3 variants | all | 1 | = 0 | MISS |" in md
     statuses = [t.status for t in r.targets]
-    assert statuses == ["info", "n/a", "MISS", "MISS", "PASS", "n/a", "PASS", "MISS", "MISS"]
+    per_class = {
+        "benign": ["info", "info", "n/a", "n/a", "MISS", "MISS"],
+        "complex": ["PASS", "info", "n/a", "n/a", "PASS", "MISS"],
+    }
+    assert statuses == [*per_class["benign"], *per_class["complex"], "MISS"]
 
     # Table II under one heading (models.md's own title dropped), figures beside the markdown
     headings = re.findall(r"^#+ (.*)$", md, flags=re.M)
@@ -152,7 +161,7 @@ def test_missing_variants_and_models_are_said_not_failed(tmp_path):
         "zeta",
     ]
     t = targets(runs, ["benign"])
-    assert [x.status for x in t] == ["n/a", "n/a", "n/a", "n/a", "PASS"]
+    assert [x.status for x in t] == ["n/a"] * 6 + ["PASS"]
     assert t[0].measured == "no mlnav_dagger or baseline run"
     r = build_report(ev, tmp_path / "missing.md", tmp_path / "out", drive_examples=False)
     md = (tmp_path / "out" / "results.md").read_text()
@@ -302,4 +311,5 @@ def test_fail_first_targets_follow_when_it_was_evaluated(tmp_path):
         "| ACE checks MLNav†-FF / Oracle†-FF | complex | 2.00 [2.00, 2.00] = 30.0 / 15.0 | ≤ 1.25 | MISS |"
         in md
     )
-    assert len(r.targets) == 2 * 8 + 1  # two pairs × (4 targets × 2 classes) + safety
+    # two pairs × (4 targets and 2 bounds × 2 classes) + safety
+    assert len(r.targets) == 2 * 12 + 1
