@@ -140,3 +140,24 @@ def test_real_terrain_suite_composes_and_every_window_loads():
         assert grid.shape == (1400, 1400) and grid.origin == tuple(map(float, w["crop"][:2]))
         assert summary["terrain_class"] == f"dem:{w['name']}" and summary["k"] == 0.05
         assert "rock_height" in grid.layers
+
+
+@pytest.mark.parametrize("scale", names("scale"))
+def test_the_pipelines_evaluate_commands_compose_at_every_scale(scale):
+    """Every evaluate stage of dvc.yaml, its command's overrides as written, composes at
+    every scale (a key one eval section lacks fails here, not hours into ``make full``)."""
+    import shlex
+
+    import yaml
+
+    stages = yaml.safe_load((CONF.parent / "dvc.yaml").read_text())["stages"]
+    commands = {name: s["do"]["cmd"] for name, s in stages.items() if name.startswith("evaluate")}
+    assert len(commands) == 4
+    for name, cmd in commands.items():
+        item = "mlnav_dagger" if "learned" in name else "baseline"
+        cmd = cmd.replace("${item}", item).replace("${scale}", scale).replace("${workers}", "2")
+        args = shlex.split(cmd)
+        overrides = args[args.index("pipelines.evaluate") + 1 :]
+        with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+            cfg = compose("evaluate", overrides=overrides)
+        assert cfg.eval.out_dir.endswith(item) and cfg.scale_name == scale, name

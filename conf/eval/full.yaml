@@ -19,3 +19,6 @@ out_dir: outputs/eval/${scale_name}/${terrain.name}/full/${eval.name}
 dataset_dir: data/dataset         # the training dataset (its index.json seeds are checked)
 progress: true
 on_config_change: error           # restart: discard trials of another config (dvc repro)
+# terrain=real: a window whose file is absent is dropped and recorded in aggregate.json's
+# skipped (dvc.yaml's evaluate_real on a machine without the shared DEM); false: an error.
+skip_missing_terrain: false
