@@ -83,17 +83,17 @@ def main() -> None:
         trials = int(d["trials"])
         per_trial_core = float(run["trial_wall_s_sum"]) / max(trials, 1)
         paper = per_trial_core * PAPER_TRIALS / args.cores
-        total_eval += float(run["wall_s"])
+        wall, work = float(run["wall_s"]), f"{trials} trials"
+        if int(run.get("trials_run", trials)) < trials:
+            # A resumed run's own call ran only some trials: its trials' times, on its workers.
+            workers = max(int((run.get("runner") or {}).get("workers") or 1), 1)
+            wall = float(run["trial_wall_s_sum"]) / workers
+            work = f"{trials} trials (resumed: trial times / {workers} workers)"
+        total_eval += wall
         rows.append(
-            [
-                f"evaluate {d['variant']}",
-                f"{trials} trials",
-                float(run["wall_s"]) / 60,
-                f"{PAPER_TRIALS} trials",
-                paper / 60,
-            ]
+            [f"evaluate {d['variant']}", work, wall / 60, f"{PAPER_TRIALS} trials", paper / 60]
         )
-        figures[f"evaluate_{d['variant']}_min"] = float(run["wall_s"]) / 60
+        figures[f"evaluate_{d['variant']}_min"] = wall / 60
         figures[f"evaluate_{d['variant']}_paper_min"] = paper / 60
     figures["evaluate_total_min"] = total_eval / 60
     print_table(
