@@ -88,9 +88,11 @@ def decision_logit(pos_weight: float) -> float:
 def calibrated_probability(logits: np.ndarray, pos_weight: float) -> np.ndarray:
     """float32 P(ACE fails) = sigmoid(logits − :func:`decision_logit`): the prior-shift
     correction that turns the odds a class-weighted loss learns back into probabilities."""
-    z = np.asarray(logits, dtype=np.float32) - np.float32(decision_logit(pos_weight))
-    # tanh form: no overflow warning for large |z|, unlike 1 / (1 + exp(-z)). In place: a
-    # heading map is 8 × 320² floats, and every temporary of that size costs page faults.
+    # tanh form: no overflow warning for large |z|, unlike 1 / (1 + exp(-z)). In place on one
+    # copy: a heading map is 8 × 320² floats, and every temporary of that size costs page
+    # faults.
+    z = np.array(logits, dtype=np.float32)
+    z -= np.float32(decision_logit(pos_weight))
     z *= np.float32(0.5)
     np.tanh(z, out=z)
     z += np.float32(1.0)

@@ -235,6 +235,8 @@ class FilteredMap:
             )
         self.grid = grid
         self.footprint = footprint
+        self.noise_sigmas = noise_sigmas
+        self._whole: FilteredMap | None = None
         rows, cols = grid.shape
         r0, r1, c0, c1 = (0, rows, 0, cols) if window is None else window
         if not (0 <= r0 < r1 <= rows and 0 <= c0 < c1 <= cols):
@@ -289,6 +291,14 @@ class FilteredMap:
             rows.size == 0
             or (rows.min() >= r0 and rows.max() < r1 and cols.min() >= c0 and cols.max() < c1)
         )
+
+    def whole(self) -> FilteredMap:
+        """This map's layers over the whole grid: itself when it covers it, else built once."""
+        if self.full:
+            return self
+        if self._whole is None:
+            self._whole = FilteredMap(self.grid, self.footprint, self.noise_sigmas)
+        return self._whole
 
 
 def _padded_block(
@@ -779,7 +789,7 @@ class Ace:
         wr, wc = np.clip(wr, 0, h - 1), np.clip(wc, 0, w - 1)
         br, bc = np.clip(br, 0, h - 1), np.clip(bc, 0, w - 1)
         if not (fm.covers(wr, wc) and fm.covers(br, bc)):
-            fm = self.filtered(grid)  # a pose outside the window: the whole map's layers
+            fm = fm.whole()  # a pose outside the window: the whole map's layers
         r0, _, c0, _ = fm.window
         wr, wc = wr - r0 + fm.pad, wc - c0 + fm.pad
         br, bc = br - r0, bc - c0

@@ -52,11 +52,8 @@ def train(cfg: Any) -> dict[str, Any]:
         tcfg.get("on_config_change", "error"),
         key="train.on_config_change",
     )
-    from mlnav.models.lightning_module import TrainClock
-
-    ckpt, callbacks = _callbacks(out, tcfg, ema_decay, dm, bn_crops)
-    clock = TrainClock()
-    trainer = _trainer(out, tcfg, dcfg, [*callbacks, clock])
+    ckpt, clock, callbacks = _callbacks(out, tcfg, ema_decay, dm, bn_crops)
+    trainer = _trainer(out, tcfg, dcfg, callbacks)
     resume = out / "last.ckpt"
     trainer.fit(module, datamodule=dm, ckpt_path=str(resume) if resume.is_file() else None)
     metrics = _final_metrics(ckpt, resume, module, trainer, dm, cfg, clock.seconds)
@@ -138,12 +135,13 @@ def _heuristic_module(mcfg: dict[str, Any], tcfg: dict[str, Any], dm: Any) -> An
 def _callbacks(
     out: Path, tcfg: dict[str, Any], ema_decay: float | None, dm: Any, bn_crops: int
 ) -> tuple:
-    """(the best-checkpoint callback, every callback in hook order): best.ckpt, last.ckpt,
-    early stopping, the weight average, whole-crop BatchNorm statistics."""
+    """(the best-checkpoint callback, the training clock, every callback in hook order):
+    best.ckpt, last.ckpt, early stopping, the weight average, whole-crop BatchNorm
+    statistics, the clock (its seconds ride in the checkpoints)."""
     import lightning as L
     from lightning.pytorch.callbacks import EarlyStopping, EMAWeightAveraging, ModelCheckpoint
 
-    from mlnav.models.lightning_module import WholeCropBatchNorm
+    from mlnav.models.lightning_module import TrainClock, WholeCropBatchNorm
 
     ckpt = ModelCheckpoint(dirpath=out, filename="best", monitor="val_loss", mode="min")
     # last.ckpt after every epoch, improved or not: Lightning's save_last writes it only beside
@@ -164,7 +162,8 @@ def _callbacks(
         # After the average: hooks run in list order, so the statistics are re-estimated
         # for the weights that are validated and saved, the average's when there is one.
         callbacks.append(WholeCropBatchNorm(dm.whole_crop_loader(bn_crops)))
-    return ckpt, callbacks
+    clock = TrainClock()
+    return ckpt, clock, [*callbacks, clock]
 
 
 def _trainer(out: Path, tcfg: dict[str, Any], dcfg: dict[str, Any], callbacks: list) -> Any:

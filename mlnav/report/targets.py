@@ -67,29 +67,28 @@ def _verdict(value: float, ok: bool) -> str:
     return "n/a" if not math.isfinite(value) else ("PASS" if ok else "MISS")
 
 
+def checks_ratio_info(a: VariantRun, b: VariantRun, cls: str) -> tuple[str, str]:
+    """(measured, "info") of ACE checks a / b, paired: a figure beside the targets."""
+    p = paired_checks(a, b, cls)
+    return fmt_ratio(p), "info" if math.isfinite(p["ratio"]) else "n/a"
+
+
 def _complex_only(limit: float) -> Measure:
     """(measured, status) of ACE checks ml / other, paired trial by trial with its 95 %
     bootstrap interval: the target ``limit`` is for complex terrain; elsewhere it is shown
     only."""
 
     def measure(ml: VariantRun, other: VariantRun, cls: str) -> tuple[str, str]:
+        if cls != "complex":
+            return checks_ratio_info(ml, other, cls)
         p = paired_checks(ml, other, cls)
-        q = p["ratio"]
-        if cls == "complex":
-            return fmt_ratio(p), _verdict(q, q <= limit)
-        return fmt_ratio(p), "info" if math.isfinite(q) else "n/a"
+        return fmt_ratio(p), _verdict(p["ratio"], p["ratio"] <= limit)
 
     return measure
 
 
 checks_vs_baseline = _complex_only(BASELINE_LIMIT)
 checks_vs_baseline_dagger = _complex_only(BASELINE_DAGGER_LIMIT)
-
-
-def checks_ratio_info(a: VariantRun, b: VariantRun, cls: str) -> tuple[str, str]:
-    """(measured, "info") of ACE checks a / b, paired: a figure beside the targets."""
-    p = paired_checks(a, b, cls)
-    return fmt_ratio(p), "info" if math.isfinite(p["ratio"]) else "n/a"
 
 
 def checks_vs_baseline_real(ml: VariantRun, base: VariantRun, cls: str) -> tuple[str, str]:

@@ -435,5 +435,7 @@ def test_windowed_filters_give_the_whole_maps_results(ace, seed):
         a, b, c = getattr(whole, f.name), getattr(windowed, f.name), getattr(inside, f.name)
         np.testing.assert_array_equal(a, b, err_msg=f.name)
         np.testing.assert_array_equal(a[..., : len(around)], c, err_msg=f.name)
+    # The fallback's whole-map layers are built once per window, not per call.
+    assert fm.whole() is fm.whole() and fm.whole().full and fm.whole().whole() is fm.whole()
     with pytest.raises(ValueError, match="whole map"):
         ace.wheel_fields(fm, 0)
