@@ -11,10 +11,10 @@ $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null || { echo "need $(PYTHON) on PATH (or make PYTHON=python3)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	# torch first, pinned to builds that lie on this machine's disk: segmentation-models-pytorch
-	# needs torchvision (through timm), and PyPI's torchvision does not import beside the
-	# 2.13.0 CPU file, so the matching pair torch 2.14.1 + torchvision 0.29.1 is installed;
-	# the package's `torch>=2.4` is then satisfied and pip fetches nothing bigger.
+	# torch first, as a matching pair: segmentation-models-pytorch needs torchvision (through
+	# timm), and a torchvision imports only beside the torch it was built for. The package's
+	# `torch>=2.4` is then satisfied and pip fetches nothing bigger. pip takes the pair from its
+	# configured sources (PIP_INDEX_URL, PIP_FIND_LINKS): a CPU-only index keeps the venv small.
 	$(PY) -m pip install --quiet torch==2.14.1 torchvision==0.29.1
 	$(PY) -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)

@@ -23,6 +23,9 @@ stages:
       && python -m mlnav.report.dataset data/dataset --png reports/dataset_samples.png
     deps:
       - pipelines/make_dataset.py
+      - mlnav/cli.py
+      - mlnav/config.py
+      - mlnav/report/pictures.py
       - mlnav/data/generate.py
       - mlnav/data/schema.py
       - mlnav/report/dataset.py
@@ -58,6 +61,15 @@ stages:
       deps:
         - data/dataset
         - pipelines/train.py
+        - mlnav/cli.py
+        - mlnav/config.py
+        - mlnav/ace
+        - mlnav/data/schema.py
+        - mlnav/grid.py
+        - mlnav/hardware.py
+        - mlnav/heuristic_contract.py
+        - mlnav/io.py
+        - mlnav/runs.py
         - mlnav/models
         - mlnav/data/datamodule.py
         - mlnav/data/augment.py
@@ -85,7 +97,7 @@ stages:
 
   # The trained U-Net with a pose refiner (conf/refiner/<scale>.yaml): ACE's own first-stage
   # values at the exact wheel and belly offsets, through a per-pose MLP, on the poses the U-Net
-  # is least sure of. Table II's "U-Net + refiner" row; the paper scale deploys it.
+  # is least sure of. Table II's "U-Net + refiner" row; the full and paper scales deploy it.
   refine:
     cmd: >-
       python -m pipelines.refine scale=${scale} checkpoint=models/unet/best.ckpt
@@ -94,6 +106,16 @@ stages:
       - models/unet/best.ckpt
       - data/dataset
       - pipelines/refine.py
+      - mlnav/cli.py
+      - mlnav/config.py
+      - mlnav/ace
+      - mlnav/data/schema.py
+      - mlnav/data/augment.py
+      - mlnav/grid.py
+      - mlnav/hardware.py
+      - mlnav/heuristic_contract.py
+      - mlnav/io.py
+      - mlnav/runs.py
       - mlnav/models
       - mlnav/data/datamodule.py
       - conf/refine.yaml
@@ -111,9 +133,23 @@ stages:
     cmd: python -m pipelines.compare models_dir=models dataset_dir=data/dataset report_dir=reports
     deps:
       - pipelines/compare.py
+      - mlnav/cli.py
+      - mlnav/config.py
+      - mlnav/ace
+      - mlnav/data/datamodule.py
+      - mlnav/data/augment.py
+      - mlnav/data/schema.py
+      - mlnav/models
+      - mlnav/grid.py
+      - mlnav/hardware.py
+      - mlnav/heuristic_contract.py
+      - mlnav/io.py
+      - mlnav/runs.py
+      - mlnav/planner/heuristic_onnx.py
+      - mlnav/report/document.py
+      - mlnav/terrain/fractal.py
       - mlnav/report/table2.py
       - mlnav/report/pictures.py
-      - mlnav/models/runs.py
       - conf/compare.yaml
       - data/dataset
       - models/unet/best.ckpt
@@ -134,7 +170,7 @@ stages:
           cache: false
 
   # The scale's deployed model (conf/scale/<scale>.yaml: deploy_model) → ONNX for the planner:
-  # the plain U-Net at test and demo scale, the refined one at paper scale. Both checkpoints
+  # the plain U-Net at test and demo scale, the refined one at full and paper scale. Both checkpoints
   # are deps: DVC reads params.yaml, not the scale's Hydra config.
   export:
     cmd: >-
@@ -142,6 +178,14 @@ stages:
       dataset_dir=data/dataset
     deps:
       - pipelines/export.py
+      - mlnav/cli.py
+      - mlnav/config.py
+      - mlnav/ace
+      - mlnav/terrain/fractal.py
+      - mlnav/grid.py
+      - mlnav/heuristic_contract.py
+      - mlnav/io.py
+      - mlnav/runs.py
       - mlnav/models
       - mlnav/planner/heuristic_onnx.py
       - conf/export.yaml
@@ -163,6 +207,7 @@ stages:
         eval.on_config_change=restart eval.progress=true
       deps:
         - pipelines/evaluate.py
+        - mlnav/cli.py
         - mlnav/sim
         - mlnav/planner
         - mlnav/ace
@@ -212,6 +257,7 @@ stages:
         - models/heuristic.onnx
         - data/dataset/index.json
         - pipelines/evaluate.py
+        - mlnav/cli.py
         - mlnav/sim
         - mlnav/planner
         - mlnav/ace
@@ -264,6 +310,7 @@ stages:
         eval.on_config_change=restart eval.progress=true eval.skip_missing_terrain=true
       deps:
         - pipelines/evaluate.py
+        - mlnav/cli.py
         - mlnav/sim
         - mlnav/planner
         - mlnav/ace
@@ -311,6 +358,7 @@ stages:
         - models/heuristic.onnx
         - data/dataset/index.json
         - pipelines/evaluate.py
+        - mlnav/cli.py
         - mlnav/sim
         - mlnav/planner
         - mlnav/ace
@@ -356,7 +404,7 @@ stages:
       models_md=reports/models.md dataset_dir=data/dataset out_dir=reports 'eval_overrides=["scale=${scale}"]' publish=true
     deps:
       - pipelines/report.py
-      - mlnav/report
+      - mlnav
       - conf/report.yaml
       - reports/models.md
       - reports/models.csv

@@ -18,11 +18,11 @@ terrain:
   size_m: 70.0            # room for a 30-60 m drive with perception margins (synthetic
                           # terrains; a DEM's size is its crop or window)
 search:
-  min_ace_checks: 275     # SPEC §6 (experiments override)
+  min_ace_checks: 275     # ENav's minimum ACE checks per cycle (experiments override)
   budget_checks: 20000    # per cycle; then "no path" this cycle unless one passed
   pose_order: driving     # inside a path: driving (ENav), or risk (fail-first by the heuristic)
 drive:
-  min_distance_m: 30.0    # start-goal distance drawn in [min, max] (SPEC §8 / issue 5)
+  min_distance_m: 30.0    # start-goal distance drawn in [min, max] (docs/evaluation.md)
   max_distance_m: 60.0
   edge_margin_m: 6.0      # start and goal this far inside the terrain
   start: null             # [x, y, psi] (m, rad; a DEM: its crop's frame) to fix the start;

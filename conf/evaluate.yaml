@@ -1,5 +1,5 @@
 # Monte Carlo evaluation of one planner variant (paper Table I; mlnav/sim/montecarlo.py):
-#   python -m pipelines.evaluate experiment=mlnav_dagger [scale=test|demo|paper] [runner=ray]
+#   python -m pipelines.evaluate experiment=mlnav_dagger [scale=test|demo|full|paper] [runner=ray]
 #   python -m pipelines.evaluate -m experiment=baseline,mlnav,baseline_dagger,mlnav_dagger
 #   python -m pipelines.evaluate -m experiment=mlnav_dagger planner.beta=20,60,180 \
 #       'eval.name=${experiment_name}_beta${planner.beta}'          (a sensitivity sweep)
@@ -24,7 +24,7 @@ defaults:
   - experiment: baseline
 
 search:
-  min_ace_checks: 275     # SPEC §6 (experiments override)
+  min_ace_checks: 275     # ENav's minimum ACE checks per cycle (experiments override)
   budget_checks: 20000    # per cycle; then "no path" this cycle unless one passed
   pose_order: driving     # inside a path: driving (ENav), or risk (fail-first by the heuristic)
 

@@ -1,4 +1,4 @@
-# python -m pipelines.export [scale=demo|paper] [checkpoint=PATH] [out=PATH]
+# python -m pipelines.export [scale=demo|full|paper] [checkpoint=PATH] [out=PATH]
 #   [exporter=auto|dynamo|legacy] [dataset_dir=data/dataset]   (also checks parity on its crops)
 # Checkpoint → ONNX for the planner (mlnav.planner.heuristic_onnx.OnnxHeuristic); the file is
 # written only if ONNX Runtime's logits match torch's within parity_tol.

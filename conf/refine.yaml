@@ -1,5 +1,5 @@
 # python -m pipelines.refine checkpoint=models/unet/best.ckpt out_dir=models/unet_refined
-#   dataset_dir=data/dataset [scale=demo|paper] [refiner.fraction=0.2 refiner.hidden=32 ...]
+#   dataset_dir=data/dataset [scale=demo|full|paper] [refiner.fraction=0.2 refiner.hidden=32 ...]
 # Fits a pose refiner (conf/refiner/) on a trained U-Net. Writes out_dir/best.ckpt (the U-Net
 # and the refiner, mlnav/models/components/refined_unet.py: read by pipelines.export and
 # pipelines.compare as any checkpoint) and out_dir/metrics.json (the whole validation split).

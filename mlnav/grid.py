@@ -1,4 +1,5 @@
-"""Map conventions shared by every stage (SPEC §2). Written down once, tested with drawings.
+"""Map conventions shared by every stage (docs/concepts.md, Conventions). Written down once, tested
+with drawings.
 
 World frame: x east, y north, z up, metres. Heading psi: angle of the rover's forward axis
 from +x, counter-clockwise, radians.

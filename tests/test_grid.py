@@ -1,4 +1,4 @@
-"""Map conventions (SPEC §2), each pinned by a small drawn example."""
+"""Map conventions (docs/concepts.md, Conventions), each pinned by a small drawn example."""
 
 import numpy as np
 import pytest

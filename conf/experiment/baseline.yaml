@@ -8,4 +8,4 @@ experiment_name: baseline
 planner:
   beta: 0.0          # C_goal ranking only
 search:
-  min_ace_checks: 275   # SPEC §6: ENav's minimum ACE threshold
+  min_ace_checks: 275   # ENav's minimum ACE threshold (docs/concepts.md)

@@ -8,4 +8,4 @@ experiment_name: mlnav
 planner:
   beta: 60.0          # s per unit of C_proxy: a surely-failing pose costs 60 s (~2.5 m of driving)
 search:
-  min_ace_checks: 275   # SPEC §6: ENav's minimum ACE threshold
+  min_ace_checks: 275   # ENav's minimum ACE threshold (docs/concepts.md)

@@ -8,7 +8,7 @@ threads: 1                      # ONNX Runtime intra-op threads (taken from ACE 
 crop_size: ${oc.select:dataset.crop_size,320}
 # The map the planner sees: the terrain resolution (a DEM: its target resolution).
 resolution: ${oc.select:terrain.target_resolution,${oc.select:terrain.resolution,0.05}}
-heading_interpolation: nearest  # nearest channel (SPEC §7); linear: between the two nearest
+heading_interpolation: nearest  # nearest channel; linear: between the two nearest
 # Input heights are relative to the ground under the rover: the median of the known cells
 # within this radius of the rover (its own footprint is often unseen).
 reference_radius_m: 1.5

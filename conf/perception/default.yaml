@@ -1,4 +1,4 @@
-# Rover perception (mlnav/perception, SPEC §8): which truth cells the mast cameras see
+# Rover perception (mlnav/perception, docs/concepts.md): which truth cells the mast cameras see
 # from one pose, and how noisy their heights are. Metres unless the key ends in _deg.
 _target_: mlnav.perception.PerceptionConfig
 

@@ -1,4 +1,4 @@
-# ENav / MLNav path costs (SPEC §6, §7; mlnav/planner/costs.py, global_planner.py).
+# ENav / MLNav path costs (docs/concepts.md; mlnav/planner/costs.py, global_planner.py).
 # C_goal is in seconds: "the estimated time to reach the final goal, with an additional
 # penalty based on terrain roughness" (MLNav paper §III).
 goal_cost:
@@ -29,7 +29,7 @@ goal_cost:
 # Coarse-grid Dijkstra from the goal (cost-to-go in m-equivalent).
 global_planner:
   coarse_resolution: 0.5        # m, rounded to a whole number of map cells (10 at 0.05 m)
-  unknown_cost: 1.5             # per m of unknown ground; flat known ground costs 1 (SPEC §6)
+  unknown_cost: 1.5             # per m of unknown ground; flat known ground costs 1
   slope_weight: 2.0             # + 2·tan(slope) per m: a 15° block costs 1.54
   roughness_weight: 10.0        # + 10 per m of residual RMS in the 0.5 m block: 5 cm → +0.5
   max_slope_deg: 25.0           # steeper blocks cost max_cost (ACE's pitch/roll limit)
@@ -37,7 +37,7 @@ global_planner:
   off_map_cost: 50.0            # per m beyond the map border (lookups of off-map path ends)
   min_known_fraction: 0.5       # a coarse block is known if half its cells are
 
-# C_total = alpha·C_goal + beta·C_proxy (SPEC §7). beta = 0: Baseline ENav (C_goal only).
+# C_total = alpha·C_goal + beta·C_proxy (docs/concepts.md). beta = 0: Baseline ENav (C_goal only).
 # beta is in seconds per unit of C_proxy: with proxy "sum", a pose that surely fails adds
 # beta s (60 s ≈ 2.5 m of driving); variants set it (experiment configs).
 alpha: 1.0

@@ -1,5 +1,5 @@
 # Perseverance (Mars 2020) mobility model. Geometry: JPL's public m2020-urdf-models,
-# rover/m2020.urdf (SPEC §3). Body frame: x forward, y left, z up, origin on the ground
+# rover/m2020.urdf (docs/concepts.md). Body frame: x forward, y left, z up, origin on the ground
 # under the middle axle. Lengths in metres; keys ending _deg are degrees.
 name: perseverance
 
@@ -16,7 +16,7 @@ bogie_pivot: [-0.450, 0.920, 0.663]
 
 # Belly pan: a rectangle under the body (our choice: it spans the chassis box between the
 # wheel pairs, inside the wheels' inner edges at |y| ≈ 0.90 m). Lowest chassis point
-# 0.60 m over flat ground (SPEC §3 gives 0.56-0.6 m).
+# 0.60 m over flat ground (published figures: 0.56-0.6 m).
 belly:
   x_range: [-0.70, 0.90]
   half_width: 0.55
@@ -40,6 +40,6 @@ limits:
 
 # Lever that turns the left-right difference of the side-view pivot heights into roll:
 # wheel_plane (lateral position of the wheels' plane, ≈ 1.10 m: a side slope α reads roll ≈ α)
-# or diff_pivot (SPEC §4's literal 2 × 0.7996 m, which reads 1.38 α). See
+# or diff_pivot (the differential pivots' track, 2 × 0.7996 m, which reads 1.38 α). See
 # mlnav/ace/kinematics.py:roll_separation.
 roll_lever: wheel_plane

@@ -1,4 +1,4 @@
-# The closed-loop simulator (mlnav/sim/closed_loop.py: SimParams; SPEC §8). Lengths in metres;
+# The closed-loop simulator (mlnav/sim/closed_loop.py: SimParams). Lengths in metres;
 # keys ending _deg are degrees. Evaluate and drive take it as `sim`: override with sim.KEY=...
 goal_radius_m: 1.0
 execute_m: 1.0            # driven per cycle after the turn (ENav: ~1 m, then replan)

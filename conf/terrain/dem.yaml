@@ -1,5 +1,5 @@
 # A real DEM as the simulator's ground truth (pipelines.evaluate or pipelines.drive
-# terrain=dem, SPEC §5):
+# terrain=dem, docs/concepts.md):
 #   python -m pipelines.evaluate terrain=dem terrain.path=/abs/dem.tif \
 #       terrain.rocks.k=0.05 experiment=mlnav_dagger
 #   python -m pipelines.drive terrain=dem terrain.path=/abs/dem.tif 'terrain.crop=[0,0,70,70]' \

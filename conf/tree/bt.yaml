@@ -1,5 +1,5 @@
 # BT: the default tree with the branching raised by 4 at each depth (paper §V-C, "Performance
-# vs. Tree Design"; SPEC §6): 18 turns · 15 arcs of 3 m · 15 arcs of 3 m = 4,050 paths.
+# vs. Tree Design"; docs/concepts.md): 18 turns · 15 arcs of 3 m · 15 arcs of 3 m = 4,050 paths.
 # Turn check, pose spacing and radius as in default.yaml (see its comments for each choice).
 name: bt
 n_turns: 18               # every 20° over the full circle: 0, ±20°, ..., ±160°, +180°

@@ -1,4 +1,4 @@
-# ENav's default tree of paths (SPEC §6; paper §V-C): 14 turns in place, then 11 arcs of 3 m,
+# ENav's default tree of paths (paper §V-C): 14 turns in place, then 11 arcs of 3 m,
 # then 11 more arcs of 3 m → 14·11·11 = 1,694 paths, ≈ 6 m ahead. The rover cannot steer
 # while driving, so every arc has one fixed curvature. Built by mlnav/planner/tree.py.
 # Lengths in metres; keys ending _deg are degrees.
@@ -16,7 +16,7 @@ max_turn_deg: 180.0
 # the front wheel centres (≈ 1.59 m from the centre) ≈ 0.25 m, the spacing along arcs.
 turn_check_step_deg: 9.0
 
-# ACE every 0.25 m along the arcs (SPEC §6: 24 poses for 6 m); each arc's end pose included.
+# ACE every 0.25 m along the arcs (24 poses for 6 m); each arc's end pose included.
 pose_spacing: 0.25
 
 # Curvatures of a layer: n_curvatures (odd, 0 = straight included) evenly spaced in

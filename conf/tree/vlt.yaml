@@ -1,4 +1,4 @@
-# VLT: variable-length arcs (paper §V-C; SPEC §6): 11 turns in place, then 15 arcs of 1 m,
+# VLT: variable-length arcs (paper §V-C; docs/concepts.md): 11 turns in place, then 15 arcs of 1 m,
 # 11 arcs of 2 m and 7 arcs of 3 m → 11·15·11·7 = 12,705 paths, 6 m ahead (24 poses along
 # the arcs, as in the default tree).
 # Turn check, pose spacing and radius as in default.yaml (see its comments for each choice).

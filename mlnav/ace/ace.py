@@ -3,7 +3,7 @@
 For a pose (x, y, psi) ACE bounds the rover's state over every way its wheels could rest
 given what is uncertain — where each wheel is (the sweep to the next checked pose, slip,
 localization), map noise and unknown cells — without a settling solver, and passes the pose
-iff every bound is inside its limit (SPEC §4). Three steps:
+iff every bound is inside its limit (docs/concepts.md, ACE). Three steps:
 
 1. **Wheel height bounds** from the rigid-wheel rest (:mod:`mlnav.ace.footprint`): each
    wheel's centre height lies in [z⁻, z⁺], z⁺ a non-flat dilation of the map's upper heights
@@ -580,8 +580,8 @@ def _belly_clearance(
 ) -> np.ndarray:
     """Lower bound (m) of the belly pan's height above the highest terrain under it."""
     # Belly point (xb, yb) height: mean(zD) + (xb - dx) sin(theta) + (c0 - dz) cos(theta)
-    # cos(phi) + yb sin(phi) (SPEC §4); each term bounded below on its own interval. The
-    # terrain is read relative to the reference plane, a·xb + b·yb at the pan point, so the
+    # cos(phi) + yb sin(phi) (docs/concepts.md, ACE); each term bounded below on its own interval.
+    # The terrain is read relative to the reference plane, a·xb + b·yb at the pan point, so the
     # pan is compared with it point by point: pan − plane is linear over a rectangle, its
     # lowest point at a corner, and the x and y terms are bounded at the ends of edge, sine
     # and plane slope.

@@ -1,7 +1,7 @@
 """Where ACE looks on the map, and what each cell there says about a wheel's height.
 
-The rigid-wheel rest (SPEC §4.1). A wheel is a rigid cylinder of radius R and width w whose
-axis lies across the heading. Dropped onto terrain samples h(q) it rests with its centre at
+The rigid-wheel rest (docs/concepts.md, ACE). A wheel is a rigid cylinder of radius R and width w
+whose axis lies across the heading. Dropped onto terrain samples h(q) it rests with its centre at
 
     z = max over q in its footprint of  h(q) + sqrt(R² − s_q²),
 

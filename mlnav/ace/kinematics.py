@@ -1,6 +1,6 @@
 """Rocker-bogie point kinematics: the exact rover state from six wheel-centre heights.
 
-One side of the rover in its side view (SPEC §4). Heights are wheel *centre* heights
+One side of the rover in its side view (docs/concepts.md, ACE). Heights are wheel *centre* heights
 (terrain contact height + wheel radius), metres; angles in radians. Every function is
 vectorized over leading axes. The ACE bound propagation (:mod:`mlnav.ace.ace`) and the
 simulator's truth check both use these equations, so there is one place to read them.
@@ -68,12 +68,13 @@ def diff_pivot_height(rover: Rover, z_front: np.ndarray, z_bogie: np.ndarray) ->
 def roll_separation(rover: Rover) -> float:
     """Lateral lever (m) that turns the left-right difference of zD into body roll.
 
-    SPEC §4 divides by the differential pivots' track, 2 × 0.7996 m. But the side-view zD is
-    computed from the wheel heights as if the pivot sat in the wheels' vertical plane, so on a
-    side slope zD_left - zD_right grows with the *wheel* track (≈ 2 × 1.10 m) and the pivot
-    track overestimates roll by 1.38×. ``roll_lever: wheel_plane`` (default) uses the lateral
+    The usual roll formula divides by the differential pivots' track, 2 × 0.7996 m. But the
+    side-view zD is computed from the wheel heights as if the pivot sat in the wheels' vertical
+    plane, so on a side slope zD_left - zD_right grows with the *wheel* track (≈ 2 × 1.10 m) and the
+    pivot track overestimates roll by 1.38×. ``roll_lever: wheel_plane`` (default) uses the lateral
     position of that plane, linearised at flat ground: a uniform side slope α then reads
-    roll ≈ α (tested); ``roll_lever: diff_pivot`` keeps SPEC's literal, more cautious lever.
+    roll ≈ α (tested); ``roll_lever: diff_pivot`` keeps the pivot track, the more cautious
+    lever.
     """
     if rover.roll_lever == "diff_pivot":
         return rover.diff_separation

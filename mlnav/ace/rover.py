@@ -1,7 +1,7 @@
 """Perseverance rover model: geometry, ACE limits, and the derived rocker-bogie constants.
 
-Body frame: x forward, y left, z up, origin on the ground under the middle axle (SPEC §2).
-Everything in metres and radians; the YAML may give angles in keys ending ``_deg``.
+Body frame: x forward, y left, z up, origin on the ground under the middle axle (docs/concepts.md,
+Conventions). Everything in metres and radians; the YAML may give angles in keys ending ``_deg``.
 """
 
 from __future__ import annotations
@@ -50,8 +50,8 @@ class Limits:
 class Rover:
     """Rocker-bogie geometry plus limits; build with :func:`load_rover` / :func:`rover_from_config`.
 
-    The side-view link lengths and angles (SPEC §4) are derived from the pivot and wheel
-    positions, not typed in, so a different rover only needs a different YAML.
+    The side-view link lengths and angles (docs/concepts.md, ACE) are derived from the pivot and
+    wheel positions, not typed in, so a different rover only needs a different YAML.
     """
 
     name: str
@@ -86,7 +86,7 @@ class Rover:
             ]
         )
 
-    # --- side-view constants of the rocker-bogie (SPEC §4) ------------------------------
+    # --- side-view constants of the rocker-bogie (docs/concepts.md, ACE) ---------------
     @property
     def l_mr(self) -> float:
         """Middle-to-rear wheel distance (m)."""

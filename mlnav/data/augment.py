@@ -1,7 +1,7 @@
 """Heading-aware augmentation of (map, 8-heading label) pairs, in the world frame.
 
-Arrays are (..., H, W) with rows growing north (SPEC §2), so a picture drawn with
-``origin="lower"`` is the world seen from above. Transforming the terrain moves each heading
+Arrays are (..., H, W) with rows growing north (docs/concepts.md, Conventions), so a picture drawn
+with ``origin="lower"`` is the world seen from above. Transforming the terrain moves each heading
 channel to the channel of the transformed heading:
 
 =====================  =============================  =======================

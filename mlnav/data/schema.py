@@ -18,9 +18,9 @@ dataset                shape, dtype        meaning
 ``meta/<field>``       (N,) …              per-sample metadata (``META_FIELDS``)
 =====================  ==================  ===============================================
 
-Row r of a crop lies north of row r - 1 (SPEC §2); heading channel k faces k·45° CCW from
-east. Shard attributes (``SHARD_ATTRS``) carry the resolution, heading convention, rover and
-full Hydra configs, code version and a ``complete`` flag set as the last write.
+Row r of a crop lies north of row r - 1 (docs/concepts.md, Conventions); heading channel k faces
+k·45° CCW from east. Shard attributes (``SHARD_ATTRS``) carry the resolution, heading convention,
+rover and full Hydra configs, code version and a ``complete`` flag set as the last write.
 """
 
 from __future__ import annotations

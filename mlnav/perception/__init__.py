@@ -1,5 +1,5 @@
-"""What the rover sees of the ground truth (SPEC §8): the mast cameras' sensor model
-(:mod:`.sensor`), the viewshed with occlusion, noise and ceilings of one view
+"""What the rover sees of the ground truth (docs/concepts.md, Perception): the mast cameras' sensor
+model (:mod:`.sensor`), the viewshed with occlusion, noise and ceilings of one view
 (:mod:`.viewshed`), and the fusion of views into the rover's map (:mod:`.fusion`). The
 dataset and the simulator both see through it."""
 

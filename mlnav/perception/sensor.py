@@ -1,5 +1,6 @@
-"""The mast cameras' sensor model (SPEC §8): range limits, field of view, stereo height noise
-and the slack of the occlusion test and of the ceiling bound (see :mod:`.viewshed`)."""
+"""The mast cameras' sensor model (docs/concepts.md, Perception): range limits, field of view,
+stereo height noise and the slack of the occlusion test and of the ceiling bound (see
+:mod:`.viewshed`)."""
 
 from __future__ import annotations
 

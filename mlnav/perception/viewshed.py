@@ -1,4 +1,5 @@
-"""What the rover perceives of the ground-truth terrain from one pose (SPEC §8).
+"""What the rover perceives of the ground-truth terrain from one pose (docs/concepts.md,
+Perception).
 
 The mast camera sits ``mast_height`` above the terrain under the rover, at the rover's (x, y).
 From there a truth cell is *seen* iff it is

@@ -1,4 +1,4 @@
-"""Path costs of ENav and MLNav (SPEC §6, §7), one small plugin per term.
+"""Path costs of ENav and MLNav (docs/concepts.md, The planner), one small plugin per term.
 
 Every C_goal term is a dataclass with its own parameters and the same method
 ``score(ctx: CostContext) -> (P,) float64`` (nav2 MPPI critics habit); :class:`GoalCost` sums
@@ -373,7 +373,8 @@ class TotalCost:
 def total_cost(
     c_goal: np.ndarray, c_proxy: np.ndarray | None, alpha: float = 1.0, beta: float = 0.0
 ) -> TotalCost:
-    """C_total = α·C_goal + β·C_proxy (SPEC §7); C_goal's ordering if C_proxy is garbage.
+    """C_total = α·C_goal + β·C_proxy (docs/concepts.md, The planner); C_goal's ordering if C_proxy
+    is garbage.
 
     Garbage: any NaN/±inf in C_proxy (or in the sum), a shape that is not C_goal's, or a
     constant C_proxy over more than one path (an uninformative heuristic). β = 0 or

@@ -1,4 +1,5 @@
-"""ENav's search (SPEC §6): greedy ACE over ranked paths, with a per-cycle pose cache.
+"""ENav's search (docs/concepts.md, The planner): greedy ACE over ranked paths, with a per-cycle
+pose cache.
 
 Paths are taken in rank order (C_goal for ENav, α·C_goal + β·C_proxy for MLNav). ACE checks a
 path's poses in driving order and stops at its first failing pose, as ENav's ACE does; a pose

@@ -1,4 +1,5 @@
-"""Global planner: cost-to-go from anywhere on the rover's map to the goal (SPEC §6).
+"""Global planner: cost-to-go from anywhere on the rover's map to the goal (docs/concepts.md, The
+planner).
 
 The rover's map is reduced to a coarse grid (``coarse_resolution``, rounded to a whole number
 ``f`` of map cells: each coarse cell is an exact f × f block). Each coarse cell gets a

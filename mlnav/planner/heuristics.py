@@ -1,4 +1,5 @@
-"""Per-pose ACE-failure heuristics for MLNav's C_proxy (SPEC §7): none / oracle / learned / sobel.
+"""Per-pose ACE-failure heuristics for MLNav's C_proxy (docs/concepts.md, The planner): none /
+oracle / learned / sobel.
 
 One interface, :meth:`Heuristic.failure_scores(local_map, rover_pose, poses_world) -> (U,)`,
 scores in [0, 1] (1 = ACE surely fails there). Chosen by config (``conf/heuristic/*.yaml``,

@@ -38,7 +38,7 @@ EXECUTION_CHECK_STEP_RAD = math.radians(2.0)
 
 @dataclass
 class CycleLog:
-    """What one planning cycle did (SPEC §8 metrics are computed from these)."""
+    """What one planning cycle did (the per-trial metrics of docs/evaluation.md come from these)."""
 
     pose: Pose
     search: PlanResult

@@ -1,4 +1,5 @@
-"""ENav's tree of candidate paths (SPEC §6), precomputed once in the rover frame.
+"""ENav's tree of candidate paths (docs/concepts.md, The planner), precomputed once in the rover
+frame.
 
 A path is a turn in place followed by ``len(layers)`` constant-curvature arcs: the rover
 cannot steer while driving, so each arc keeps one curvature, and the heading at the end of
@@ -7,7 +8,7 @@ one arc is the start heading of the next (a continuous pose chain). Default tree
 
 Frames and units. Rover frame: x forward, y left, origin under the middle axle at the start
 of the cycle; ``psi_rel`` is the heading relative to the rover's, counter-clockwise, wrapped
-to [-pi, pi) (SPEC §2). Metres, radians; curvature in 1/m, left (CCW) > 0.
+to [-pi, pi) (docs/concepts.md, Conventions). Metres, radians; curvature in 1/m, left (CCW) > 0.
 
 Choices (each one a config key, documented in ``conf/tree/default.yaml``):
 
@@ -21,7 +22,7 @@ Choices (each one a config key, documented in ``conf/tree/default.yaml``):
 - **Pose samples along arcs.** Each arc is cut into ``ceil(length / pose_spacing)`` equal
   steps; its poses are the step ends, so the arc's end pose is included and its start pose
   (the previous arc's end, or the end of the turn) is not sampled twice. 3 m at 0.25 m gives
-  12 poses, 24 for a 6 m path (SPEC §6).
+  12 poses, 24 for a 6 m path (docs/concepts.md, The planner).
 - **Turn check.** A turn in place sweeps the footprint around the rover's centre, so it is
   checked by poses at the start position at headings every ≤ ``turn_check_step_deg`` along
   the turn: ``ceil(|turn| / step)`` equal steps, their ends included (the final heading) and

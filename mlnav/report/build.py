@@ -345,8 +345,8 @@ def provenance_section(inp: Inputs) -> list[Block]:
         Heading(2, "Provenance"),
         Paragraph(
             f"{len(inp.runs)} variant(s) evaluated in `{inp.eval_dir}`: {names}; terrain "
-            f"classes: {', '.join(inp.classes) or 'none'}. Metrics as SPEC §8 and the paper's "
-            f"Table I define them. {_stage_times_text(inp.stage_minutes)}"
+            f"classes: {', '.join(inp.classes) or 'none'}. Metrics as docs/evaluation.md and "
+            f"the paper's Table I define them. {_stage_times_text(inp.stage_minutes)}"
         ),
         variants_table(inp.runs),
     ]

@@ -2,7 +2,7 @@
 class, with 95 % confidence intervals and the paper's values beside ours.
 
 Laid out for reading: one table per terrain class, a row per variant, a column per metric
-(SPEC §8). :func:`headline_table` is the compact form (success and ACE checks of the main
+(docs/evaluation.md). :func:`headline_table` is the compact form (success and ACE checks of the main
 variants, every class in one table).
 """
 
@@ -36,7 +36,7 @@ PAPER_TABLE_I: dict[str, dict[str, dict[str, float]]] = {
     },
 }
 
-# Table I columns: the paper's four metrics, then SPEC §8's additions.
+# Table I columns: the paper's four metrics, then the project's additions (docs/evaluation.md).
 TABLE_ROWS = (
     ("success_rate_pct", "Success rate (%)"),
     ("path_inefficiency_pct", "Path inefficiency (%)"),

@@ -1,5 +1,5 @@
 """ACE measured against the truth: poses it passes that are truly unsafe, and true states
-outside its bounds (the conservativeness property of SPEC §4)."""
+outside its bounds (the conservativeness property of docs/concepts.md, ACE)."""
 
 from __future__ import annotations
 

@@ -1,5 +1,6 @@
-"""The closed-loop rover simulator (SPEC §8): perceive → fuse → plan → execute 1 m → check the
-truth → repeat, until the goal, a timeout, or too many cycles without a passing path.
+"""The closed-loop rover simulator (docs/concepts.md, The closed loop): perceive → fuse → plan →
+execute 1 m → check the truth → repeat, until the goal, a timeout, or too many cycles without a
+passing path.
 
 The planner sees only the fused map of what the rover perceived, and plans from the rover's
 pose estimate; the rover perceives and moves from its true pose, and its motion is the planned
@@ -25,7 +26,8 @@ from mlnav.planner.planner import CycleLog, Planner
 from mlnav.sim.slip import Execution, SlipModel, SlipParams
 from mlnav.sim.truth import TruthChecker
 
-OVERTHINK_CHECKS = 275  # SPEC §8: a cycle whose ACE checks exceed this "overthinks"
+# A cycle whose ACE checks exceed this "overthinks" (docs/evaluation.md, Per-trial metrics).
+OVERTHINK_CHECKS = 275
 
 
 @dataclass(frozen=True)
@@ -48,7 +50,7 @@ class SimParams:
 
 @dataclass
 class TrialResult:
-    """One drive: its outcome and per-cycle log (SPEC §8)."""
+    """One drive: its outcome and per-cycle log (docs/concepts.md, The closed loop)."""
 
     outcome: str  # success | safety_violation | no_path | timeout_cycles | timeout_distance
     start: Pose
@@ -70,8 +72,9 @@ class TrialResult:
         return math.hypot(self.goal[0] - self.start.x, self.goal[1] - self.start.y)
 
     def metrics(self) -> dict[str, Any]:
-        """Per-trial metrics as SPEC §8 defines them. Path inefficiency (successes only) measures
-        the straight line to the goal circle (straight − goal radius): a trial ends there."""
+        """Per-trial metrics as docs/evaluation.md defines them. Path inefficiency (successes
+        only) measures the straight line to the goal circle (straight − goal radius): a trial
+        ends there."""
         checks = np.array([c.ace_checks for c in self.cycles], float)
         evaluated = np.array([c.search.paths_evaluated for c in self.cycles], float)
         first = [

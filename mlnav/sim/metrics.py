@@ -1,4 +1,5 @@
-"""Aggregate per-trial metrics per terrain class, as SPEC §8 / paper Table I define them.
+"""Aggregate per-trial metrics per terrain class, as the paper's Table I defines them, with the
+additions of docs/evaluation.md.
 
 - success rate (%): successful trials / trials;
 - path inefficiency (%): mean over *successful* trials of (driven − straight) / straight;
@@ -21,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-# Table I's metrics, in the paper's row order, then the additions SPEC §8 asks for.
+# Table I's metrics, in the paper's row order, then the project's additions (docs/evaluation.md).
 TABLE_METRICS = (
     "success_rate_pct",
     "path_inefficiency_pct",

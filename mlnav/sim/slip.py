@@ -1,4 +1,5 @@
-"""Imperfect execution (SPEC §8): wheel slip, heading error and localization error.
+"""Imperfect execution (docs/concepts.md, The closed loop): wheel slip, heading error and
+localization error.
 
 Each cycle the rover believes it stands at an *estimate* of its true pose
 (:meth:`SlipModel.localize`) and plans from there. Executing, it replays the planned motion's

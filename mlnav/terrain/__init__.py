@@ -1,6 +1,6 @@
-"""Synthetic and real terrain (SPEC §5): fractal relief, planar slope, Golombek rocks, craters,
-named presets (``conf/terrain/*.yaml``), a DEM loader, and the terrain seeds of the dataset
-and of the Monte Carlo. Every map is a ``mlnav.grid.Grid``."""
+"""Synthetic and real terrain (docs/concepts.md, Terrain): fractal relief, planar slope, Golombek
+rocks, craters, named presets (``conf/terrain/*.yaml``), a DEM loader, and the terrain seeds of the
+dataset and of the Monte Carlo. Every map is a ``mlnav.grid.Grid``."""
 
 from mlnav.terrain.craters import CraterParams, Craters, crater_relief, sample_craters
 from mlnav.terrain.dem import DemError, DemInfo, load_dem, overlay_rocks, read_dem

@@ -120,8 +120,8 @@ def sample_rocks(
     Diameters are binned log-uniformly in [d_min, d_max]; each bin [D1, D2] gets a Poisson
     count whose mean makes its expected covered area exactly ``(F(D1) - F(D2)) * area``:
     ``mean = (F(D1) - F(D2)) * area / E[pi D^2 / 4]``, the expectation taken over the
-    log-uniform diameter drawn inside the bin. (SPEC §5's ``pi D_mid^2 / 4`` is the same to
-    first order; using the in-bin expectation keeps the CFA unbiased at every bin edge.)
+    log-uniform diameter drawn inside the bin. (The bin-midpoint area ``pi D_mid^2 / 4`` is the same
+    to first order; using the in-bin expectation keeps the CFA unbiased at every bin edge.)
     Centres are uniform over the extent. The expected sampled CFA at D is therefore
     ``F(D) - F(d_max)`` (rocks above d_max are not drawn; < 1e-4 for the defaults).
     """

@@ -7,9 +7,9 @@ one component's parameters (say the rock abundance) leaves every other component
 fractal relief, the slope) unchanged, and equal seeds of two presets give unrelated terrains.
 New components must take a new stream number, never reuse or renumber one.
 
-The terrain class follows the paper (SPEC §5): benign iff slope < 15° and rock abundance
-k <= 0.07, complex otherwise. Slope and k are the *drawn* values of the terrain's plane and
-rock population; the fractal relief is detrended, so the map's least-squares slope is the
+The terrain class follows the paper (docs/concepts.md, Terrain): benign iff slope < 15° and rock
+abundance k <= 0.07, complex otherwise. Slope and k are the *drawn* values of the terrain's plane
+and rock population; the fractal relief is detrended, so the map's least-squares slope is the
 drawn slope.
 
 Map frame: the Grid's origin is (0, 0), the lower-left (south-west) corner; x east along

@@ -1,5 +1,5 @@
 """ACE is conservative: wherever the wheels actually rest inside their boxes, the rover state
-(point kinematics) lies inside the ACE bounds (SPEC §4). Zero exceptions are allowed."""
+(point kinematics) lies inside the ACE bounds (docs/concepts.md, ACE). Zero exceptions are allowed."""
 
 import itertools
 
@@ -117,7 +117,7 @@ def test_propagation_is_conservative_for_any_boxes(ace, seed, spread, width):
 
 def test_bounds_are_attained_at_box_corners(ace):
     """The closed-form pitch, roll, rocker and bogie bounds are exact: some corner of the
-    2⁶ wheel-height box reaches each of them (monotonicity, SPEC §4)."""
+    2⁶ wheel-height box reaches each of them (monotonicity, docs/concepts.md, ACE)."""
     rover, fp = ace.rover, ace.footprint
     rng = np.random.default_rng(7)
     n = 40

@@ -16,7 +16,7 @@ def test_flat_ground_is_nominal(rover):
     s = rover_state(rover, flat())
     for q in (s.pitch, s.roll, s.rocker, s.bogie_left, s.bogie_right, s.z_origin):
         assert float(q) == pytest.approx(0.0, abs=1e-12)
-    # zD on flat ground is the differential pivot height 0.893 m (SPEC §4).
+    # zD on flat ground is the differential pivot height 0.893 m (docs/concepts.md, ACE).
     np.testing.assert_allclose(s.z_diff, [0.893, 0.893], atol=1e-9)
     np.testing.assert_allclose(s.belly_corner_heights(rover), rover.belly_height, atol=1e-9)
 
@@ -75,7 +75,7 @@ def test_diff_pivot_roll_lever_is_spec_literal(rover):
     spec = dataclasses.replace(rover, roll_lever="diff_pivot")
     z = flat()
     z[:3] += 0.10
-    # SPEC §4 literally: asin(0.10 / (2 × 0.7996)) = 3.585°
+    # With the pivot track as the lever: asin(0.10 / (2 × 0.7996)) = 3.585°
     assert math.degrees(float(rover_state(spec, z).roll)) == pytest.approx(3.585, abs=1e-3)
 
 

@@ -6,7 +6,7 @@ from mlnav.ace.rover import RoverConfigError, load_rover, rover_from_config
 
 
 def test_derived_side_view_constants_match_spec(rover):
-    # SPEC §4: phi_M = 41.63°, l_MR = 1.075, l_BM = 0.602, phi_F = 21.82°, l_FB = 1.683,
+    # docs/concepts.md, ACE: phi_M = 41.63°, l_MR = 1.075, l_BM = 0.602, phi_F = 21.82°, l_FB = 1.683,
     # l_DF = 1.083, kappa_d0 = 35.57°.
     assert math.degrees(rover.phi_m) == pytest.approx(41.63, abs=0.01)
     assert rover.l_mr == pytest.approx(1.075, abs=1e-3)

@@ -1,4 +1,4 @@
-"""Perception: range, field of view, occlusion, noise and fusion of local maps (SPEC §8)."""
+"""Perception: range, field of view, occlusion, noise and fusion of local maps (docs/concepts.md, Perception)."""
 
 from __future__ import annotations
 

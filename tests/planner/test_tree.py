@@ -1,6 +1,6 @@
-"""ENav path tree (SPEC §6): counts, pose sampling, continuity, shared prefixes, frames.
+"""ENav path tree (docs/concepts.md, The planner): counts, pose sampling, continuity, shared prefixes, frames.
 
-Rover frame: x forward, y left, psi CCW from +x (SPEC §2). Expected values are derived by
+Rover frame: x forward, y left, psi CCW from +x (docs/concepts.md, Conventions). Expected values are derived by
 hand in the comment next to each assertion.
 """
 
@@ -142,7 +142,7 @@ def test_unique_pose_count_by_hand(name, n_unique):
 
 def test_default_paths_have_24_driving_poses_and_padding():
     tree = load_tree("default")
-    # 2 arcs × 3 m / 0.25 m = 24 driving poses (SPEC §6) + 0..20 turn poses
+    # 2 arcs × 3 m / 0.25 m = 24 driving poses (docs/concepts.md, The planner) + 0..20 turn poses
     np.testing.assert_array_equal(tree.n_poses - tree.n_turn_poses, 24)
     assert tree.path_pose_index.shape == (1694, 44)  # 24 + 20 for the 180° turn
     col = np.arange(tree.path_pose_index.shape[1])

@@ -50,7 +50,7 @@ def test_report_tables_targets_and_figures(tmp_path):
         "MLNav† (mlnav_dagger)",
         "Oracle† (oracle_dagger)",
     ]
-    assert benign.header[0] == "Variant" and len(benign.header) == 1 + 8  # SPEC §8's metrics
+    assert benign.header[0] == "Variant" and len(benign.header) == 1 + 8  # Table I's metrics
     # Wilson interval of 2/2 successes: centre (1 + 1.92/2) / 2.92 = 0.671, half 1.96·0.49/2.92
     # = 0.329 -> [34.2, 100] %; the paper's Baseline benign is 100, MLNav† benign 99.9
     assert cell(benign, "Baseline (baseline)", "Success rate (%)") == "100 [34.2, 100] (100)"

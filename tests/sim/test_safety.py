@@ -1,4 +1,4 @@
-"""Safety is absolute (SPEC, guide §1): no heuristic — random, adversarial, constant, NaN or
+"""Safety is absolute (the project's first rule): no heuristic — random, adversarial, constant, NaN or
 inf — may make the rover execute a path that failed ACE on its map or break a limit on the
 true terrain. A bad heuristic may only cost ACE checks."""
 
