@@ -1,4 +1,4 @@
-"""The deployed heuristic's recipe, as `dvc exp run -S scale=paper` runs it: each stage's
+"""The deployed heuristic's recipe, as `dvc repro` at `scale: paper` runs it: each stage's
 command in dvc.yaml composed with Hydra at that scale, and the chain checked (what is trained,
 what is refined, what is exported), beside the demo scale's; and Table III's stages on the
 real-terrain suite against params.yaml, the configs and the report stage."""

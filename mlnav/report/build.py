@@ -100,9 +100,13 @@ def command_of(scale: str | None) -> str:
     """The command that reproduces a run of ``scale`` with the pipeline."""
     if scale == "demo":
         return "`make demo` (`dvc repro` at params.yaml's `scale: demo`)"
+    if scale == "full":
+        return "`make full` (`dvc repro` at params.yaml's `scale: full`, every variant)"
     if scale is None:
         return "`python -m pipelines.report` (scale unknown: no `scale=` in eval_overrides)"
-    return f"`dvc exp run -S scale={scale}` (`dvc repro` with params.yaml's `scale: {scale}`)"
+    return (
+        f"`python -m pipelines.set_params scale={scale}`, then `dvc repro` (docs/reproduction.md)"
+    )
 
 
 def code_versions(runs: Sequence[VariantRun]) -> dict[str, list[str]]:
