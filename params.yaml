@@ -1,4 +1,5 @@
-# Parameters of the DVC pipeline (dvc.yaml); change them with `dvc exp run -S key=value`.
+# Parameters of the DVC pipeline (dvc.yaml); change them with `dvc exp run -S key=value`, or
+# for a long run that must resume, `python -m pipelines.set_params key=value` then `dvc repro`.
 # Everything else is in the Hydra configs under conf/, which the stages list as deps.
 scale: demo              # test | demo | full | paper (conf/scale/, conf/eval/)
 workers: 2               # processes for the dataset and the Monte Carlo runs

@@ -1,7 +1,7 @@
 # python -m pipelines.release [scale=<the run's scale>] [out_dir=pretrained]
 # Ships a finished pipeline run's deployed heuristic: copies models/heuristic.onnx into
 # out_dir with its model card (README.md) and metrics.json (mlnav/report/model_card.py).
-# Run it after `dvc repro` (or `dvc exp run -S scale=...`) of the scale you ship.
+# Run it after the finished `dvc repro` of the scale you ship (`make full`: make release).
 defaults:
   - scale: demo          # the run's scale: its deploy_model says which Table II row it is
   - _self_
