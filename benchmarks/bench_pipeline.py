@@ -20,6 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks.common import parser, print_table, write_json  # noqa: E402
+from mlnav.report.evaluations import evaluation_wall_s  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_PAIRS, PAPER_TRAIN, PAPER_TRIALS = 12_000, 9_500, 1_500
@@ -83,11 +84,9 @@ def main() -> None:
         trials = int(d["trials"])
         per_trial_core = float(run["trial_wall_s_sum"]) / max(trials, 1)
         paper = per_trial_core * PAPER_TRIALS / args.cores
-        wall, work = float(run["wall_s"]), f"{trials} trials"
+        wall, work = evaluation_wall_s(d), f"{trials} trials"
         if int(run.get("trials_run", trials)) < trials:
-            # A resumed run's own call ran only some trials: its trials' times, on its workers.
             workers = max(int((run.get("runner") or {}).get("workers") or 1), 1)
-            wall = float(run["trial_wall_s_sum"]) / workers
             work = f"{trials} trials (resumed: trial times / {workers} workers)"
         total_eval += wall
         rows.append(

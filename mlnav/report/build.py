@@ -43,7 +43,13 @@ from mlnav.report.document import (
     to_html,
     to_markdown,
 )
-from mlnav.report.evaluations import VARIANT_LABELS, VariantRun, load_runs, run_classes
+from mlnav.report.evaluations import (
+    VARIANT_LABELS,
+    VariantRun,
+    evaluation_wall_s,
+    load_runs,
+    run_classes,
+)
 from mlnav.report.examples import draw_examples, pick_per_class
 from mlnav.report.plots import plot_figures
 from mlnav.report.targets import Target, ratios_table, safety_line, targets, targets_table
@@ -138,7 +144,7 @@ def stage_minutes(
         with models_csv.open() as f:
             minutes = [float(r["train_minutes"]) for r in csv.DictReader(f)]
         out.append((f"training ({len(minutes)} models)", sum(minutes)))
-    walls = [float((r.aggregate.get("run") or {}).get("wall_s", math.nan)) for r in runs]
+    walls = [evaluation_wall_s(r.aggregate) for r in runs]
     walls = [w for w in walls if math.isfinite(w)]
     if walls:
         out.append((f"evaluation ({len(walls)} variants)", sum(walls) / 60))

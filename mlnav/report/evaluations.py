@@ -87,6 +87,20 @@ class VariantRun:
         return (self.aggregate.get("by_class") or {}).get(terrain_class) or {}
 
 
+def evaluation_wall_s(aggregate: Mapping[str, Any]) -> float:
+    """Seconds an evaluation took: its run's wall time, or, for a run that resumed (its last
+    call ran only some of the trials), its trials' summed times over its workers. NaN without
+    a run record."""
+    run = aggregate.get("run") or {}
+    if not run:
+        return math.nan
+    trials = int(aggregate.get("trials", 0))
+    if int(run.get("trials_run", trials)) < trials:
+        workers = max(int((run.get("runner") or {}).get("workers") or 1), 1)
+        return _num(run.get("trial_wall_s_sum")) / workers
+    return _num(run.get("wall_s"))
+
+
 def _num(v: Any) -> float:
     return float("nan") if v is None else float(v)
 

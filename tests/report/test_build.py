@@ -2,6 +2,7 @@
 CIs and the paper's values, Table II under one heading, pictures, provenance last; the
 generated blocks it publishes; the CLI's error for a missing run."""
 
+import math
 import os
 import re
 import subprocess
@@ -323,3 +324,22 @@ def test_the_provenance_names_each_scales_own_command():
     # the long scales resume with set_params + dvc repro (dvc exp run deletes unfinished work)
     assert command_of("paper").startswith("`python -m pipelines.set_params scale=paper`")
     assert "scale unknown" in command_of(None)
+
+
+def test_a_resumed_evaluation_counts_every_sitting():
+    from mlnav.report.evaluations import evaluation_wall_s
+
+    fresh = {"trials": 6, "run": {"wall_s": 90.0, "trials_run": 6, "trial_wall_s_sum": 170.0}}
+    # the last call found every trial done: its 1 s wall says nothing of the work
+    resumed = {
+        "trials": 6,
+        "run": {
+            "wall_s": 1.0,
+            "trials_run": 0,
+            "trial_wall_s_sum": 240.0,
+            "runner": {"workers": 2},
+        },
+    }
+    assert evaluation_wall_s(fresh) == 90.0
+    assert evaluation_wall_s(resumed) == 120.0
+    assert math.isnan(evaluation_wall_s({"trials": 6}))
