@@ -11,7 +11,7 @@ from pathlib import Path
 
 from mlnav.report.build import build_report, command_of, scale_of
 from mlnav.report.document import Table, parse_markdown
-from mlnav.report.evaluations import load_runs, variant_order
+from mlnav.report.evaluations import evaluation_wall_s, load_runs, variant_order
 from mlnav.report.table1 import PAPER_TABLE_I
 from mlnav.report.targets import targets
 from tests.report.fakes import MODELS_MD, REPORT_SECTIONS, fake_eval_dir, trial, write_run
@@ -327,8 +327,6 @@ def test_the_provenance_names_each_scales_own_command():
 
 
 def test_a_resumed_evaluation_counts_every_sitting():
-    from mlnav.report.evaluations import evaluation_wall_s
-
     fresh = {"trials": 6, "run": {"wall_s": 90.0, "trials_run": 6, "trial_wall_s_sum": 170.0}}
     # the last call found every trial done: its 1 s wall says nothing of the work
     resumed = {
