@@ -52,7 +52,16 @@ from mlnav.report.evaluations import (
 )
 from mlnav.report.examples import draw_examples, pick_per_class
 from mlnav.report.plots import plot_figures
-from mlnav.report.targets import Target, ratios_table, safety_line, targets, targets_table
+from mlnav.report.targets import (
+    INFLUENCE_NOTE,
+    Target,
+    influence_pairs,
+    influence_table,
+    ratios_table,
+    safety_line,
+    targets,
+    targets_table,
+)
 
 # The generated blocks, by the document that shows each: README.md's headline,
 # docs/evaluation.md's table1, targets and table3, docs/models.md's table2.
@@ -87,6 +96,11 @@ class Inputs:
     def all_targets(self) -> list[Target]:
         """Table I's targets, then Table III's (none when it was not run)."""
         return [*self.targets, *table3.targets_of(self.real)]
+
+    @property
+    def influence(self) -> Table | None:
+        """The drives that carry the checks ratios most (None when no ratio has trials)."""
+        return influence_table(influence_pairs(self.runs, self.classes, self.real.runs))
 
     @property
     def models_text(self) -> str | None:
@@ -241,6 +255,13 @@ def headline_section(inp: Inputs) -> list[Block]:
     return blocks
 
 
+def influence_section(inp: Inputs) -> list[Block]:
+    table = inp.influence
+    if table is None:
+        return []
+    return [Heading(3, "The drives that carry the ratios"), Paragraph(INFLUENCE_NOTE), table]
+
+
 def table_one_section(inp: Inputs) -> list[Block]:
     blocks: list[Block] = [
         Heading(2, "Table I: closed-loop Monte Carlo evaluation"),
@@ -391,10 +412,12 @@ def generated_blocks(inp: Inputs) -> dict[str, str]:
     ]
     models = models_body(text) if text else to_markdown([_missing_models(inp.models_md)], Path())
     real_body = table_three_body(inp, _bold)
+    table = inp.influence
+    influence = [INFLUENCE_NOTE, markdown_table(table)] if table is not None else []
     return {
         "headline": "\n\n".join(headline),
         "table1": "\n\n".join([about, table1.TABLE_NOTE, *tables]),
-        "targets": "\n\n".join([about, markdown_table(targets_table(inp.all_targets))]),
+        "targets": "\n\n".join([about, markdown_table(targets_table(inp.all_targets)), *influence]),
         "table2": "\n\n".join([models_about, models.strip()]),
         "table3": "\n\n".join([real_about, to_markdown(real_body, Path()).strip()]),
     }
@@ -465,6 +488,7 @@ def build_report(
         *headline_section(inp),
         Heading(2, "Targets"),
         targets_table(inp.all_targets),
+        *influence_section(inp),
         *table_one_section(inp),
         *table_two_section(inp),
     ]

@@ -39,6 +39,7 @@ VARIANT_LABELS = {
     "oracle_dagger_ff": "Oracle†-FF",
 }
 CLASS_ORDER = ("benign", "complex")
+CHECKS_METRIC = "ace_checks_per_cycle"
 # Classes that pool a whole run: every class ("all"), the real suite's windows ("real").
 POOLED_CLASSES = ("all", "real")
 
@@ -169,6 +170,61 @@ def paired_checks(a: VariantRun, b: VariantRun, terrain_class: str) -> dict[str,
     )
     nan = float("nan")
     return {"ratio": ratio(va, vb), "ci": [nan, nan], "units": 0, "trials": 0, "a": va, "b": vb}
+
+
+def ratio_influence(
+    a: VariantRun, b: VariantRun, terrain_class: str, n: int = 3
+) -> list[dict[str, Any]]:
+    """The ``n`` drives that carry the ACE-checks ratio ``a`` / ``b`` on ``terrain_class`` most:
+    the ratio pooled over the trials both drove, recomputed without each trial in turn, largest
+    change first. One drive that moves a pooled ratio far (a dead end where every cycle checks
+    thousands of poses) says more about that drive than about the heuristic.
+
+    Each entry: ``trial_id``, both sides' checks per cycle, cycles and outcome (``a_*``,
+    ``b_*``), ``without`` (the ratio without the trial) and ``ratio`` (with every trial).
+    Empty when fewer than two trials pair.
+    """
+    from mlnav.sim.metrics import NO_START
+
+    def usable(rows: Sequence[Mapping[str, Any]]) -> dict[str, Mapping[str, Any]]:
+        return {
+            str(t["trial_id"]): t
+            for t in rows
+            if t.get("outcome") != NO_START
+            and math.isfinite(_num(t.get(CHECKS_METRIC)))
+            and _num(t.get("cycles")) > 0
+        }
+
+    a_by, b_by = usable(a.trials_of(terrain_class)), usable(b.trials_of(terrain_class))
+    ids = sorted(a_by.keys() & b_by.keys())
+    if len(ids) < 2:
+        return []
+
+    def parts(by: Mapping[str, Mapping[str, Any]]) -> tuple[dict[str, float], dict[str, float]]:
+        cycles = {i: _num(by[i]["cycles"]) for i in ids}
+        return {i: _num(by[i][CHECKS_METRIC]) * cycles[i] for i in ids}, cycles
+
+    (ca, wa), (cb, wb) = parts(a_by), parts(b_by)
+    ta, tw_a, tb, tw_b = sum(ca.values()), sum(wa.values()), sum(cb.values()), sum(wb.values())
+    whole = ratio(ta / tw_a, tb / tw_b)
+    out = []
+    for i in ids:
+        without = ratio((ta - ca[i]) / (tw_a - wa[i]), (tb - cb[i]) / (tw_b - wb[i]))
+        out.append(
+            {
+                "trial_id": i,
+                "a_checks": ca[i] / wa[i],
+                "a_cycles": int(wa[i]),
+                "a_outcome": str(a_by[i].get("outcome", "")),
+                "b_checks": cb[i] / wb[i],
+                "b_cycles": int(wb[i]),
+                "b_outcome": str(b_by[i].get("outcome", "")),
+                "without": without,
+                "ratio": whole,
+            }
+        )
+    out.sort(key=lambda e: -abs(e["ratio"] - e["without"]) if math.isfinite(e["without"]) else 0)
+    return out[:n]
 
 
 def fmt_ratio(p: Mapping[str, Any], digits: int = 3) -> str:

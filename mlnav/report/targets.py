@@ -36,6 +36,7 @@ from mlnav.report.evaluations import (
     fmt,
     fmt_ratio,
     paired_checks,
+    ratio_influence,
 )
 
 CHECKS = "ace_checks_per_cycle"
@@ -233,6 +234,57 @@ def real_terrain_targets(runs: Sequence[VariantRun]) -> list[Target]:
         ),
         safety_target(runs, [REAL], REAL),
     ]
+
+
+INFLUENCE_MIN = 0.05  # a drive is listed when leaving it out moves the ratio by this share
+INFLUENCE_NOTE = (
+    "The drives that carry each ACE-checks ratio most: the ratio pooled over the same trials, "
+    "and again without one drive. A ratio that one drive moves far (a dead end where every "
+    "cycle checks thousands of poses) rests on that drive; more terrains narrow it."
+)
+
+
+def influence_pairs(
+    runs: Sequence[VariantRun], classes: Sequence[str], real_runs: Sequence[VariantRun] = ()
+) -> list[tuple[VariantRun, VariantRun, str]]:
+    """The ratios :func:`influence_table` explains: MLNav† / Oracle† on each class, and on the
+    real-terrain suite (pooled) MLNav† / Baseline, where those variants ran."""
+    by, real = {r.name: r for r in runs}, {r.name: r for r in real_runs}
+    out = []
+    if "mlnav_dagger" in by and "oracle_dagger" in by:
+        out += [(by["mlnav_dagger"], by["oracle_dagger"], c) for c in classes]
+    if "mlnav_dagger" in real and "baseline" in real:
+        out.append((real["mlnav_dagger"], real["baseline"], REAL))
+    return out
+
+
+def influence_table(
+    pairs: Sequence[tuple[VariantRun, VariantRun, str]], n: int = 3
+) -> Table | None:
+    """A row per drive of :func:`mlnav.report.evaluations.ratio_influence` that moves its ratio
+    by at least :data:`INFLUENCE_MIN`, at most ``n`` per ratio (one "none" row for a ratio no
+    drive moves that far); None when no ratio has trials to pair."""
+
+    def side(e: Mapping[str, float | str], s: str) -> str:
+        return f"{fmt(float(e[f'{s}_checks']))} × {e[f'{s}_cycles']} ({e[f'{s}_outcome']})"
+
+    rows = []
+    for a, b, cls in pairs:
+        top = ratio_influence(a, b, cls, n)
+        if not top:
+            continue
+        name = f"{a.label} / {b.label} = {float(top[0]['ratio']):.2f}"
+        moving = [e for e in top if abs(e["without"] / e["ratio"] - 1) >= INFLUENCE_MIN]
+        for e in moving:
+            drive = str(e["trial_id"])
+            rows.append([name, cls, drive, side(e, "a"), side(e, "b"), f"{e['without']:.2f}"])
+        if not moving:
+            rows.append([name, cls, f"none moves it by {INFLUENCE_MIN * 100:.0f} %", "", "", ""])
+    if not rows:
+        return None
+    sides = ["A: checks/cycle × cycles", "B: checks/cycle × cycles"]
+    header = ["Ratio", "Terrain", "Drive", *sides, "Ratio without it"]
+    return Table(header, rows, ["l", "l", "l", "r", "r", "r"])
 
 
 def targets_table(tg: Sequence[Target]) -> Table:
