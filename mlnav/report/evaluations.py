@@ -165,8 +165,8 @@ def paired_checks(a: VariantRun, b: VariantRun, terrain_class: str) -> dict[str,
             return paired_ratio(ta, tb, unit="trial_id", strata="terrain_name")
         return paired_ratio(ta, tb)
     va, vb = (
-        a.metric(terrain_class, "ace_checks_per_cycle"),
-        b.metric(terrain_class, "ace_checks_per_cycle"),
+        a.metric(terrain_class, CHECKS_METRIC),
+        b.metric(terrain_class, CHECKS_METRIC),
     )
     nan = float("nan")
     return {"ratio": ratio(va, vb), "ci": [nan, nan], "units": 0, "trials": 0, "a": va, "b": vb}
@@ -223,8 +223,13 @@ def ratio_influence(
                 "ratio": whole,
             }
         )
-    out.sort(key=lambda e: -abs(e["ratio"] - e["without"]) if math.isfinite(e["without"]) else 0)
+    # Largest change first; a ratio undefined without the trial (NaN) last.
+    out.sort(key=lambda e: _change(e["ratio"], e["without"]), reverse=True)
     return out[:n]
+
+
+def _change(whole: float, without: float) -> float:
+    return abs(whole - without) if math.isfinite(whole) and math.isfinite(without) else -1.0
 
 
 def fmt_ratio(p: Mapping[str, Any], digits: int = 3) -> str:
