@@ -24,6 +24,9 @@ from mlnav.report.evaluations import evaluation_wall_s  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_PAIRS, PAPER_TRAIN, PAPER_TRIALS = 12_000, 9_500, 1_500
+# (folder, figure prefix, extrapolated to the paper's 1,500 terrains): Table I's evaluations,
+# then Table III's on the real-terrain suite (a fixed list of windows: nothing to extrapolate).
+SUITES = (("reports/eval", "evaluate", True), ("reports/eval_real", "evaluate_real", False))
 
 
 def paper_epochs(model: str) -> int:
@@ -75,26 +78,28 @@ def main() -> None:
         figures[f"train_{d['model']}_min"] = float(d["train_seconds"]) / 60
         figures[f"train_{d['model']}_paper_cpu_h"] = paper / 3600
 
-    total_eval = 0.0
-    for a in sorted((root / "reports/eval").glob("*/aggregate.json")):
-        d = json.loads(a.read_text())
-        run = d.get("run") or {}
-        if not run:
-            continue
-        trials = int(d["trials"])
-        per_trial_core = float(run["trial_wall_s_sum"]) / max(trials, 1)
-        paper = per_trial_core * PAPER_TRIALS / args.cores
-        wall, work = evaluation_wall_s(d), f"{trials} trials"
-        if int(run.get("trials_run", trials)) < trials:
-            workers = max(int((run.get("runner") or {}).get("workers") or 1), 1)
-            work = f"{trials} trials (resumed: trial times / {workers} workers)"
-        total_eval += wall
-        rows.append(
-            [f"evaluate {d['variant']}", work, wall / 60, f"{PAPER_TRIALS} trials", paper / 60]
-        )
-        figures[f"evaluate_{d['variant']}_min"] = wall / 60
-        figures[f"evaluate_{d['variant']}_paper_min"] = paper / 60
-    figures["evaluate_total_min"] = total_eval / 60
+    for folder, key, synthetic in SUITES:
+        total = 0.0
+        for a in sorted((root / folder).glob("*/aggregate.json")):
+            d = json.loads(a.read_text())
+            run = d.get("run") or {}
+            if not run:
+                continue
+            trials = int(d["trials"])
+            wall, work = evaluation_wall_s(d), f"{trials} trials"
+            if int(run.get("trials_run", trials)) < trials:
+                workers = max(int((run.get("runner") or {}).get("workers") or 1), 1)
+                work = f"{trials} trials (resumed: trial times / {workers} workers)"
+            total += wall
+            figures[f"{key}_{d['variant']}_min"] = wall / 60
+            paper_work, paper_min = "–", "–"
+            if synthetic:
+                per_trial_core = float(run["trial_wall_s_sum"]) / max(trials, 1)
+                paper_min = per_trial_core * PAPER_TRIALS / args.cores / 60
+                paper_work = f"{PAPER_TRIALS} trials"
+                figures[f"{key}_{d['variant']}_paper_min"] = paper_min
+            rows.append([f"{key} {d['variant']}", work, wall / 60, paper_work, paper_min])
+        figures[f"{key}_total_min"] = total / 60
     print_table(
         f"pipeline stage times (measured) and paper scale (dataset and trials on "
         f"{args.cores} cores; training on one CPU process)",

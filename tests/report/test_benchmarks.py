@@ -87,6 +87,12 @@ def test_pipeline_times_of_a_resumed_evaluation_sum_its_trials(tmp_path, monkeyp
         (tmp_path / "reports/eval" / name).mkdir(parents=True)
         agg = {"variant": name, "trials": 6, "run": {**run, "runner": {"workers": 2}}}
         (tmp_path / "reports/eval" / name / "aggregate.json").write_text(json.dumps(agg))
+    real = tmp_path / "reports/eval_real/baseline"
+    real.mkdir(parents=True)
+    run = {"wall_s": 30.0, "trials_run": 4, "trial_wall_s_sum": 55.0, "runner": {"workers": 2}}
+    (real / "aggregate.json").write_text(
+        json.dumps({"variant": "baseline", "trials": 4, "run": run})
+    )
     out = tmp_path / "b.json"
     argv = ["bench_pipeline.py", "--root", str(tmp_path), "--cores", "2", "--json", str(out)]
     monkeypatch.setattr(sys, "argv", argv)
@@ -95,3 +101,7 @@ def test_pipeline_times_of_a_resumed_evaluation_sum_its_trials(tmp_path, monkeyp
     assert figures["evaluate_fresh_min"] == pytest.approx(1.5)  # 90 s
     assert figures["evaluate_resumed_min"] == pytest.approx(2.0)  # 240 s / 2 workers
     assert figures["evaluate_total_min"] == pytest.approx(3.5)
+    # Table III's suite: its own rows, not extrapolated to the paper's terrains
+    assert figures["evaluate_real_baseline_min"] == pytest.approx(0.5)
+    assert figures["evaluate_real_total_min"] == pytest.approx(0.5)
+    assert "evaluate_real_baseline_paper_min" not in figures
