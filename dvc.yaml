@@ -147,7 +147,7 @@ stages:
       - mlnav/runs.py
       - mlnav/planner/heuristic_onnx.py
       - mlnav/report/document.py
-      - mlnav/terrain/fractal.py
+      - mlnav/terrain
       - mlnav/report/table2.py
       - mlnav/report/pictures.py
       - conf/compare.yaml
@@ -181,7 +181,7 @@ stages:
       - mlnav/cli.py
       - mlnav/config.py
       - mlnav/ace
-      - mlnav/terrain/fractal.py
+      - mlnav/terrain
       - mlnav/grid.py
       - mlnav/heuristic_contract.py
       - mlnav/io.py
@@ -221,6 +221,7 @@ stages:
         - mlnav/workers.py
         - conf/evaluate.yaml
         - conf/eval/${scale}.yaml
+        - conf/scale/${scale}.yaml
         - conf/experiment/${item}.yaml
         - conf/planner
         - conf/tree
@@ -271,6 +272,7 @@ stages:
         - mlnav/workers.py
         - conf/evaluate.yaml
         - conf/eval/${scale}.yaml
+        - conf/scale/${scale}.yaml
         - conf/experiment/${item}.yaml
         - conf/planner
         - conf/tree
@@ -324,6 +326,7 @@ stages:
         - mlnav/workers.py
         - conf/evaluate.yaml
         - conf/eval/${scale}.yaml
+        - conf/scale/${scale}.yaml
         - conf/experiment/${item}.yaml
         - conf/planner
         - conf/tree
@@ -372,6 +375,7 @@ stages:
         - mlnav/workers.py
         - conf/evaluate.yaml
         - conf/eval/${scale}.yaml
+        - conf/scale/${scale}.yaml
         - conf/experiment/${item}.yaml
         - conf/planner
         - conf/tree
@@ -405,7 +409,8 @@ stages:
     deps:
       - pipelines/report.py
       - mlnav
-      - conf/report.yaml
+      # the report composes the evaluations' configs to re-drive its example drives
+      - conf
       - reports/models.md
       - reports/models.csv
       - data/dataset/index.json

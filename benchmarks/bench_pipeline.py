@@ -4,23 +4,27 @@ extrapolation to paper scale.
     python benchmarks/bench_pipeline.py [--json reports/bench_pipeline.json]
 
 Reads ``data/dataset/index.json`` (generation time), ``models/<m>/metrics.json`` (training
-time, epochs, samples) and ``reports/eval/<variant>/aggregate.json`` (Monte Carlo wall time,
-trials, summed trial time). Paper scale (conf/scale/paper.yaml, conf/eval/paper.yaml):
-12,000 pairs; 9,500 training samples × 60 epochs; 1,500 trials per variant. The extrapolation
-is linear in work per core (dataset pairs and trials are independent; a training epoch is
-linear in samples); it says nothing about GPU speed, which was not measured here.
+time, epochs, samples), ``reports/eval/<variant>/aggregate.json`` (Table I's Monte Carlo:
+wall time, trials, summed trial time) and ``reports/eval_real/<variant>/aggregate.json``
+(Table III's, on the real-terrain suite's fixed windows: measured, not extrapolated). A
+resumed evaluation counts its trials' summed times over the trials it ran at once. Paper
+scale (conf/scale/paper.yaml, conf/eval/paper.yaml): 12,000 pairs; 9,500 training samples ×
+60 epochs; 1,500 trials per variant. The extrapolation is linear in work per core (dataset
+pairs and trials are independent; a training epoch is linear in samples); it says nothing
+about GPU speed, which was not measured here.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
 import sys
 from pathlib import Path
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from benchmarks.common import parser, print_table, write_json  # noqa: E402
-from mlnav.report.evaluations import evaluation_wall_s  # noqa: E402
+from mlnav.report.evaluations import evaluation_wall_s, run_parallelism  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER_PAIRS, PAPER_TRAIN, PAPER_TRIALS = 12_000, 9_500, 1_500
@@ -79,7 +83,7 @@ def main() -> None:
         figures[f"train_{d['model']}_paper_cpu_h"] = paper / 3600
 
     for folder, key, synthetic in SUITES:
-        total = 0.0
+        walls = []
         for a in sorted((root / folder).glob("*/aggregate.json")):
             d = json.loads(a.read_text())
             run = d.get("run") or {}
@@ -88,10 +92,11 @@ def main() -> None:
             trials = int(d["trials"])
             wall, work = evaluation_wall_s(d), f"{trials} trials"
             if int(run.get("trials_run", trials)) < trials:
-                workers = max(int((run.get("runner") or {}).get("workers") or 1), 1)
-                work = f"{trials} trials (resumed: trial times / {workers} workers)"
-            total += wall
-            figures[f"{key}_{d['variant']}_min"] = wall / 60
+                n = run_parallelism(run)
+                work = f"{trials} trials (resumed: trial times / {n or '? (unknown)'} at once)"
+            if math.isfinite(wall):
+                walls.append(wall)
+                figures[f"{key}_{d['variant']}_min"] = wall / 60
             paper_work, paper_min = "–", "–"
             if synthetic:
                 per_trial_core = float(run["trial_wall_s_sum"]) / max(trials, 1)
@@ -99,7 +104,8 @@ def main() -> None:
                 paper_work = f"{PAPER_TRIALS} trials"
                 figures[f"{key}_{d['variant']}_paper_min"] = paper_min
             rows.append([f"{key} {d['variant']}", work, wall / 60, paper_work, paper_min])
-        figures[f"{key}_total_min"] = total / 60
+        if walls:
+            figures[f"{key}_total_min"] = sum(walls) / 60
     print_table(
         f"pipeline stage times (measured) and paper scale (dataset and trials on "
         f"{args.cores} cores; training on one CPU process)",

@@ -15,21 +15,21 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("mlnav", "pipelines")
 
 
-def _module_file(name: str) -> Path | None:
+def _module_file(name: str, root: Path = ROOT, packages=PACKAGES) -> Path | None:
     """The file of a dotted module of this repository (None for a third-party one)."""
-    if name.split(".")[0] not in PACKAGES:
+    if name.split(".")[0] not in packages:
         return None
-    base = ROOT.joinpath(*name.split("."))
+    base = root.joinpath(*name.split("."))
     for path in (base.with_suffix(".py"), base / "__init__.py"):
         if path.is_file():
             return path
     return None
 
 
-def _imports(path: Path) -> set[str]:
+def _imports(path: Path, root: Path = ROOT) -> set[str]:
     """Dotted names of every module ``path`` imports, at any depth of its code (a lazy import
     inside a function counts), with ``from X import y`` also giving ``X.y`` (a submodule)."""
-    package = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+    package = ".".join(path.relative_to(root).with_suffix("").parts)
     if path.name == "__init__.py":
         package = package.rsplit(".", 1)[0] + "._"  # a package's own level-1 import is itself
     names: set[str] = set()
@@ -47,18 +47,21 @@ def _imports(path: Path) -> set[str]:
     return names
 
 
-def _closure(module: str) -> set[Path]:
+def _closure(module: str, root: Path = ROOT, packages=PACKAGES) -> set[Path]:
     """Files of the repository's modules that running ``python -m module`` imports."""
     todo, seen = [module], set()
     while todo:
-        path = _module_file(todo.pop())
+        path = _module_file(todo.pop(), root, packages)
         if path is None or path in seen:
             continue
         seen.add(path)
-        todo.extend(_imports(path))
-        # Importing a.b.c runs a/__init__.py and a/b/__init__.py first.
-        rel = path.relative_to(ROOT).parts
-        for i in range(1, len(rel) - 1):
+        todo.extend(_imports(path, root))
+        # Importing a.b.c runs a/__init__.py and a/b/__init__.py first: every package above
+        # the file (a package's own __init__.py is the file itself).
+        rel = path.relative_to(root).with_suffix("").parts
+        if path.name == "__init__.py":
+            rel = rel[:-1]
+        for i in range(1, len(rel)):
             todo.append(".".join(rel[:i]))
     return seen
 
@@ -98,12 +101,40 @@ def _has_code(path: Path) -> bool:
     return not all(inert(n) for n in ast.parse(path.read_text()).body)
 
 
-def test_the_import_walk_sees_lazy_and_relative_imports():
-    # The walk is what makes the test above able to fail: the train stage's own script reaches
-    # the Lightning module through a lazy import inside a function.
-    files = {p.relative_to(ROOT).as_posix() for p in _closure("pipelines.train")}
-    assert "mlnav/models/train.py" in files
-    assert "mlnav/heuristic_contract.py" in files
+def test_the_import_walk_sees_lazy_relative_and_package_imports(tmp_path):
+    def write(rel: str, text: str = "") -> None:
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text(text)
+
+    write("pkg/__init__.py", "from . import core\n")
+    write("pkg/core.py", "X = 1\n")
+    write("pkg/sub/__init__.py", "")
+    write("pkg/sub/lazy.py", "def f():\n    from ..other import g\n    return g\n")
+    write("pkg/other.py", "import pkg.deep.leaf\n")
+    write("pkg/deep/__init__.py", "Y = 2\n")
+    write("pkg/deep/leaf.py", "")
+    write("pkg/unused.py", "")
+    write("app.py", "from pkg.sub import lazy\n")
+    files = {p.relative_to(tmp_path).as_posix() for p in _closure("app", tmp_path, ("app", "pkg"))}
+    assert files == {
+        "app.py",
+        "pkg/__init__.py",  # the package above pkg.sub, and its relative import of core
+        "pkg/core.py",
+        "pkg/sub/__init__.py",
+        "pkg/sub/lazy.py",  # `from pkg.sub import lazy`: a submodule
+        "pkg/other.py",  # a lazy, relative (level 2) import inside a function
+        "pkg/deep/__init__.py",  # `import pkg.deep.leaf` runs the package first
+        "pkg/deep/leaf.py",
+    }
+
+
+def test_the_walk_reaches_the_code_behind_the_stages():
+    # The train stage's script reaches the Lightning module through a lazy import; export's
+    # terrain import runs mlnav/terrain/__init__.py, which imports every terrain module.
+    train = {p.relative_to(ROOT).as_posix() for p in _closure("pipelines.train")}
+    assert {"mlnav/models/train.py", "mlnav/heuristic_contract.py"} <= train
+    export = {p.relative_to(ROOT).as_posix() for p in _closure("pipelines.export")}
+    assert {"mlnav/terrain/__init__.py", "mlnav/terrain/synthetic.py"} <= export
 
 
 @pytest.mark.parametrize("name,stage", _stages(), ids=[n for n, _ in _stages()])

@@ -580,8 +580,8 @@ def _belly_clearance(
 ) -> np.ndarray:
     """Lower bound (m) of the belly pan's height above the highest terrain under it."""
     # Belly point (xb, yb) height: mean(zD) + (xb - dx) sin(theta) + (c0 - dz) cos(theta)
-    # cos(phi) + yb sin(phi) (docs/concepts.md, ACE); each term bounded below on its own interval.
-    # The terrain is read relative to the reference plane, a·xb + b·yb at the pan point, so the
+    # cos(phi) + yb sin(phi); each term bounded below on its own interval. The terrain is read
+    # relative to the reference plane, a·xb + b·yb at the pan point, so the
     # pan is compared with it point by point: pan − plane is linear over a rectangle, its
     # lowest point at a corner, and the x and y terms are bounded at the ends of edge, sine
     # and plane slope.

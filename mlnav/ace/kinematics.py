@@ -68,10 +68,10 @@ def diff_pivot_height(rover: Rover, z_front: np.ndarray, z_bogie: np.ndarray) ->
 def roll_separation(rover: Rover) -> float:
     """Lateral lever (m) that turns the left-right difference of zD into body roll.
 
-    The usual roll formula divides by the differential pivots' track, 2 × 0.7996 m. But the
+    A roll lever equal to the differential pivots' track (2 × 0.7996 m) overestimates roll: the
     side-view zD is computed from the wheel heights as if the pivot sat in the wheels' vertical
-    plane, so on a side slope zD_left - zD_right grows with the *wheel* track (≈ 2 × 1.10 m) and the
-    pivot track overestimates roll by 1.38×. ``roll_lever: wheel_plane`` (default) uses the lateral
+    plane, so on a side slope zD_left - zD_right grows with the *wheel* track (≈ 2 × 1.10 m),
+    and the pivot track reads 1.38× the roll. ``roll_lever: wheel_plane`` (default) uses the lateral
     position of that plane, linearised at flat ground: a uniform side slope α then reads
     roll ≈ α (tested); ``roll_lever: diff_pivot`` keeps the pivot track, the more cautious
     lever.

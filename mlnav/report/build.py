@@ -143,11 +143,16 @@ def _short(version: str) -> str:
 
 
 def stage_minutes(
-    runs: Sequence[VariantRun], models_csv: Path, dataset_dir: Path | None
+    runs: Sequence[VariantRun],
+    models_csv: Path,
+    dataset_dir: Path | None,
+    real_runs: Sequence[VariantRun] = (),
 ) -> list[tuple[str, float]]:
-    """(stage, minutes) of the stages that record their run time: the dataset
-    (``index.json``), training and refining (``models.csv``), the evaluations
-    (``aggregate.json``); a stage without a record is left out."""
+    """(stage, minutes) of the stages that record their run time: the dataset's last run
+    (``index.json``), training and refining (``models.csv``), Table I's and Table III's
+    evaluations (``aggregate.json``, every sitting of a resumed one:
+    :func:`mlnav.report.evaluations.evaluation_wall_s`); a stage without a record is left
+    out."""
     out = []
     index = dataset_dir / "index.json" if dataset_dir else None
     if index is not None and index.is_file():
@@ -158,10 +163,11 @@ def stage_minutes(
         with models_csv.open() as f:
             minutes = [float(r["train_minutes"]) for r in csv.DictReader(f)]
         out.append((f"training ({len(minutes)} models)", sum(minutes)))
-    walls = [evaluation_wall_s(r.aggregate) for r in runs]
-    walls = [w for w in walls if math.isfinite(w)]
-    if walls:
-        out.append((f"evaluation ({len(walls)} variants)", sum(walls) / 60))
+    for name, group in (("evaluation", runs), ("real-terrain evaluation", real_runs)):
+        walls = [evaluation_wall_s(r.aggregate) for r in group]
+        walls = [w for w in walls if math.isfinite(w)]
+        if walls:
+            out.append((f"{name} ({len(walls)} variants)", sum(walls) / 60))
     return out
 
 
@@ -171,7 +177,7 @@ def _stage_times_text(minutes: Sequence[tuple[str, float]]) -> str:
     parts = ", ".join(f"{name} {m:.1f} min" for name, m in minutes)
     total = sum(m for _, m in minutes)
     return (
-        f"Run times the stages recorded (their last runs): {parts}; {total:.1f} min in all "
+        f"Run times the stages recorded: {parts}; {total:.1f} min in all "
         "(compare, export and report are not timed)."
     )
 
@@ -441,6 +447,9 @@ def gather_inputs(
     runs = load_runs(eval_dir)
     classes = run_classes(runs)
     models_md = Path(models_md)
+    real = table3.load_real(real_eval_dir)
+    dataset = Path(dataset_dir) if dataset_dir else None
+    minutes = stage_minutes(runs, models_md.with_suffix(".csv"), dataset, real.runs)
     return Inputs(
         Path(eval_dir),
         runs,
@@ -448,10 +457,8 @@ def gather_inputs(
         targets(runs, classes),
         models_md,
         scale_of(eval_overrides),
-        stage_minutes(
-            runs, models_md.with_suffix(".csv"), Path(dataset_dir) if dataset_dir else None
-        ),
-        table3.load_real(real_eval_dir),
+        minutes,
+        real,
     )
 
 

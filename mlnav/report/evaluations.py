@@ -88,17 +88,30 @@ class VariantRun:
         return (self.aggregate.get("by_class") or {}).get(terrain_class) or {}
 
 
+def run_parallelism(run: Mapping[str, Any]) -> int | None:
+    """Trials an evaluation ran at once: the local pool's workers or Ray's actors (None when
+    the config leaves it to the cluster)."""
+    runner = run.get("runner") or {}
+    n = (
+        runner.get("workers")
+        if runner.get("kind", "local") == "local"
+        else runner.get("num_actors")
+    )
+    return int(n) if n else None
+
+
 def evaluation_wall_s(aggregate: Mapping[str, Any]) -> float:
     """Seconds an evaluation took: its run's wall time, or, for a run that resumed (its last
-    call ran only some of the trials), its trials' summed times over its workers. NaN without
-    a run record."""
+    call ran only some of the trials), its trials' summed times over the trials it ran at
+    once (:func:`run_parallelism`), assuming every sitting ran as many. NaN without a run
+    record, or for a resumed run whose parallelism the config does not say."""
     run = aggregate.get("run") or {}
     if not run:
         return math.nan
     trials = int(aggregate.get("trials", 0))
     if int(run.get("trials_run", trials)) < trials:
-        workers = max(int((run.get("runner") or {}).get("workers") or 1), 1)
-        return _num(run.get("trial_wall_s_sum")) / workers
+        n = run_parallelism(run)
+        return _num(run.get("trial_wall_s_sum")) / n if n else math.nan
     return _num(run.get("wall_s"))
 
 
@@ -176,47 +189,44 @@ def ratio_influence(
     a: VariantRun, b: VariantRun, terrain_class: str, n: int = 3
 ) -> list[dict[str, Any]]:
     """The ``n`` drives that carry the ACE-checks ratio ``a`` / ``b`` on ``terrain_class`` most:
-    the ratio pooled over the trials both drove, recomputed without each trial in turn, largest
-    change first. One drive that moves a pooled ratio far (a dead end where every cycle checks
-    thousands of poses) says more about that drive than about the heuristic.
+    the ratio pooled over the trials both drove, exactly as :func:`paired_checks` pools it,
+    recomputed without each trial in turn, largest change first. One drive that moves a
+    pooled ratio far (a dead end where every cycle checks thousands of poses) says more about
+    that drive than about the heuristic.
 
-    Each entry: ``trial_id``, both sides' checks per cycle, cycles and outcome (``a_*``,
-    ``b_*``), ``without`` (the ratio without the trial) and ``ratio`` (with every trial).
-    Empty when fewer than two trials pair.
+    Each entry: ``trial_id``, both sides' checks per cycle (NaN where a side has none),
+    cycles and outcome (``a_*``, ``b_*``), ``without`` (the ratio without the trial, NaN when
+    nothing is left) and ``ratio`` (with every trial). Empty when fewer than two trials pair.
     """
     from mlnav.sim.metrics import NO_START
 
-    def usable(rows: Sequence[Mapping[str, Any]]) -> dict[str, Mapping[str, Any]]:
-        return {
-            str(t["trial_id"]): t
-            for t in rows
-            if t.get("outcome") != NO_START
-            and math.isfinite(_num(t.get(CHECKS_METRIC)))
-            and _num(t.get("cycles")) > 0
-        }
+    def drove(rows: Sequence[Mapping[str, Any]]) -> dict[str, Mapping[str, Any]]:
+        return {str(t["trial_id"]): t for t in rows if t.get("outcome") != NO_START}
 
-    a_by, b_by = usable(a.trials_of(terrain_class)), usable(b.trials_of(terrain_class))
+    a_by, b_by = drove(a.trials_of(terrain_class)), drove(b.trials_of(terrain_class))
     ids = sorted(a_by.keys() & b_by.keys())
     if len(ids) < 2:
         return []
 
     def parts(by: Mapping[str, Mapping[str, Any]]) -> tuple[dict[str, float], dict[str, float]]:
-        cycles = {i: _num(by[i]["cycles"]) for i in ids}
-        return {i: _num(by[i][CHECKS_METRIC]) * cycles[i] for i in ids}, cycles
+        # As paired_ratio: a trial without a finite value weighs nothing on that side.
+        value = {i: _num(by[i].get(CHECKS_METRIC)) for i in ids}
+        cycles = {i: _num(by[i].get("cycles")) if math.isfinite(value[i]) else 0.0 for i in ids}
+        return {i: value[i] * cycles[i] if cycles[i] else 0.0 for i in ids}, cycles
 
     (ca, wa), (cb, wb) = parts(a_by), parts(b_by)
     ta, tw_a, tb, tw_b = sum(ca.values()), sum(wa.values()), sum(cb.values()), sum(wb.values())
-    whole = ratio(ta / tw_a, tb / tw_b)
+    whole = ratio(_per(ta, tw_a), _per(tb, tw_b))
     out = []
     for i in ids:
-        without = ratio((ta - ca[i]) / (tw_a - wa[i]), (tb - cb[i]) / (tw_b - wb[i]))
+        without = ratio(_per(ta - ca[i], tw_a - wa[i]), _per(tb - cb[i], tw_b - wb[i]))
         out.append(
             {
                 "trial_id": i,
-                "a_checks": ca[i] / wa[i],
+                "a_checks": _per(ca[i], wa[i]),
                 "a_cycles": int(wa[i]),
                 "a_outcome": str(a_by[i].get("outcome", "")),
-                "b_checks": cb[i] / wb[i],
+                "b_checks": _per(cb[i], wb[i]),
                 "b_cycles": int(wb[i]),
                 "b_outcome": str(b_by[i].get("outcome", "")),
                 "without": without,
@@ -226,6 +236,11 @@ def ratio_influence(
     # Largest change first; a ratio undefined without the trial (NaN) last.
     out.sort(key=lambda e: _change(e["ratio"], e["without"]), reverse=True)
     return out[:n]
+
+
+def _per(total: float, cycles: float) -> float:
+    """Checks per cycle, NaN without a cycle."""
+    return total / cycles if cycles > 0 else math.nan
 
 
 def _change(whole: float, without: float) -> float:

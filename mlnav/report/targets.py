@@ -239,9 +239,11 @@ def real_terrain_targets(runs: Sequence[VariantRun]) -> list[Target]:
 
 INFLUENCE_MIN = 0.05  # a drive is listed when leaving it out moves the ratio by this share
 INFLUENCE_NOTE = (
-    "The drives that carry each ACE-checks ratio most: the ratio pooled over the same trials, "
-    "and again without one drive. A ratio that one drive moves far (a dead end where every "
-    "cycle checks thousands of poses) rests on that drive; more terrains narrow it."
+    "The drives that carry the ACE-checks ratios of MLNav† to Oracle† (each class) and to "
+    "Baseline (the real suite) most: each ratio pooled over the same trials as in the targets, "
+    "and again without one drive; up to three drives per ratio whose absence moves it by 5 % "
+    "or more. A ratio that one drive moves far (a dead end where every cycle checks thousands "
+    "of poses) rests on that drive; more terrains narrow it."
 )
 
 
@@ -274,11 +276,15 @@ def influence_table(
         top = ratio_influence(a, b, cls, n)
         if not top:
             continue
-        name = f"{a.label} / {b.label} = {float(top[0]['ratio']):.2f}"
-        moving = [e for e in top if abs(e["without"] / e["ratio"] - 1) >= INFLUENCE_MIN]
+        whole = float(top[0]["ratio"])
+        if not (math.isfinite(whole) and whole > 0):
+            continue  # no ratio to explain (a side without checks)
+        name = f"{a.label} / {b.label} = {whole:.2f}"
+        moving = [e for e in top if abs(e["without"] / whole - 1) >= INFLUENCE_MIN]
         for e in moving:
-            drive = str(e["trial_id"])
-            rows.append([name, cls, drive, side(e, "a"), side(e, "b"), f"{e['without']:.2f}"])
+            drive, without = str(e["trial_id"]), float(e["without"])
+            left = f"{without:.2f}" if math.isfinite(without) else "–"
+            rows.append([name, cls, drive, side(e, "a"), side(e, "b"), left])
         if not moving:
             rows.append([name, cls, f"none moves it by {INFLUENCE_MIN * 100:.0f} %", "", "", ""])
     if not rows:

@@ -1,8 +1,9 @@
 """The rover's true state on the ground-truth terrain, and the safety check after a motion.
 
 ACE bounds the state over every way the wheels *could* rest; this computes how they *do*
-rest, as the independent physical truth the simulator checks against (docs/concepts.md, The closed
-loop). A limit exceeded here is a **safety violation**, the worst outcome there is.
+rest, as the independent physical truth the simulator checks against (docs/concepts.md,
+"The closed loop"). A limit exceeded here is a **safety violation**, the worst outcome there
+is.
 
 The terrain is its cell-centre samples: the heightmap's samples are the terrain, nothing is
 interpolated between them.
@@ -23,8 +24,8 @@ Truth model, frames and units (metres, radians):
   Pitch θ = κd0 − mean κd, rocker δ = (κd_right − κd_left)/2, bogie β = κd − κb − κd0 + κb0,
   roll φ = asin((zD_left − zD_right) / lever), tilt = acos(cos θ cos φ).
 * **Belly clearance**: the lowest zpan(q) − h(q) over the cell centres q under the belly-pan
-  rectangle, zpan = z_origin + c0 cos θ cos φ + xb sin θ + yb sin φ (docs/concepts.md, ACE), (xb,
-  yb) = q in the body frame.
+  rectangle, zpan = z_origin + c0 cos θ cos φ + xb sin θ + yb sin φ, (xb, yb) = q in the
+  body frame (the belly pan's geometry: ``mlnav/ace/rover.py``).
 * **Motions** are checked densely (:func:`densify_motion`): no wheel moves more than 5 cm
   between two checked poses.
 """

@@ -1,4 +1,5 @@
-"""Conservativeness of ACE against the simulator's independent truth (docs/concepts.md, ACE and The closed loop).
+"""Conservativeness of ACE against the simulator's independent truth (docs/concepts.md: ACE;
+The closed loop).
 
 Each example is one fully known terrain (a plane of 0-25° at a random azimuth, ellipsoid
 rocks of 0.05-0.4 m, steps and holes) and 2,000 random poses; 50 examples make 10⁵ poses per

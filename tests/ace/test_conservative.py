@@ -1,5 +1,6 @@
 """ACE is conservative: wherever the wheels actually rest inside their boxes, the rover state
-(point kinematics) lies inside the ACE bounds (docs/concepts.md, ACE). Zero exceptions are allowed."""
+(point kinematics) lies inside the ACE bounds (docs/concepts.md, ACE). Zero exceptions are
+allowed."""
 
 import itertools
 

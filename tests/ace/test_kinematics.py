@@ -16,7 +16,7 @@ def test_flat_ground_is_nominal(rover):
     s = rover_state(rover, flat())
     for q in (s.pitch, s.roll, s.rocker, s.bogie_left, s.bogie_right, s.z_origin):
         assert float(q) == pytest.approx(0.0, abs=1e-12)
-    # zD on flat ground is the differential pivot height 0.893 m (docs/concepts.md, ACE).
+    # zD on flat ground is the differential pivot height 0.893 m (docs/concepts.md, The rover).
     np.testing.assert_allclose(s.z_diff, [0.893, 0.893], atol=1e-9)
     np.testing.assert_allclose(s.belly_corner_heights(rover), rover.belly_height, atol=1e-9)
 
@@ -69,7 +69,7 @@ def test_tilted_plane_pitch_and_roll_equal_slope(rover, alpha_deg):
     assert math.degrees(float(s.roll)) == pytest.approx(expected, abs=0.05)
 
 
-def test_diff_pivot_roll_lever_is_spec_literal(rover):
+def test_diff_pivot_roll_lever_is_the_pivot_track(rover):
     import dataclasses
 
     spec = dataclasses.replace(rover, roll_lever="diff_pivot")

@@ -5,9 +5,9 @@ import pytest
 from mlnav.ace.rover import RoverConfigError, load_rover, rover_from_config
 
 
-def test_derived_side_view_constants_match_spec(rover):
-    # docs/concepts.md, ACE: phi_M = 41.63°, l_MR = 1.075, l_BM = 0.602, phi_F = 21.82°, l_FB = 1.683,
-    # l_DF = 1.083, kappa_d0 = 35.57°.
+def test_derived_side_view_constants_match_the_published_geometry(rover):
+    # The side view of the URDF's geometry: phi_M = 41.63°, l_MR = 1.075, l_BM = 0.602,
+    # phi_F = 21.82°, l_FB = 1.683, l_DF = 1.083, kappa_d0 = 35.57°.
     assert math.degrees(rover.phi_m) == pytest.approx(41.63, abs=0.01)
     assert rover.l_mr == pytest.approx(1.075, abs=1e-3)
     assert rover.l_bm == pytest.approx(0.602, abs=1e-3)

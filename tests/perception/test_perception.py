@@ -1,4 +1,5 @@
-"""Perception: range, field of view, occlusion, noise and fusion of local maps (docs/concepts.md, Perception)."""
+"""Perception: range, field of view, occlusion, noise and fusion of local maps
+(docs/concepts.md, Perception)."""
 
 from __future__ import annotations
 

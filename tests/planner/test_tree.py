@@ -1,7 +1,8 @@
-"""ENav path tree (docs/concepts.md, The planner): counts, pose sampling, continuity, shared prefixes, frames.
+"""ENav path tree (docs/concepts.md, The planner): counts, pose sampling, continuity, shared
+prefixes, frames.
 
-Rover frame: x forward, y left, psi CCW from +x (docs/concepts.md, Conventions). Expected values are derived by
-hand in the comment next to each assertion.
+Rover frame: x forward, y left, psi CCW from +x (docs/concepts.md, Conventions). Expected values
+are derived by hand in the comment next to each assertion.
 """
 
 import math

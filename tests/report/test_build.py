@@ -341,3 +341,8 @@ def test_a_resumed_evaluation_counts_every_sitting():
     assert evaluation_wall_s(fresh) == 90.0
     assert evaluation_wall_s(resumed) == 120.0
     assert math.isnan(evaluation_wall_s({"trials": 6}))
+    # on Ray the trials run at once are its actors; left to the cluster, the time is unknown
+    on_ray = {**resumed["run"], "runner": {"kind": "ray", "num_actors": 4}}
+    assert evaluation_wall_s({"trials": 6, "run": on_ray}) == 60.0
+    cluster = {**resumed["run"], "runner": {"kind": "ray", "num_actors": None}}
+    assert math.isnan(evaluation_wall_s({"trials": 6, "run": cluster}))

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
-from mlnav.report.evaluations import load_runs, ratio_influence
+from mlnav.report.evaluations import load_runs, paired_checks, ratio_influence
 from mlnav.report.targets import influence_pairs, influence_table
 from tests.report.fakes import trial, write_run
 
@@ -56,3 +58,28 @@ def test_without_paired_trials_there_is_no_table(tmp_path):
     assert influence_table(influence_pairs(list(by.values()), ["complex"])) is None
     # the oracle not evaluated: nothing to explain
     assert influence_pairs([by["mlnav_dagger"]], ["complex"]) == []
+
+
+def test_the_ratio_is_the_targets_paired_ratio_even_when_one_side_did_not_drive(tmp_path):
+    # MLNav† never left trial 2 (no cycle, no checks per cycle): it weighs nothing on that side,
+    # while Oracle†'s 500 checks there still count, as in the targets' paired ratio.
+    ev = tmp_path / "eval"
+    ml = [trial("mlnav_dagger", "complex", i, c) for i, c in enumerate([5, 5, 5])]
+    ml[2].update(cycles=0, ace_checks_per_cycle=float("nan"), outcome="no_path", success=False)
+    write_run(ev, "mlnav_dagger", ml)
+    write_run(
+        ev,
+        "oracle_dagger",
+        [trial("oracle_dagger", "complex", i, c) for i, c in enumerate([5, 5, 500])],
+    )
+    by = {r.name: r for r in load_runs(ev)}
+    top = ratio_influence(by["mlnav_dagger"], by["oracle_dagger"], "complex")
+    paired = paired_checks(by["mlnav_dagger"], by["oracle_dagger"], "complex")
+    assert top[0]["ratio"] == pytest.approx(paired["ratio"])
+    assert top[0]["trial_id"] == "complex-0002-00" and top[0]["without"] == pytest.approx(1.0)
+    assert top[0]["a_cycles"] == 0 and math.isnan(top[0]["a_checks"])
+
+
+def test_a_ratio_of_zero_is_left_out_not_divided_by(tmp_path):
+    by = _runs(tmp_path, [0, 0, 0], [20, 30, 40])
+    assert influence_table(influence_pairs(list(by.values()), ["complex"])) is None

@@ -1,6 +1,6 @@
-"""Safety is absolute (the project's first rule): no heuristic — random, adversarial, constant, NaN or
-inf — may make the rover execute a path that failed ACE on its map or break a limit on the
-true terrain. A bad heuristic may only cost ACE checks."""
+"""Safety is absolute: no heuristic — random, adversarial, constant, NaN or inf — may make
+the rover execute a path that failed ACE on its map or break a limit on the true terrain. A
+bad heuristic may only cost ACE checks."""
 
 from __future__ import annotations
 

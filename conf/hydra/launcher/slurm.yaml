@@ -1,9 +1,8 @@
 # SLURM multiruns through Hydra's submitit launcher (pip install -e '.[slurm]'): each job of a
 # multirun becomes one SLURM job, e.g. every Table I variant at paper scale, one node each:
 #   python -m pipelines.evaluate -m hydra/launcher=slurm scale=paper runner.workers=32 \
-#       'eval.out_dir=reports/eval/${experiment_name}' experiment=baseline,baseline_dagger,\
-#       oracle_dagger,sobel_dagger,oracle_dagger_ff,mlnav,mlnav_dagger,mlnav_dagger_bt,\
-#       mlnav_dagger_dt,mlnav_dagger_vlt,mlnav_dagger_ff
+#       'eval.out_dir=reports/eval/${experiment_name}' \
+#       experiment=baseline,baseline_dagger,oracle_dagger,sobel_dagger,oracle_dagger_ff,mlnav,mlnav_dagger,mlnav_dagger_bt,mlnav_dagger_dt,mlnav_dagger_vlt,mlnav_dagger_ff
 # Results land in each variant's eval.out_dir as in a local run (resumable: resubmit to finish).
 defaults:
   - submitit_slurm
