@@ -409,8 +409,22 @@ stages:
     deps:
       - pipelines/report.py
       - mlnav
-      # the report composes the evaluations' configs to re-drive its example drives
-      - conf
+      - conf/report.yaml
+      # the evaluations' configs, which the report composes to re-drive its example drives
+      - conf/evaluate.yaml
+      - conf/eval/${scale}.yaml
+      - conf/scale/${scale}.yaml
+      - conf/experiment
+      - conf/planner
+      - conf/tree
+      - conf/heuristic
+      - conf/runner
+      - conf/rover
+      - conf/ace
+      - conf/perception
+      - conf/sim
+      - conf/terrain
+      - conf/dataset
       - reports/models.md
       - reports/models.csv
       - data/dataset/index.json
