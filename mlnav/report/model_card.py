@@ -48,7 +48,9 @@ LICENSE = "Apache-2.0"
 
 
 def _table2_row(models_csv: Path, metadata: HeuristicMetadata, refined: bool) -> dict[str, str]:
-    """The deployed model's row of Table II (``reports/models.csv``)."""
+    """The deployed model's row of Table II (``reports/models.csv``). A refined U-Net's
+    epochs are the U-Net's training and the refiner's fit ("14 + 6 (refiner)"), its network
+    row's and its own."""
     if not models_csv.is_file():
         raise FileNotFoundError(
             f"no Table II at {models_csv}: run the pipeline's compare stage first (dvc repro)"
@@ -56,9 +58,13 @@ def _table2_row(models_csv: Path, metadata: HeuristicMetadata, refined: bool) ->
     label = DISPLAY.get(metadata.model, metadata.model) + (" + refiner" if refined else "")
     with models_csv.open() as f:
         rows = list(csv.DictReader(f))
-    for row in rows:
-        if row.get("model") == label:
-            return row
+    by = {r.get("model"): r for r in rows}
+    if label in by:
+        row = dict(by[label])
+        base = by.get(DISPLAY.get(metadata.model, metadata.model))
+        if refined and base is not None:
+            row["epochs"] = f"{base.get('epochs', '?')} + {row.get('epochs', '?')} (refiner)"
+        return row
     raise ValueError(
         f"{models_csv} has no row for the deployed model {label!r} (rows: "
         f"{', '.join(r.get('model', '?') for r in rows)}): rerun the compare stage"

@@ -127,3 +127,17 @@ def test_auto_model_path_prefers_the_trained_model_then_the_shipped_one(tmp_path
     (tmp_path / "models" / "heuristic.onnx").write_bytes(b"x")
     assert heuristics.resolve_model_path("auto") == Path("models/heuristic.onnx")
     assert heuristics.resolve_model_path("other.onnx") == Path("other.onnx")  # as given
+
+
+def test_a_refined_release_counts_the_networks_epochs_and_the_refiners(run, tmp_path):
+    d, ev = run
+    csv = tmp_path / "models.csv"
+    refined_row = "U-Net + refiner,1098229,4.6,85.0,88.5,86.0,0.947,0.78,30.0,1.0,6,cpu,,\n"
+    csv.write_text(MODELS_CSV + refined_row)
+    out = tmp_path / "pretrained"
+    release(d / "heuristic.onnx", csv, [ev], out, recipe="make full", scale="full", refined=True)
+    card = (out / "README.md").read_text()
+    assert (
+        "| U-Net + refiner | 1098229 | 4.60 | 88.5 | 86.0 | 0.947 | 30.0 | 8 + 6 (refiner) |"
+        in card
+    )
