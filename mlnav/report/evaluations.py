@@ -11,6 +11,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 # The paper's Table I columns, in its order, then the ablations the project adds.
 PAPER_VARIANTS = (
     "baseline",
@@ -198,38 +200,31 @@ def ratio_influence(
     cycles and outcome (``a_*``, ``b_*``), ``without`` (the ratio without the trial, NaN when
     nothing is left) and ``ratio`` (with every trial). Empty when fewer than two trials pair.
     """
-    from mlnav.sim.metrics import NO_START
+    from mlnav.sim.metrics import paired_sums
 
-    def drove(rows: Sequence[Mapping[str, Any]]) -> dict[str, Mapping[str, Any]]:
-        return {str(t["trial_id"]): t for t in rows if t.get("outcome") != NO_START}
-
-    a_by, b_by = drove(a.trials_of(terrain_class)), drove(b.trials_of(terrain_class))
-    ids = sorted(a_by.keys() & b_by.keys())
+    ids, a_by, (ca, wa, cb, wb) = paired_sums(
+        a.trials_of(terrain_class), b.trials_of(terrain_class), CHECKS_METRIC
+    )
     if len(ids) < 2:
         return []
-
-    def parts(by: Mapping[str, Mapping[str, Any]]) -> tuple[dict[str, float], dict[str, float]]:
-        # As paired_ratio: a trial without a finite value weighs nothing on that side.
-        value = {i: _num(by[i].get(CHECKS_METRIC)) for i in ids}
-        cycles = {i: _num(by[i].get("cycles")) if math.isfinite(value[i]) else 0.0 for i in ids}
-        return {i: value[i] * cycles[i] if cycles[i] else 0.0 for i in ids}, cycles
-
-    (ca, wa), (cb, wb) = parts(a_by), parts(b_by)
-    ta, tw_a, tb, tw_b = sum(ca.values()), sum(wa.values()), sum(cb.values()), sum(wb.values())
-    whole = ratio(_per(ta, tw_a), _per(tb, tw_b))
+    b_by = {str(t["trial_id"]): t for t in b.trials_of(terrain_class)}
+    with np.errstate(divide="ignore", invalid="ignore"):
+        whole = ratio(_per(ca.sum(), wa.sum()), _per(cb.sum(), wb.sum()))
+        # The pooled ratio without trial k, for every k at once.
+        without = ((ca.sum() - ca) / (wa.sum() - wa)) / ((cb.sum() - cb) / (wb.sum() - wb))
     out = []
-    for i in ids:
-        without = ratio(_per(ta - ca[i], tw_a - wa[i]), _per(tb - cb[i], tw_b - wb[i]))
+    for k, i in enumerate(ids):
+        w = float(without[k])
         out.append(
             {
                 "trial_id": i,
-                "a_checks": _per(ca[i], wa[i]),
-                "a_cycles": int(wa[i]),
+                "a_checks": _per(ca[k], wa[k]),
+                "a_cycles": int(wa[k]),
                 "a_outcome": str(a_by[i].get("outcome", "")),
-                "b_checks": _per(cb[i], wb[i]),
-                "b_cycles": int(wb[i]),
+                "b_checks": _per(cb[k], wb[k]),
+                "b_cycles": int(wb[k]),
                 "b_outcome": str(b_by[i].get("outcome", "")),
-                "without": without,
+                "without": w if math.isfinite(w) and w >= 0 else math.nan,
                 "ratio": whole,
             }
         )

@@ -137,6 +137,25 @@ def aggregate(
     return out
 
 
+def paired_sums(
+    a: Iterable[Mapping[str, Any]], b: Iterable[Mapping[str, Any]], metric: str
+) -> tuple[list[str], dict[str, Mapping[str, Any]], tuple[np.ndarray, ...]]:
+    """The trials two variants both drove (by ``trial_id``, ``no_start`` left out of both),
+    A's rows by id, and per trial the two sums a cycle-pooled mean is made of on each side:
+    (metric × cycles, cycles) of A, then of B; a trial without a finite value weighs 0."""
+    a_by = {str(t["trial_id"]): t for t in a if t.get("outcome") != NO_START}
+    b_by = {str(t["trial_id"]): t for t in b if t.get("outcome") != NO_START}
+    ids = sorted(a_by.keys() & b_by.keys())
+
+    def sums(by: Mapping[str, Mapping[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
+        v = np.array([float(by[i].get(metric, np.nan)) for i in ids])
+        w = np.array([float(by[i].get("cycles", 0.0)) for i in ids])
+        w = np.where(np.isfinite(v), w, 0.0)
+        return np.nan_to_num(v) * w, w
+
+    return ids, a_by, (*sums(a_by), *sums(b_by))
+
+
 def paired_ratio(
     a: Iterable[Mapping[str, Any]],
     b: Iterable[Mapping[str, Any]],
@@ -159,21 +178,10 @@ def paired_ratio(
     Returns ``{"ratio", "ci": [lo, hi], "units", "trials", "a", "b"}`` (``a``, ``b`` the pooled
     values); NaN where no trial pairs or B's value is 0.
     """
-    a_by = {str(t["trial_id"]): t for t in a if t.get("outcome") != NO_START}
-    b_by = {str(t["trial_id"]): t for t in b if t.get("outcome") != NO_START}
-    ids = sorted(a_by.keys() & b_by.keys())
+    ids, a_by, (av, aw, bv, bw) = paired_sums(a, b, metric)
     nan = float("nan")
     if not ids:
         return {"ratio": nan, "ci": [nan, nan], "units": 0, "trials": 0, "a": nan, "b": nan}
-
-    def sums(by: Mapping[str, Mapping[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
-        # Per trial: metric × cycles and cycles, the two sums a pooled mean is made of.
-        v = np.array([float(by[i].get(metric, np.nan)) for i in ids])
-        w = np.array([float(by[i].get("cycles", 0.0)) for i in ids])
-        w = np.where(np.isfinite(v), w, 0.0)
-        return np.nan_to_num(v) * w, w
-
-    (av, aw), (bv, bw) = sums(a_by), sums(b_by)
     # Units (and their strata) as integer codes; per-unit sums make each draw a bincount.
     unit_of = [f"{a_by[i].get(strata, '') if strata else ''}\x00{a_by[i][unit]}" for i in ids]
     units, code = np.unique(unit_of, return_inverse=True)
