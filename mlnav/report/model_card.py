@@ -55,13 +55,14 @@ def _table2_row(models_csv: Path, metadata: HeuristicMetadata, refined: bool) ->
         raise FileNotFoundError(
             f"no Table II at {models_csv}: run the pipeline's compare stage first (dvc repro)"
         )
-    label = DISPLAY.get(metadata.model, metadata.model) + (" + refiner" if refined else "")
+    network = DISPLAY.get(metadata.model, metadata.model)
+    label = network + (" + refiner" if refined else "")
     with models_csv.open() as f:
         rows = list(csv.DictReader(f))
     by = {r.get("model"): r for r in rows}
     if label in by:
         row = dict(by[label])
-        base = by.get(DISPLAY.get(metadata.model, metadata.model))
+        base = by.get(network)
         if refined and base is not None:
             row["epochs"] = f"{base.get('epochs', '?')} + {row.get('epochs', '?')} (refiner)"
         return row

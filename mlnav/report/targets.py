@@ -31,7 +31,6 @@ import numpy as np
 
 from mlnav.report.document import Table
 from mlnav.report.evaluations import (
-    CHECKS_METRIC,
     VARIANT_LABELS,
     VariantRun,
     fmt,
@@ -40,7 +39,6 @@ from mlnav.report.evaluations import (
     ratio_influence,
 )
 
-CHECKS = CHECKS_METRIC
 SUCCESS = "success_rate_pct"
 REAL = "real"  # the real-terrain suite's windows pooled
 REAL_CHECKS_LIMIT = 0.2  # MLNav† / Baseline ACE checks per cycle on real terrain, pooled
