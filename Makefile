@@ -77,7 +77,7 @@ bench: $(STAMP)
 	# needs data/dataset (dvc repro dataset)
 	$(PY) benchmarks/bench_label_information.py --json $(BENCH_OUT)/bench_label_information.json
 	$(PY) benchmarks/bench_training.py --json $(BENCH_OUT)/bench_training.json
-	# needs models/heuristic.onnx (dvc repro export)
+	# the planner's heuristic file: models/heuristic.onnx (dvc repro export), else pretrained/
 	$(PY) benchmarks/bench_pose_order.py --json $(BENCH_OUT)/bench_pose_order.json
 	# reads the outputs of the last dvc repro
 	$(PY) benchmarks/bench_pipeline.py --json $(BENCH_OUT)/bench_pipeline.json

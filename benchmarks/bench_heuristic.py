@@ -7,7 +7,8 @@ eager at 1 thread, each architecture at its conf/model defaults, deployment size
 
 One call = what the planner pays once per cycle: normalize a (320, 320) relative-height crop,
 run the network, get (8, 320, 320) logits. Weights are random (latency does not depend on
-them). Target for the deployed U-Net: ≤ 25 ms median single-thread, ≤ 13 MB. ``--profile``
+them; a refiner's work depends on the terrain, so the latency target, ≤ 25 ms median
+single-thread, is the planning cycle's: bench_cycle.py). Size target: ≤ 13 MB. ``--profile``
 adds, per model, ONNX Runtime's own per-operator kernel times at 1 thread (its profiler adds
 some overhead: the shares, not the sums, are the figure to read). ``--onnx FILE`` (repeatable)
 times exported files instead, through the planner's loader at the file's own crop size: the

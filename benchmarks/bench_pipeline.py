@@ -93,7 +93,12 @@ def main() -> None:
             wall, work = evaluation_wall_s(d), f"{trials} trials"
             if int(run.get("trials_run", trials)) < trials:
                 n = run_parallelism(run)
-                work = f"{trials} trials (resumed: trial times / {n or '? (unknown)'} at once)"
+                how = (
+                    "per-trial parallelism"
+                    if math.isfinite(float(run.get("sittings_wall_s") or math.nan))
+                    else f"/ {n or '? (unknown)'} at once"
+                )
+                work = f"{trials} trials (resumed: trial times {how})"
             if math.isfinite(wall):
                 walls.append(wall)
                 figures[f"{key}_{d['variant']}_min"] = wall / 60

@@ -39,6 +39,8 @@ def _drive(cfg: DictConfig) -> None:
     png = plot_drive(trial, planner, truth, title, out / f"{name}.png")
     (out / f"{name}.json").write_text(json.dumps({**m, **meta}, indent=2, default=float))
     print(title.replace("\n", " "))
+    if "model_path" in meta:
+        print(f"heuristic: {meta['model_path']} (sha256 {meta['model_sha256'][:12]}…)")
     for k, v in m.items():
         print(f"  {k:28s} {v:.3f}" if isinstance(v, float) else f"  {k:28s} {v}")
     print(f"picture: {png}")

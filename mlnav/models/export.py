@@ -380,7 +380,8 @@ def load_model_from_checkpoint(path: str | Path) -> tuple[nn.Module, HeuristicMe
     if not path.is_file():
         raise FileNotFoundError(
             f"no checkpoint at {path}; train one with `python -m pipelines.train` (writes "
-            "<out_dir>/best.ckpt) and pass checkpoint=<that file>"
+            "<out_dir>/best.ckpt; a refined U-Net's comes from `python -m pipelines.refine`) "
+            "and pass checkpoint=<that file>"
         )
     ckpt = _torch_load(path)
     if not isinstance(ckpt, Mapping) or "state_dict" not in ckpt:

@@ -191,10 +191,15 @@ def provenance_line(inp: Inputs) -> str:
     same inputs gives the same text)."""
     n = {int(r.aggregate.get("trials", len(r.trials))) for r in inp.runs}
     trials = f"{n.pop()} trials" if len(n) == 1 else "trials"
+    # A terrain with nowhere to stand is the same for every variant (it depends on the
+    # terrain and ACE only): no drive, left out of every figure.
+    none = {int((r.aggregate.get("all") or {}).get("no_start") or 0) for r in inp.runs}
+    k = none.pop() if len(none) == 1 else 0
+    left_out = f" ({k} without a start, left out of every figure)" if k else ""
     code = ", ".join(f"`{_short(v)}`" for v in code_versions(inp.runs))
     return (
         f"{scale_line(inp.scale)}: {len(inp.runs)} variants, {trials} each on "
-        f"{', '.join(inp.classes) or 'no'} terrain, evaluated by code {code}."
+        f"{', '.join(inp.classes) or 'no'} terrain{left_out}, evaluated by code {code}."
     )
 
 
@@ -404,8 +409,9 @@ def generated_blocks(inp: Inputs) -> dict[str, str]:
         "terrains) in parentheses.",
         markdown_table(table1.headline_table(inp.runs, inp.classes)),
         "Ratios of means over the same trials, with paired 95 % bootstrap intervals over "
-        "terrains, against the project's targets:",
-        markdown_table(ratios_table(inp.targets, inp.classes)),
+        "terrains, against the project's targets (the fail-first variants' in the targets "
+        "table):",
+        markdown_table(ratios_table(targets(inp.runs, inp.classes, fail_first=False), inp.classes)),
         safety_line(inp.targets) + ".",
         table3.headline_line(inp.real),
     ]

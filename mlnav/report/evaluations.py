@@ -91,8 +91,11 @@ class VariantRun:
 
 
 def run_parallelism(run: Mapping[str, Any]) -> int | None:
-    """Trials an evaluation ran at once: the local pool's workers or Ray's actors (None when
-    the config leaves it to the cluster)."""
+    """Trials an evaluation ran at once: as its runner recorded it, else as the config set it
+    (the local pool's workers or Ray's actors; None when the config leaves it to the
+    cluster)."""
+    if run.get("parallelism"):
+        return int(run["parallelism"])
     runner = run.get("runner") or {}
     n = (
         runner.get("workers")
@@ -104,14 +107,18 @@ def run_parallelism(run: Mapping[str, Any]) -> int | None:
 
 def evaluation_wall_s(aggregate: Mapping[str, Any]) -> float:
     """Seconds an evaluation took: its run's wall time, or, for a run that resumed (its last
-    call ran only some of the trials), its trials' summed times over the trials it ran at
-    once (:func:`run_parallelism`), assuming every sitting ran as many. NaN without a run
-    record, or for a resumed run whose parallelism the config does not say."""
+    call ran only some of the trials), its trials' times over the trials each ran beside
+    (``sittings_wall_s``, recorded per trial), else over the trials the last call ran at once
+    (:func:`run_parallelism`), assuming every sitting ran as many. NaN without a run record,
+    or for a resumed run whose parallelism nothing records."""
     run = aggregate.get("run") or {}
     if not run:
         return math.nan
     trials = int(aggregate.get("trials", 0))
     if int(run.get("trials_run", trials)) < trials:
+        sittings = _num(run.get("sittings_wall_s"))
+        if math.isfinite(sittings):
+            return sittings
         n = run_parallelism(run)
         return _num(run.get("trial_wall_s_sum")) / n if n else math.nan
     return _num(run.get("wall_s"))
@@ -171,14 +178,13 @@ def paired_checks(a: VariantRun, b: VariantRun, terrain_class: str) -> dict[str,
     their pairs), and on a real suite's fixed DEM windows their start/goal pairs, within each
     window. Runs without trial rows give the aggregates' ratio and no interval.
     """
-    from mlnav.sim.metrics import paired_ratio
+    from mlnav.sim.metrics import bootstrap_unit, paired_ratio
 
     ta, tb = a.trials_of(terrain_class), b.trials_of(terrain_class)
     if ta and tb:
         real = terrain_class == "real" or terrain_class.startswith("dem:")
-        if real:
-            return paired_ratio(ta, tb, unit="trial_id", strata="terrain_name")
-        return paired_ratio(ta, tb)
+        unit = bootstrap_unit(fixed_terrain=real)
+        return paired_ratio(ta, tb, unit=unit, strata="terrain_name" if real else None)
     va, vb = (
         a.metric(terrain_class, CHECKS_METRIC),
         b.metric(terrain_class, CHECKS_METRIC),
@@ -228,7 +234,8 @@ def ratio_influence(
                 "ratio": whole,
             }
         )
-    # Largest change first; a ratio undefined without the trial (NaN) last.
+    # Largest change first; a drive the ratio is undefined without (it holds every check or
+    # cycle of a side) first of all.
     out.sort(key=lambda e: _change(e["ratio"], e["without"]), reverse=True)
     return out[:n]
 
@@ -239,15 +246,17 @@ def _per(total: float, cycles: float) -> float:
 
 
 def _change(whole: float, without: float) -> float:
-    return abs(whole - without) if math.isfinite(whole) and math.isfinite(without) else -1.0
+    if not math.isfinite(whole):
+        return -1.0
+    return abs(whole - without) if math.isfinite(without) else math.inf
 
 
 def fmt_ratio(p: Mapping[str, Any], digits: int = 3) -> str:
     """A paired ratio as "0.290 [0.21, 0.38] = 80.3 / 277" (no interval where none)."""
     q, (lo, hi) = p["ratio"], p["ci"]
     text = f"{q:.{digits}f}"
-    if math.isfinite(lo) and math.isfinite(hi):
-        text += f" [{lo:.{digits}f}, {hi:.{digits}f}]"
+    if math.isfinite(lo) and not math.isnan(hi):
+        text += f" [{lo:.{digits}f}, {f'{hi:.{digits}f}' if math.isfinite(hi) else '∞'}]"
     return f"{text} = {fmt(p['a'])} / {fmt(p['b'])}"
 
 

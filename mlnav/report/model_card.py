@@ -90,6 +90,7 @@ def _closed_loop(eval_dirs: Sequence[Path]) -> dict[str, dict[str, Any]]:
                         "success_rate_pct": r.metric(cls, "success_rate_pct"),
                         "ace_checks_per_cycle": r.metric(cls, "ace_checks_per_cycle"),
                         "trials": len(r.trials_of(cls)),
+                        "drives": int(r.metric(cls, "trials")),
                     }
                     for n, r in runs.items()
                 },
@@ -103,11 +104,15 @@ def _closed_loop(eval_dirs: Sequence[Path]) -> dict[str, dict[str, Any]]:
 
 
 def _closed_loop_table(loop: dict[str, dict[str, Any]]) -> Table:
-    header = ["Terrain", *(f"{VARIANT_LABELS[v]} success / checks" for v in CARD_VARIANTS)]
+    header = ["Terrain", "Drives"]
+    header += [f"{VARIANT_LABELS[v]} success / checks" for v in CARD_VARIANTS]
     header += ["MLNav† / Baseline checks", "MLNav† / Oracle† checks"]
     rows = []
     for cls, block in loop.items():
-        cells = []
+        # MLNav†'s trials; a terrain without a start (the same for every variant) is no drive.
+        ml = block["variants"]["mlnav_dagger"]
+        none = ml["trials"] - ml["drives"]
+        cells = [f"{ml['drives']}" + (f" ({none} without a start)" if none else "")]
         for v in CARD_VARIANTS:
             m = block["variants"].get(v)
             cells.append(
@@ -124,7 +129,12 @@ def _closed_loop_table(loop: dict[str, dict[str, Any]]) -> Table:
 
 def _card(info: dict[str, Any], loop_table: Table | None) -> str:
     m, t2 = info["metadata"], info["table2"]
-    name = DISPLAY.get(m["model"], m["model"])
+    name = t2.get("model") or DISPLAY.get(m["model"], m["model"])
+    dirty = (
+        " (`-dirty`: the run's checkout had uncommitted changes to tracked files)"
+        if str(m["code_version"]).endswith("-dirty")
+        else ""
+    )
     lines = [
         "# MLNav pretrained heuristic",
         "",
@@ -134,14 +144,17 @@ def _card(info: dict[str, Any], loop_table: Table | None) -> str:
         f"`{MODEL_FILE}` ({info['size_mb']:.2f} MB, sha256 `{info['sha256'][:16]}…`) is the "
         f"learned ACE heuristic MLNav's planner ranks paths with: a {name} "
         f"that maps a {m['crop_size']}×{m['crop_size']}-cell rover-centric height crop at "
-        f"{m['resolution']} m/cell to the probability that ACE rejects a pose, at 8 headings. "
-        "The planner still checks every pose it drives with ACE: a wrong prediction costs ACE "
-        "checks, never safety.",
+        f"{m['resolution']} m/cell (relative heights, a known and an occluded mask) to a logit "
+        "per cell and heading (8 headings) whose calibrated sigmoid is the probability that ACE "
+        f"rejects a pose there (`pos_weight` = {float(m['pos_weight']):.3f} in the file; "
+        "[inputs and outputs](../docs/concepts.md#the-heuristics-inputs-and-outputs-"
+        "mlnavheuristic_contractpy)). The planner still checks every pose it drives with ACE: "
+        "a wrong prediction costs ACE checks, never safety.",
         "",
         "## Recipe",
         "",
         f"- Made by `{info['recipe']}` at scale **{info['scale']}**, code "
-        f"`{m['code_version']}`; dataset `{m['dataset_hash']}` "
+        f"`{m['code_version']}`{dirty}; dataset `{m['dataset_hash']}` "
         f"({info['dataset'].get('n_terrains', '?')} synthetic terrains, "
         f"{info['dataset'].get('n_pairs', '?')} ACE-map pairs); labels of ACE version "
         f"{m['ace_version']}.",
@@ -197,8 +210,10 @@ def _card(info: dict[str, Any], loop_table: Table | None) -> str:
         "",
         "The planner, `pipelines.evaluate` and `pipelines.drive` load this file when "
         "`heuristic.model_path=auto` (the default) and no trained `models/heuristic.onnx` is "
-        "present. It is refused with a clear error by a planner whose map resolution, crop "
-        "size, heading convention or ACE version differs from the metadata above.",
+        "present; after a run of your own, pass `heuristic.model_path=pretrained/heuristic.onnx` "
+        "to use this one. It is refused with a clear error by a planner whose map resolution, "
+        "crop size, heading convention or ACE version differs from the file's metadata "
+        "([its keys](../docs/models.md#the-export-contract-pipelinesexport-mlnavmodelsexportpy)).",
         "",
         "## Limits",
         "",
@@ -207,8 +222,9 @@ def _card(info: dict[str, Any], loop_table: Table | None) -> str:
         "- Its predictions are for this rover model and these ACE limits "
         "(`conf/rover/perseverance.yaml`, `conf/ace/`); with other limits it still plans "
         "safely, at more ACE checks.",
-        f"- Scale **{info['scale']}**: see `docs/reproduction.md` for the scales and their "
-        "figures.",
+        f"- Scale **{info['scale']}** "
+        "([the scales](../docs/pipeline.md#scales-confscale-confeval), "
+        "[its recipe](../docs/reproduction.md)).",
         "",
         "## Licence",
         "",

@@ -64,7 +64,7 @@ HEADLINE_METRICS = (
 TABLE_NOTE = (
     "Each cell: mean [95 % confidence interval] of our trials, the paper's value (MLNav "
     "paper Table I, 1,500 terrains) in parentheses where it prints one. Intervals: Wilson's "
-    "score interval for the success rate, a bootstrap over trials for the others. Path "
+    "score interval for the success rate, a bootstrap over terrains for the others. Path "
     "inefficiency counts successful trials only; the overthink rate is the share of planning "
     "cycles with more than 275 ACE checks."
 )

@@ -197,11 +197,14 @@ def safety_target(
     )
 
 
-def targets(runs: Sequence[VariantRun], classes: Sequence[str]) -> list[Target]:
-    """Every target (module docstring) in order: MLNav†'s, MLNav†-FF's if evaluated, safety."""
+def targets(
+    runs: Sequence[VariantRun], classes: Sequence[str], fail_first: bool = True
+) -> list[Target]:
+    """Every target (module docstring) in order: MLNav†'s, MLNav†-FF's if evaluated (and
+    ``fail_first``; the README's headline leaves them to the targets table), safety."""
     by = {r.name: r for r in runs}
     pairs = [("mlnav_dagger", "oracle_dagger")]
-    if "mlnav_dagger_ff" in by:
+    if fail_first and "mlnav_dagger_ff" in by:
         pairs.append(("mlnav_dagger_ff", "oracle_dagger_ff"))
     out = [t for ml, oracle in pairs for t in pair_targets(by, ml, oracle, classes)]
     return [*out, safety_target(runs, classes)]
@@ -278,10 +281,14 @@ def influence_table(
         if not (math.isfinite(whole) and whole > 0):
             continue  # no ratio to explain (a side without checks)
         name = f"{a.label} / {b.label} = {whole:.2f}"
-        moving = [e for e in top if abs(e["without"] / whole - 1) >= INFLUENCE_MIN]
+        moving = [
+            e
+            for e in top
+            if not math.isfinite(e["without"]) or abs(e["without"] / whole - 1) >= INFLUENCE_MIN
+        ]
         for e in moving:
             drive, without = str(e["trial_id"]), float(e["without"])
-            left = f"{without:.2f}" if math.isfinite(without) else "–"
+            left = f"{without:.2f}" if math.isfinite(without) else "undefined"
             rows.append([name, cls, drive, side(e, "a"), side(e, "b"), left])
         if not moving:
             rows.append([name, cls, f"none moves it by {INFLUENCE_MIN * 100:.0f} %", "", "", ""])

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import copy
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,6 +16,7 @@ from mlnav.ace.ace import Ace, AceParams
 from mlnav.ace.rover import rover_from_config
 from mlnav.config import as_dict
 from mlnav.grid import Grid, Pose
+from mlnav.io import file_sha256
 from mlnav.perception import PerceptionConfig
 from mlnav.planner.costs import PlannerCosts
 from mlnav.planner.enav import SearchParams
@@ -130,6 +132,24 @@ def _check_on_map(truth: Grid, start: Pose, goal: tuple[float, float]) -> None:
             )
 
 
+def learned_model(cfg: Mapping[str, Any]) -> Path | None:
+    """The ONNX file a learned variant plans with (``heuristic.model_path``, ``auto``
+    resolved: :func:`mlnav.planner.heuristics.resolve_model_path`); None for other variants."""
+    from mlnav.planner.heuristics import resolve_model_path
+
+    h = cfg.get("heuristic") or {}
+    return resolve_model_path(h.get("model_path", "auto")) if h.get("kind") == "learned" else None
+
+
+def model_provenance(cfg: Mapping[str, Any]) -> dict[str, Any]:
+    """Which heuristic file a learned variant used (``model_path``, ``model_sha256``), for the
+    records of a drive or a run; empty for other variants."""
+    model = learned_model(cfg)
+    if model is None or not model.is_file():
+        return {}
+    return {"model_path": str(model), "model_sha256": file_sha256(model)}
+
+
 def drive_from_config(cfg: Any) -> tuple[TrialResult, Planner, Grid, dict[str, Any]]:
     """Run the drive of a ``conf/drive.yaml`` config on a synthetic terrain or a DEM; returns
     (trial, planner, truth, meta)."""
@@ -166,5 +186,6 @@ def drive_from_config(cfg: Any) -> tuple[TrialResult, Planner, Grid, dict[str, A
         "experiment": cfg.get("experiment_name"),
         "start": [start.x, start.y, start.psi],
         "goal": list(goal),
+        **model_provenance(cfg),
     }
     return trial, planner, truth, meta

@@ -7,10 +7,14 @@ additions of docs/evaluation.md.
   trials (each trial's per-cycle mean weighted by its number of cycles);
 - plus paths evaluated per cycle, planning ms per cycle and the total of safety violations.
 
-95 % confidence intervals (:func:`aggregate` with ``ci=True``): Wilson's score interval for
-the success rate (a binomial proportion); for every other metric a percentile bootstrap that
-resamples whole trials (the unit the Monte Carlo draws), so cycle-pooled ratios keep their
-within-trial correlation.
+95 % confidence intervals (:func:`aggregate` with ``ci=True``) come from what the Monte Carlo
+draws independently, its *units*: a synthetic terrain with its start/goal pairs, or on a real
+suite's fixed DEM window one pair. Every other metric gets a percentile bootstrap that
+resamples whole units (within strata, e.g. the real windows, when given), so cycle-pooled
+ratios keep their within-trial and within-terrain correlation. The success rate gets Wilson's
+score interval (a binomial proportion) when each unit is one trial, and the bootstrap's when
+units hold several correlated trials. With fewer than two units in every stratum a draw can
+only repeat the sample, so there is no interval (NaN).
 """
 
 from __future__ import annotations
@@ -44,6 +48,48 @@ def wilson_interval(successes: int, n: int, z: float = _Z95) -> tuple[float, flo
     centre = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
     return 100.0 * max(0.0, centre - half), 100.0 * min(1.0, centre + half)
+
+
+def bootstrap_unit(fixed_terrain: bool) -> str:
+    """The trial field naming a run's independent draws: the synthetic terrain
+    (``terrain_seed``) or, on fixed DEM terrain (the real suite's windows, a user's DEM), the
+    start/goal pair (``trial_id``; the windows are then the strata)."""
+    return "trial_id" if fixed_terrain else "terrain_seed"
+
+
+def _unit_draws(
+    units_of: Sequence[str], strata_of: Sequence[str], n_boot: int, seed: int
+) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """Each trial's unit code, the ``(n_boot, units)`` counts of a bootstrap that draws units
+    with replacement within each stratum, and the number of units; None when no stratum has
+    two units (every draw would be the sample itself)."""
+    keys = [f"{s}\x00{u}" for s, u in zip(strata_of, units_of, strict=True)]
+    units, code = np.unique(keys, return_inverse=True)
+    stratum_of = np.array([u.split("\x00", 1)[0] for u in units])
+    groups = [np.flatnonzero(stratum_of == s) for s in np.unique(stratum_of)]
+    if all(g.size < 2 for g in groups):
+        return None
+    rng = np.random.default_rng(seed)
+    draws = np.zeros((n_boot, len(units)))
+    for g in groups:
+        picks = g[rng.integers(0, g.size, (n_boot, g.size))]
+        np.add.at(draws, (np.arange(n_boot)[:, None], picks), 1.0)
+    return code, draws, len(units)
+
+
+def percentile_interval(values: np.ndarray) -> list[float]:
+    """The 2.5th and 97.5th percentiles of bootstrap ``values`` (NaN draws left out; a +inf
+    draw, a ratio over zero, is kept, so a bound that reaches those draws is +inf)."""
+    v = np.asarray(values, float)
+    v = v[~np.isnan(v)]
+    if not v.size:
+        return [math.nan, math.nan]
+    finite = v[np.isfinite(v)]
+    top = float(finite.max()) if finite.size else -math.inf
+    # +inf as the largest float: percentile's interpolation stays finite, and a bound past
+    # every finite draw is one that reaches the infinite ones.
+    q = np.percentile(np.where(np.isposinf(v), np.finfo(float).max, v), [2.5, 97.5])
+    return [float(x) if x <= top else math.inf for x in q]
 
 
 def _columns(ts: Sequence[Mapping[str, Any]]) -> dict[str, np.ndarray]:
@@ -102,11 +148,14 @@ def aggregate(
     ci: bool = False,
     n_boot: int = 1000,
     seed: int = 0,
+    unit: str | None = None,
+    strata: str | None = None,
 ) -> dict[str, dict[str, Any]]:
     """``trials``: dicts of :meth:`TrialResult.metrics` plus ``key``; returns class → metrics.
 
     With ``ci``, each metric ``m`` also gets ``m_ci = [low, high]`` (95 %, see the module
-    docstring); the bootstrap is seeded, so the same trials give the same intervals.
+    docstring), resampling the ``unit`` groups (each trial its own unit when None) within the
+    ``strata`` groups; the bootstrap is seeded, so the same trials give the same intervals.
     """
     groups: dict[str, list[Mapping[str, Any]]] = defaultdict(list)
     for t in trials:
@@ -122,18 +171,37 @@ def aggregate(
         m: dict[str, Any] = {"trials": n, "no_start": len(all_ts) - n, **_metrics(c, np.arange(n))}
         m["safety_violations"] = int(np.nansum(c["violations"]))
         if ci:
-            m["success_rate_pct_ci"] = list(wilson_interval(int(c["success"].sum()), n))
-            rng = np.random.default_rng(seed)
-            boots = [_metrics(c, rng.integers(0, n, n)) for _ in range(n_boot)]
-            for metric in TABLE_METRICS[1:]:
-                v = np.array([b[metric] for b in boots], float)
-                v = v[np.isfinite(v)]
-                m[f"{metric}_ci"] = (
-                    [float(np.percentile(v, 2.5)), float(np.percentile(v, 97.5))]
-                    if v.size
-                    else [float("nan"), float("nan")]
-                )
+            m.update(_intervals(c, ts, unit, strata, n_boot, seed))
         out[name] = m
+    return out
+
+
+def _intervals(
+    c: dict[str, np.ndarray],
+    ts: Sequence[Mapping[str, Any]],
+    unit: str | None,
+    strata: str | None,
+    n_boot: int,
+    seed: int,
+) -> dict[str, list[float]]:
+    """``{metric}_ci`` of every Table I metric over the trials ``ts`` (columns ``c``)."""
+    n = len(ts)
+    units_of = [str(t[unit]) if unit else str(i) for i, t in enumerate(ts)]
+    strata_of = [str(t.get(strata, "")) if strata else "" for t in ts]
+    resampled = _unit_draws(units_of, strata_of, n_boot, seed)
+    # One trial per unit: the successes are independent draws, Wilson's case.
+    metrics = TABLE_METRICS if len(set(units_of)) < n else TABLE_METRICS[1:]
+    out = {f"{m}_ci": [math.nan, math.nan] for m in metrics}
+    if metrics is not TABLE_METRICS:
+        out["success_rate_pct_ci"] = list(wilson_interval(int(c["success"].sum()), n))
+    if resampled is None:
+        return out
+    code, draws, _ = resampled
+    # Trial indices of each draw: every trial of a unit as often as the unit is drawn.
+    per_trial = draws[:, code].astype(int)
+    boots = [_metrics(c, np.repeat(np.arange(n), k)) for k in per_trial]
+    for metric in metrics:
+        out[f"{metric}_ci"] = percentile_interval(np.array([b[metric] for b in boots], float))
     return out
 
 
@@ -142,10 +210,16 @@ def paired_sums(
 ) -> tuple[list[str], dict[str, Mapping[str, Any]], tuple[np.ndarray, ...]]:
     """The trials two variants both drove (by ``trial_id``, ``no_start`` left out of both),
     A's rows by id, and per trial the two sums a cycle-pooled mean is made of on each side:
-    (metric × cycles, cycles) of A, then of B; a trial without a finite value weighs 0."""
+    (metric × cycles, cycles) of A, then of B; a trial without a finite value weighs 0.
+
+    Raises ValueError when a shared ``trial_id`` names different drives in the two runs
+    (another terrain seed, pair or start/goal): runs of different eval configs do not pair.
+    """
     a_by = {str(t["trial_id"]): t for t in a if t.get("outcome") != NO_START}
     b_by = {str(t["trial_id"]): t for t in b if t.get("outcome") != NO_START}
     ids = sorted(a_by.keys() & b_by.keys())
+    for i in ids:
+        _check_same_drive(i, a_by[i], b_by[i])
 
     def sums(by: Mapping[str, Mapping[str, Any]]) -> tuple[np.ndarray, np.ndarray]:
         v = np.array([float(by[i].get(metric, np.nan)) for i in ids])
@@ -154,6 +228,28 @@ def paired_sums(
         return np.nan_to_num(v) * w, w
 
     return ids, a_by, (*sums(a_by), *sums(b_by))
+
+
+# What makes two rows of one trial id the same drive: the terrain and the start/goal pair.
+_DRIVE_KEYS = ("terrain_name", "terrain_seed", "pair_index")
+_DRIVE_COORDS = ("start_x", "start_y", "goal_x", "goal_y")
+
+
+def _check_same_drive(tid: str, a: Mapping[str, Any], b: Mapping[str, Any]) -> None:
+    for k in _DRIVE_KEYS:
+        if k in a and k in b and str(a[k]) != str(b[k]):
+            raise ValueError(
+                f"trial {tid} is not the same drive in the two runs ({k} {a[k]} vs {b[k]}): "
+                "they were evaluated with different eval seeds or terrain settings; rerun "
+                "both variants with the same eval config to compare them"
+            )
+    for k in _DRIVE_COORDS:
+        if k in a and k in b and not math.isclose(float(a[k]), float(b[k]), abs_tol=1e-6):
+            raise ValueError(
+                f"trial {tid} starts or ends elsewhere in the two runs ({k} {a[k]} vs {b[k]}): "
+                "they were evaluated with different terrain or goal settings; rerun both "
+                "variants with the same eval config to compare them"
+            )
 
 
 def paired_ratio(
@@ -176,39 +272,44 @@ def paired_ratio(
     suite's fixed windows) units are resampled within each stratum, keeping its share.
 
     Returns ``{"ratio", "ci": [lo, hi], "units", "trials", "a", "b"}`` (``a``, ``b`` the pooled
-    values); NaN where no trial pairs or B's value is 0.
+    values); NaN where no trial pairs or B's value is 0. The interval is NaN when no stratum
+    has two units, and its upper bound +inf when it reaches draws where B's value is 0.
     """
     ids, a_by, (av, aw, bv, bw) = paired_sums(a, b, metric)
     nan = float("nan")
     if not ids:
         return {"ratio": nan, "ci": [nan, nan], "units": 0, "trials": 0, "a": nan, "b": nan}
-    # Units (and their strata) as integer codes; per-unit sums make each draw a bincount.
-    unit_of = [f"{a_by[i].get(strata, '') if strata else ''}\x00{a_by[i][unit]}" for i in ids]
-    units, code = np.unique(unit_of, return_inverse=True)
-    per_unit = np.stack([np.bincount(code, x, len(units)) for x in (av, aw, bv, bw)])
-    stratum_of = np.array([u.split("\x00", 1)[0] for u in units])
-
-    def ratio_of(counts: np.ndarray) -> np.ndarray:
-        # counts (..., units): how often each unit is drawn -> A / B of the pooled values.
-        sa, wa, sb, wb = np.moveaxis(counts @ per_unit.T, -1, 0)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where((wa > 0) & (wb > 0) & (sb > 0), (sa / wa) / (sb / wb), nan)
-
-    value = ratio_of(np.ones(len(units)))
-    rng = np.random.default_rng(seed)
-    draws = np.zeros((n_boot, len(units)))
-    for s in np.unique(stratum_of):
-        g = np.flatnonzero(stratum_of == s)
-        picks = g[rng.integers(0, g.size, (n_boot, g.size))]
-        np.add.at(draws, (np.arange(n_boot)[:, None], picks), 1.0)
-    boots = ratio_of(draws)
-    boots = boots[np.isfinite(boots)]
-    ci = [float(np.percentile(boots, q)) if boots.size else nan for q in (2.5, 97.5)]
+    sums = np.stack([av, aw, bv, bw])
+    value = _pooled_ratio(sums.sum(axis=1))
+    resampled = _unit_draws(
+        [str(a_by[i][unit]) for i in ids],
+        [str(a_by[i].get(strata, "")) if strata else "" for i in ids],
+        n_boot,
+        seed,
+    )
+    if resampled is None:
+        ci, n_units = [nan, nan], len({str(a_by[i][unit]) for i in ids})
+    else:
+        code, draws, n_units = resampled
+        per_unit = np.stack([np.bincount(code, x, n_units) for x in sums])
+        boots = _pooled_ratio(np.moveaxis(draws @ per_unit.T, -1, 0), over_zero=math.inf)
+        ci = percentile_interval(boots)
     return {
         "ratio": float(value),
         "ci": ci,
-        "units": len(units),
+        "units": n_units,
         "trials": len(ids),
         "a": float(av.sum() / aw.sum()) if aw.sum() else nan,
         "b": float(bv.sum() / bw.sum()) if bw.sum() else nan,
     }
+
+
+def _pooled_ratio(sums: np.ndarray, over_zero: float = math.nan) -> np.ndarray:
+    """A / B of the pooled means from ``sums`` = (A's metric × cycles, A's cycles, B's, B's)
+    along the first axis; NaN where a side has no cycle, ``over_zero`` where only B's mean
+    is 0 (a bootstrap draw's ratio past every bound: +inf), NaN where both are."""
+    sa, wa, sb, wb = sums
+    ok = (wa > 0) & (wb > 0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        r = (sa / wa) / (sb / wb)
+    return np.where(ok & (sb > 0), r, np.where(ok & (sa > 0), over_zero, math.nan))

@@ -68,8 +68,9 @@ NO_START_ROW = {
 }
 # Terrain sources of real elevation data: never in a training dataset.
 REAL_TERRAINS = ("dem", "real")
-# Fields of a trial row that differ between identical runs (wall-clock timings).
-TIMING_FIELDS = ("wall_s", "planning_ms_per_cycle", "terrain_s")
+# Fields of a trial row that differ between identical runs: wall-clock timings, and the
+# trials the runner ran at once beside it (``parallelism``, kept in the trial's JSON record).
+TIMING_FIELDS = ("wall_s", "planning_ms_per_cycle", "terrain_s", "parallelism")
 CSV_FIELDS = (
     "variant",
     "trial_id",
@@ -342,19 +343,12 @@ def config_fingerprint(cfg: Mapping[str, Any]) -> str:
     keep["eval"] = ev
     keep["code"] = source_hash(*TRIAL_CODE)
     # A learned heuristic is its file: retrained weights under the same path are a new config.
+    from mlnav.sim.drive import learned_model
+
     model = learned_model(cfg)
     if model is not None and model.is_file():
         keep["model_sha256"] = file_sha256(model)
     return fingerprint(keep)
-
-
-def learned_model(cfg: Mapping[str, Any]) -> Path | None:
-    """The ONNX file a learned variant plans with (``heuristic.model_path``, ``auto``
-    resolved: :func:`mlnav.planner.heuristics.resolve_model_path`); None for other variants."""
-    from mlnav.planner.heuristics import resolve_model_path
-
-    h = cfg.get("heuristic") or {}
-    return resolve_model_path(h.get("model_path", "auto")) if h.get("kind") == "learned" else None
 
 
 class TrialStore:
@@ -412,6 +406,15 @@ def read_trials_csv(path: str | Path) -> list[dict[str, Any]]:
         return [{k: parse(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
+def sittings_wall_s(rows: Sequence[Mapping[str, Any]]) -> float:
+    """Seconds the trials took over every sitting of a run: each trial's time over the trials
+    its runner ran at once (a lower bound: pool start-up and the last trials' tail are not
+    in it); NaN when a trial does not say how many ran beside it."""
+    if not rows or any(not r.get("parallelism") for r in rows):
+        return math.nan
+    return float(sum(float(r.get("wall_s") or 0.0) / int(r["parallelism"]) for r in rows))
+
+
 # --- the run ----------------------------------------------------------------------------------
 @dataclass
 class EvalSummary:
@@ -431,11 +434,14 @@ def aggregate_of_run(
     and overall, with 95 % confidence intervals, and the config that decides the figures.
     The real-terrain suite adds the class ``real`` (all its windows pooled, when any ran) and
     ``skipped``: the windows not run (:func:`mlnav.terrain.real.missing_windows`)."""
-    from mlnav.sim.metrics import aggregate
+    from mlnav.sim.drive import model_provenance
+    from mlnav.sim.metrics import aggregate, bootstrap_unit
 
-    by_class = aggregate(rows, ci=True)
-    pooled = aggregate(rows, key="variant", ci=True).get(cfg["eval"]["name"], {})
     real = cfg["terrain"]["name"] == "real"
+    unit = bootstrap_unit(fixed_terrain=cfg["terrain"]["name"] in ("real", "dem"))
+    by_class = aggregate(rows, ci=True, unit=unit)
+    pooled = aggregate(rows, key="variant", ci=True, unit=unit, strata="terrain_class")
+    pooled = pooled.get(cfg["eval"]["name"], {})
     if real and rows:
         by_class["real"] = pooled
     return {
@@ -453,17 +459,9 @@ def aggregate_of_run(
             "min_ace_checks": (cfg.get("search") or {}).get("min_ace_checks"),
             "fingerprint": config_fingerprint(cfg),
             "code_version": code_version(),
-            **_model_provenance(cfg),
+            **model_provenance(cfg),
         },
     }
-
-
-def _model_provenance(cfg: Mapping[str, Any]) -> dict[str, Any]:
-    """Which heuristic file a learned variant used (the report says which table used which)."""
-    model = learned_model(cfg)
-    if model is None or not model.is_file():
-        return {}
-    return {"model_path": str(model), "model_sha256": file_sha256(model)}
 
 
 def _skipped_windows(cfg: Mapping[str, Any]) -> list[tuple[int, dict[str, str]]]:
@@ -522,6 +520,7 @@ def evaluate(
     n = 0
     try:
         for row in runner.map(todo, cfg, TrialWorker):
+            row["parallelism"] = getattr(runner, "parallelism", None) or None
             store.save(row)
             n += 1
             if bar is not None:
@@ -541,12 +540,15 @@ def evaluate(
     out = Path(cfg["eval"]["out_dir"])
     write_atomic(out / "trials.csv", rows_to_csv(rows))
     agg = aggregate_of_run(cfg, rows, [record for _, record in skipped])
-    # This call's wall time (a resumed run's covers only the trials it ran), and the runner.
+    # This call's wall time (a resumed run's covers only the trials it ran), the runner and
+    # the trials it ran at once.
     agg["run"] = {
         "wall_s": time.perf_counter() - t0,
         "trials_run": n,
         "runner": cfg.get("runner"),
+        "parallelism": getattr(runner, "parallelism", None) or None,
         "trial_wall_s_sum": float(sum(r.get("wall_s") or 0.0 for r in rows)),
+        "sittings_wall_s": sittings_wall_s(rows),
     }
     write_atomic(out / "aggregate.json", json.dumps(json_safe(agg), indent=2, default=float))
     return EvalSummary(out, len(rows), n, agg, agg["run"]["wall_s"])

@@ -61,6 +61,7 @@ class LocalRunner:
             raise ValueError(f"runner.workers must be >= 1, got {workers}")
         self.workers = workers
         self.threads = threads_per_worker
+        self.parallelism = 0  # trials the last map ran at once (0: none ran)
 
     def map(
         self, specs: Sequence[Any], cfg: Mapping[str, Any], make_worker: WorkerFactory
@@ -69,6 +70,7 @@ class LocalRunner:
             return
         cfg = as_dict(cfg, "evaluate")
         if self.workers == 1 or len(specs) == 1:
+            self.parallelism = 1
             worker = make_worker(cfg)
             for s in specs:
                 yield worker.run(s)
@@ -77,7 +79,7 @@ class LocalRunner:
 
         # spawn: a fresh interpreter per worker (no forked ORT/OpenMP thread state)
         ctx = mp.get_context("spawn")
-        n = min(self.workers, len(specs))
+        n = self.parallelism = min(self.workers, len(specs))
         init = (cfg, self.threads, make_worker)
         with sigint_ignored():  # the workers start here (see mlnav.workers)
             pool = ctx.Pool(n, initializer=_init_worker, initargs=init)
@@ -110,6 +112,7 @@ class RayRunner:
         self.batch_size = batch_size
         self.threads = threads_per_worker
         self.object_store_memory_mb = object_store_memory_mb
+        self.parallelism = 0  # actors of the last map (0: none ran)
 
     def map(
         self, specs: Sequence[Any], cfg: Mapping[str, Any], make_worker: WorkerFactory
@@ -154,7 +157,7 @@ class RayRunner:
 
         n_cpus = int(ray.available_resources().get("CPU", 1))
         batches = [specs[i : i + self.batch_size] for i in range(0, len(specs), self.batch_size)]
-        n = max(1, min(self.num_actors or n_cpus, n_cpus, len(batches)))
+        n = self.parallelism = max(1, min(self.num_actors or n_cpus, n_cpus, len(batches)))
         cfg_ref = ray.put(cfg)
         actors = [TrialActor.remote(cfg_ref) for _ in range(n)]
         pending: dict[Any, int] = {}

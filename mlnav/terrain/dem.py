@@ -382,8 +382,8 @@ def _resolve_resolution(source: _Source, given: float | None) -> float:
     if source.transform is None:
         if given is None:
             raise DemError(
-                f"DEM {path} has no resolution; pass resolution=<metres per cell> (a .npy or a "
-                "raster without geotransform does not record its cell size)"
+                f"DEM {path} has no resolution; pass terrain.resolution=<metres per cell> (a .npy "
+                "or a raster without geotransform does not record its cell size)"
             )
         return _positive_resolution(given, path)
     a, b, _, d, e, _ = source.transform
@@ -407,7 +407,7 @@ def _resolve_resolution(source: _Source, given: float | None) -> float:
             raise DemError(
                 f"DEM {path} is in a geographic CRS (cells of {a}°, not metres); reproject it "
                 "to a metric CRS first (e.g. gdalwarp -t_srs <UTM or Mars equirectangular in "
-                "metres>), or pass resolution=<metres per cell>"
+                "metres>), or pass terrain.resolution=<metres per cell>"
             )
         return _positive_resolution(given, path)
     # A projected CRS states its linear unit; a transform without CRS is taken in metres.

@@ -3,7 +3,7 @@ the Monte Carlo writes them, aggregated as it aggregates them."""
 
 import json
 
-from mlnav.sim.metrics import aggregate
+from mlnav.sim.metrics import aggregate, bootstrap_unit
 from mlnav.sim.montecarlo import json_safe, rows_to_csv
 
 # The report's sections, in order: results first, provenance last.
@@ -72,8 +72,10 @@ def write_run(eval_dir, variant, rows, skipped=None):
     out = eval_dir / variant
     out.mkdir(parents=True)
     (out / "trials.csv").write_text(rows_to_csv(rows))
-    by_class = aggregate(rows, ci=True)
-    pooled = aggregate(rows, key="variant", ci=True).get(variant, {})
+    unit = bootstrap_unit(fixed_terrain=skipped is not None)
+    by_class = aggregate(rows, ci=True, unit=unit)
+    pooled = aggregate(rows, key="variant", ci=True, unit=unit, strata="terrain_class")
+    pooled = pooled.get(variant, {})
     if skipped is not None and rows:
         by_class["real"] = pooled
     agg = {

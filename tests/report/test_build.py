@@ -307,12 +307,11 @@ def test_fail_first_targets_follow_when_it_was_evaluated(tmp_path):
     rows = [row[0] for row in class_tables(md)["complex"].rows]
     assert rows[-2:] == ["MLNav†-FF (mlnav_dagger_ff)", "Oracle†-FF (oracle_dagger_ff)"]
     assert (
-        "| ACE checks MLNav†-FF / Baseline | complex | 0.075 [0.075, 0.075] = 30.0 / 400 | ≤ 0.1 | PASS |"
-        in md
+        # one terrain: no interval to claim
+        "| ACE checks MLNav†-FF / Baseline | complex | 0.075 = 30.0 / 400 | ≤ 0.1 | PASS |" in md
     )
     assert (
-        "| ACE checks MLNav†-FF / Oracle†-FF | complex | 2.00 [2.00, 2.00] = 30.0 / 15.0 | ≤ 1.25 | MISS |"
-        in md
+        "| ACE checks MLNav†-FF / Oracle†-FF | complex | 2.00 = 30.0 / 15.0 | ≤ 1.25 | MISS |" in md
     )
     # two pairs × (4 targets and 2 bounds × 2 classes) + safety
     assert len(r.targets) == 2 * 12 + 1
@@ -346,3 +345,24 @@ def test_a_resumed_evaluation_counts_every_sitting():
     assert evaluation_wall_s({"trials": 6, "run": on_ray}) == 60.0
     cluster = {**resumed["run"], "runner": {"kind": "ray", "num_actors": None}}
     assert math.isnan(evaluation_wall_s({"trials": 6, "run": cluster}))
+    # what the runner recorded beats the config: per trial, else the last call's
+    assert evaluation_wall_s({"trials": 6, "run": {**cluster, "parallelism": 3}}) == 80.0
+    recorded = {**cluster, "parallelism": 3, "sittings_wall_s": 100.0}
+    assert evaluation_wall_s({"trials": 6, "run": recorded}) == 100.0
+
+
+def test_the_provenance_counts_terrains_without_a_start(tmp_path):
+    from mlnav.report.build import gather_inputs, provenance_line
+    from mlnav.sim.metrics import NO_START
+    from tests.report.fakes import trial, write_run
+
+    ev = tmp_path / "eval"
+    for v in ("baseline", "mlnav_dagger"):
+        rows = [trial(v, "complex", i, 100) for i in range(3)]
+        rows[2].update(outcome=NO_START, success=False, cycles=0)
+        write_run(ev, v, rows)
+    line = provenance_line(gather_inputs(ev, tmp_path / "models.md", [], None))
+    assert (
+        "2 variants, 3 trials each on complex terrain (1 without a start, left out of every "
+        "figure), evaluated by" in line
+    )

@@ -83,3 +83,12 @@ def test_the_ratio_is_the_targets_paired_ratio_even_when_one_side_did_not_drive(
 def test_a_ratio_of_zero_is_left_out_not_divided_by(tmp_path):
     by = _runs(tmp_path, [0, 0, 0], [20, 30, 40])
     assert influence_table(influence_pairs(list(by.values()), ["complex"])) is None
+
+
+def test_the_drive_a_ratio_rests_on_entirely_is_listed_first(tmp_path):
+    # Oracle† checks only on trial 2: without it the ratio has nothing to divide by.
+    by = _runs(tmp_path, [20, 20, 30], [0, 0, 80])
+    top = ratio_influence(by["mlnav_dagger"], by["oracle_dagger"], "complex")
+    assert top[0]["trial_id"] == "complex-0002-00" and math.isnan(top[0]["without"])
+    table = influence_table(influence_pairs(list(by.values()), ["complex"]))
+    assert table.rows[0][2] == "complex-0002-00" and table.rows[0][5] == "undefined"

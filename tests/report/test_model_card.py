@@ -69,7 +69,11 @@ def test_release_writes_the_model_its_card_and_metrics(run, tmp_path):
     card = (out / "README.md").read_text()
     assert "`make demo` at scale **demo**, code `c0ffee`" in card
     assert "| U-Net | 1096052 | 4.51 | 84.2 | 86.1 | 0.940 | 24.0 | 8 |" in card
-    assert "| complex | 100 % / 36.0 | 50.0 % / 400 | – | 50.0 % / 20.0 | 0.09 [0.08, 0.10]" in card
+    assert (
+        "| complex | 2 | 100 % / 36.0 | 50.0 % / 400 | – | 50.0 % / 20.0 | 0.09 [0.08, 0.10]"
+        in card
+    )
+    assert "a U-Net that maps a" in card and "`pos_weight` = " in card and "uncommitted" not in card
     assert info["sha256"] == metrics["sha256"]
 
 

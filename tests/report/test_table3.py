@@ -122,8 +122,8 @@ def test_table3_targets_miss_when_mlnav_checks_exceed_a_fifth(tmp_path):
     r, md = report(tmp_path, ev)
     # 25 / 100 = 0.250 > 0.2 MISS; success 0 < 100 MISS; one violation MISS
     assert (
-        "| ACE checks MLNav† / Baseline | real | 0.250 [0.250, 0.250] = 25.0 / 100 | ≤ 0.2 (1/5) | MISS |"
-        in md
+        # one pair per window: no interval to claim
+        "| ACE checks MLNav† / Baseline | real | 0.250 = 25.0 / 100 | ≤ 0.2 (1/5) | MISS |" in md
     )
     assert [t.status for t in r.targets][-3:] == ["MISS", "MISS", "MISS"]
 

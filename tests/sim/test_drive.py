@@ -189,3 +189,14 @@ def test_cycle_benchmark_times_every_part_of_the_closed_loop_cycle(tmp_path, mon
     whole = figures["cycle_ms_median"]
     assert whole >= max(figures["global_ms_median"], figures["ace_search_ms_median"])
     assert figures["cycle_ms_p95"] >= whole
+
+
+def test_a_learned_variant_records_the_heuristic_file_it_plans_with(tmp_path):
+    from mlnav.io import file_sha256
+    from mlnav.sim.drive import model_provenance
+
+    onnx = tmp_path / "h.onnx"
+    onnx.write_bytes(b"weights")
+    learned = {"heuristic": {"kind": "learned", "model_path": str(onnx)}}
+    assert model_provenance(learned) == {"model_path": str(onnx), "model_sha256": file_sha256(onnx)}
+    assert model_provenance({"heuristic": {"kind": "oracle"}}) == {}

@@ -120,3 +120,52 @@ def test_paired_ratio_resamples_whole_units_within_strata():
 def test_paired_ratio_without_common_trials_is_nan():
     r = paired_ratio([drive("x", 0, 5, 1.0)], [drive("y", 0, 5, 1.0)])
     assert r["trials"] == 0 and math.isnan(r["ratio"]) and all(map(math.isnan, r["ci"]))
+
+
+def test_one_unit_gives_no_interval():
+    # Two pairs on one terrain: every draw is the sample itself, so no interval is claimed.
+    a = [drive("t0", 5, 10, 20.0), drive("t1", 5, 10, 40.0)]
+    b = [drive("t0", 5, 10, 100.0), drive("t1", 5, 10, 200.0)]
+    r = paired_ratio(a, b)
+    assert r["units"] == 1 and r["ratio"] == pytest.approx(0.2)
+    assert all(map(math.isnan, r["ci"]))
+    one = aggregate([trial("benign", True, 10, 50.0, 0.0, 1.0)], ci=True)["benign"]
+    assert all(map(math.isnan, one["ace_checks_per_cycle_ci"]))
+    assert one["success_rate_pct_ci"][0] < 100.0  # Wilson's, for one independent trial
+
+
+def test_draws_with_zero_checks_on_b_reach_an_unbounded_upper_bound():
+    # B checks only on one terrain in ten: a third of the draws leave B nothing to divide by.
+    a = [drive(f"t{i}", i, 10, 5.0) for i in range(10)]
+    b = [drive(f"t{i}", i, 10, 50.0 if i == 9 else 0.0) for i in range(10)]
+    r = paired_ratio(a, b)
+    assert r["ratio"] == pytest.approx(1.0)
+    assert r["ci"][0] < 1.0 and r["ci"][1] == math.inf
+
+
+def test_the_interval_resamples_terrains_not_their_correlated_pairs():
+    rng = np.random.default_rng(2)
+    trials = []
+    for seed, checks in enumerate(rng.lognormal(4.5, 0.6, 30)):
+        ok = bool(rng.random() < 0.7)
+        for p in range(2):  # two pairs per terrain, alike: one draw of the Monte Carlo
+            t = trial("complex", ok, 10, float(checks), 5.0, 3.0)
+            trials.append({**t, "terrain_seed": seed, "trial_id": f"{seed}-{p}"})
+    clustered = aggregate(trials, ci=True, unit="terrain_seed")["complex"]
+    naive = aggregate(trials, ci=True)["complex"]
+    width = lambda m, key: m[f"{key}_ci"][1] - m[f"{key}_ci"][0]  # noqa: E731
+    assert width(clustered, "ace_checks_per_cycle") > 1.2 * width(naive, "ace_checks_per_cycle")
+    assert width(clustered, "success_rate_pct") > 1.2 * width(naive, "success_rate_pct")
+    lo, hi = clustered["success_rate_pct_ci"]
+    assert lo <= clustered["success_rate_pct"] <= hi
+
+
+def test_trials_that_are_not_the_same_drive_refuse_to_pair():
+    a = [drive("t0", 1, 10, 20.0), drive("t1", 2, 10, 20.0)]
+    b = [drive("t0", 1, 10, 40.0), drive("t1", 3, 10, 40.0)]
+    with pytest.raises(ValueError, match=r"trial t1 is not the same drive.*terrain_seed 2 vs 3"):
+        paired_ratio(a, b)
+    b[1] = {**drive("t1", 2, 10, 40.0), "goal_x": 9.0}
+    a[1] = {**a[1], "goal_x": 8.0}
+    with pytest.raises(ValueError, match="starts or ends elsewhere.*same eval config"):
+        paired_ratio(a, b)

@@ -92,8 +92,10 @@ def test_every_variant_gets_the_same_terrains_and_pairs(tmp_path):
     assert {r["variant"] for r in rb} == {"oracle_dagger"}
     agg = json.loads((b.out_dir / "aggregate.json").read_text())
     assert set(agg["by_class"]) == {"benign", "complex"}
-    lo, hi = agg["by_class"]["benign"]["success_rate_pct_ci"]
-    assert lo <= agg["by_class"]["benign"]["success_rate_pct"] <= hi
+    # One terrain per class, its two pairs alike draws of it: no interval is claimed.
+    benign = agg["by_class"]["benign"]
+    assert benign["trials"] == 2 and benign["success_rate_pct_ci"] == [None, None]
+    assert benign["ace_checks_per_cycle_ci"] == [None, None]
     assert agg["config"]["heuristic"] == "oracle" and agg["config"]["min_ace_checks"] == 0
 
 
@@ -128,6 +130,10 @@ def test_a_killed_run_resumes_without_losing_or_repeating_trials(tmp_path):
     assert not (tmp_path / "run" / "trials.csv").exists()  # no table from a partial run
     resumed = evaluate(cfg, LocalRunner(1))
     assert resumed.n_run == 2 and resumed.n_trials == 4
+    # Each trial records how many ran beside it: the run's time covers both sittings.
+    run = resumed.aggregate["run"]
+    assert run["parallelism"] == 1 and run["trials_run"] == 2
+    assert run["sittings_wall_s"] == pytest.approx(run["trial_wall_s_sum"])
     rows = read_trials_csv(resumed.out_dir / "trials.csv")
     assert sorted(r["trial_id"] for r in rows) == sorted({r["trial_id"] for r in rows})
     fresh = evaluate(eval_cfg(tmp_path, "experiment=baseline_dagger", name="fresh"), LocalRunner(1))

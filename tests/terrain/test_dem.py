@@ -108,7 +108,7 @@ def test_raster_without_geotransform_takes_the_resolution_argument(tmp_path):
     grid, info = read_dem(tmp_path / "plain.tiff", resolution=0.05)
     assert grid.resolution == 0.05 and info.transform is None and info.crs is None
     assert np.array_equal(grid.height, heights)  # taken as north-up, like an image
-    with pytest.raises(DemError, match=r"has no resolution; pass resolution="):
+    with pytest.raises(DemError, match=r"has no resolution; pass terrain.resolution="):
         load_dem(tmp_path / "plain.tiff")
     with pytest.raises(DemError, match=r"window=.* needs a georeferenced DEM.*give crop="):
         load_dem(tmp_path / "plain.tiff", resolution=0.05, window=(0, 0, 0.2, 0.2))
@@ -398,7 +398,7 @@ def _truncated_tif(path):
         ("line.npy", _npy(np.zeros(5), resolution=0.05), r"pass a single-band DEM"),
         ("cplx.tif", _tif(np.zeros((4, 4), np.complex64)), r"complex64 values, not real numbers"),
         ("nan.npy", _npy(np.full((4, 4), np.nan), resolution=0.05), r"no valid cells.*nodata"),
-        ("nores.npy", _npy(np.zeros((4, 4))), r"has no resolution; pass resolution="),
+        ("nores.npy", _npy(np.zeros((4, 4))), r"has no resolution; pass terrain.resolution="),
         ("zero.npy", _npy(np.zeros((4, 4)), resolution=0.0), r"positive number.*resolution=0"),
         ("neg.npy", _npy(np.zeros((4, 4)), resolution=-1.0), r"positive number.*resolution=0"),
         (
