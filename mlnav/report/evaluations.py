@@ -206,21 +206,20 @@ def ratio_influence(
     cycles and outcome (``a_*``, ``b_*``), ``without`` (the ratio without the trial, NaN when
     nothing is left) and ``ratio`` (with every trial). Empty when fewer than two trials pair.
     """
-    from mlnav.sim.metrics import paired_sums
+    from mlnav.sim.metrics import paired_sums, pooled_ratio
 
-    ids, a_by, (ca, wa, cb, wb) = paired_sums(
+    ids, a_by, parts = paired_sums(
         a.trials_of(terrain_class), b.trials_of(terrain_class), CHECKS_METRIC
     )
     if len(ids) < 2:
         return []
     b_by = {str(t["trial_id"]): t for t in b.trials_of(terrain_class)}
-    with np.errstate(divide="ignore", invalid="ignore"):
-        whole = ratio(_per(ca.sum(), wa.sum()), _per(cb.sum(), wb.sum()))
-        # The pooled ratio without trial k, for every k at once.
-        without = ((ca.sum() - ca) / (wa.sum() - wa)) / ((cb.sum() - cb) / (wb.sum() - wb))
+    ca, wa, cb, wb = sums = np.stack(parts)
+    whole = float(pooled_ratio(sums.sum(axis=1)))
+    # The pooled ratio without trial k, for every k at once (NaN where undefined).
+    without = pooled_ratio(sums.sum(axis=1, keepdims=True) - sums)
     out = []
     for k, i in enumerate(ids):
-        w = float(without[k])
         out.append(
             {
                 "trial_id": i,
@@ -230,7 +229,7 @@ def ratio_influence(
                 "b_checks": _per(cb[k], wb[k]),
                 "b_cycles": int(wb[k]),
                 "b_outcome": str(b_by[i].get("outcome", "")),
-                "without": w if math.isfinite(w) and w >= 0 else math.nan,
+                "without": float(without[k]),
                 "ratio": whole,
             }
         )

@@ -197,14 +197,11 @@ def safety_target(
     )
 
 
-def targets(
-    runs: Sequence[VariantRun], classes: Sequence[str], fail_first: bool = True
-) -> list[Target]:
-    """Every target (module docstring) in order: MLNav†'s, MLNav†-FF's if evaluated (and
-    ``fail_first``; the README's headline leaves them to the targets table), safety."""
+def targets(runs: Sequence[VariantRun], classes: Sequence[str]) -> list[Target]:
+    """Every target (module docstring) in order: MLNav†'s, MLNav†-FF's if evaluated, safety."""
     by = {r.name: r for r in runs}
     pairs = [("mlnav_dagger", "oracle_dagger")]
-    if fail_first and "mlnav_dagger_ff" in by:
+    if "mlnav_dagger_ff" in by:
         pairs.append(("mlnav_dagger_ff", "oracle_dagger_ff"))
     out = [t for ml, oracle in pairs for t in pair_targets(by, ml, oracle, classes)]
     return [*out, safety_target(runs, classes)]

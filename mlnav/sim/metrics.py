@@ -190,9 +190,10 @@ def _intervals(
     strata_of = [str(t.get(strata, "")) if strata else "" for t in ts]
     resampled = _unit_draws(units_of, strata_of, n_boot, seed)
     # One trial per unit: the successes are independent draws, Wilson's case.
-    metrics = TABLE_METRICS if len(set(units_of)) < n else TABLE_METRICS[1:]
+    independent = len(set(units_of)) == n
+    metrics = TABLE_METRICS[1:] if independent else TABLE_METRICS
     out = {f"{m}_ci": [math.nan, math.nan] for m in metrics}
-    if metrics is not TABLE_METRICS:
+    if independent:
         out["success_rate_pct_ci"] = list(wilson_interval(int(c["success"].sum()), n))
     if resampled is None:
         return out
@@ -280,7 +281,7 @@ def paired_ratio(
     if not ids:
         return {"ratio": nan, "ci": [nan, nan], "units": 0, "trials": 0, "a": nan, "b": nan}
     sums = np.stack([av, aw, bv, bw])
-    value = _pooled_ratio(sums.sum(axis=1))
+    value = pooled_ratio(sums.sum(axis=1))
     resampled = _unit_draws(
         [str(a_by[i][unit]) for i in ids],
         [str(a_by[i].get(strata, "")) if strata else "" for i in ids],
@@ -292,7 +293,7 @@ def paired_ratio(
     else:
         code, draws, n_units = resampled
         per_unit = np.stack([np.bincount(code, x, n_units) for x in sums])
-        boots = _pooled_ratio(np.moveaxis(draws @ per_unit.T, -1, 0), over_zero=math.inf)
+        boots = pooled_ratio(np.moveaxis(draws @ per_unit.T, -1, 0), over_zero=math.inf)
         ci = percentile_interval(boots)
     return {
         "ratio": float(value),
@@ -304,7 +305,7 @@ def paired_ratio(
     }
 
 
-def _pooled_ratio(sums: np.ndarray, over_zero: float = math.nan) -> np.ndarray:
+def pooled_ratio(sums: np.ndarray, over_zero: float = math.nan) -> np.ndarray:
     """A / B of the pooled means from ``sums`` = (A's metric × cycles, A's cycles, B's, B's)
     along the first axis; NaN where a side has no cycle, ``over_zero`` where only B's mean
     is 0 (a bootstrap draw's ratio past every bound: +inf), NaN where both are."""

@@ -438,7 +438,7 @@ def aggregate_of_run(
     from mlnav.sim.metrics import aggregate, bootstrap_unit
 
     real = cfg["terrain"]["name"] == "real"
-    unit = bootstrap_unit(fixed_terrain=cfg["terrain"]["name"] in ("real", "dem"))
+    unit = bootstrap_unit(fixed_terrain=cfg["terrain"]["name"] in REAL_TERRAINS)
     by_class = aggregate(rows, ci=True, unit=unit)
     pooled = aggregate(rows, key="variant", ci=True, unit=unit, strata="terrain_class")
     pooled = pooled.get(cfg["eval"]["name"], {})
