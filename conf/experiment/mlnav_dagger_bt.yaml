@@ -6,6 +6,6 @@ defaults:
 
 experiment_name: mlnav_dagger_bt
 planner:
-  beta: 60.0          # s per unit of C_proxy: a surely-failing pose costs 60 s (~2.5 m of driving)
+  beta: 60.0          # s per unit of C_proxy: a pose at p = 0.5 costs 42 s (~1 m of driving)
 search:
   min_ace_checks: 0     # † variants: take the first passing path

@@ -38,8 +38,11 @@ global_planner:
   min_known_fraction: 0.5       # a coarse block is known if half its cells are
 
 # C_total = alpha·C_goal + beta·C_proxy (docs/concepts.md). beta = 0: Baseline ENav (C_goal only).
-# beta is in seconds per unit of C_proxy: with proxy "sum", a pose that surely fails adds
-# beta s (60 s ≈ 2.5 m of driving); variants set it (experiment configs).
+# beta is in seconds per unit of C_proxy; variants set it (experiment configs).
+# proxy neglog: C_proxy = sum of -log(1 - p) over the path's poses (p clipped to 1 - 1e-6),
+# -log P(the path passes) if its poses fail independently, so one near-certain failure weighs
+# what it costs: the whole path (p = 0.5 adds 0.69 beta, p = 0.99 adds 4.6 beta, a 0/1
+# oracle's failing pose 13.8 beta). sum: sum of p, where a sure failure adds only beta.
 alpha: 1.0
 beta: 0.0
-proxy: sum                      # sum of p, or neglog: sum of -log(1 - p) (p clipped to 1 - 1e-6)
+proxy: neglog

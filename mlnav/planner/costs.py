@@ -17,8 +17,8 @@ its traverse time, roughness and C_proxy count only the poses up to it and its c
 0. Costed whole, the default tree's 6 m paths all end ≥ 5 m from their start, so ≥ 3 m from a
 goal 2 m away: every path would overshoot such a goal and the rover would circle it.
 
-:class:`ProxyCost` is MLNav's C_proxy from per-pose failure scores p (sum of p or of
-−log(1 − p) over a path's poses) and :func:`total_cost` is C_total = α·C_goal + β·C_proxy,
+:class:`ProxyCost` is MLNav's C_proxy from per-pose failure scores p (sum of −log(1 − p),
+or of p, over a path's poses) and :func:`total_cost` is C_total = α·C_goal + β·C_proxy,
 which falls back to the C_goal ordering (and says so) when the heuristic's scores are garbage:
 a heuristic may change what ACE checks first, never break the planner.
 
@@ -325,14 +325,15 @@ class GoalCost:
 # --- C_proxy and C_total ------------------------------------------------------------------
 @dataclass(frozen=True)
 class ProxyCost:
-    """C_proxy from ``ctx.failure_scores`` p (U,): per path Σ p ("sum") or Σ −log(1 − p)
-    ("neglog") over its valid poses; p clipped to [0, 1 − 1e-6].
+    """C_proxy from ``ctx.failure_scores`` p (U,): per path Σ −log(1 − p) ("neglog", −log of
+    P(the path passes) for independent poses) or Σ p ("sum") over its valid poses; p clipped
+    to [0, 1 − 1e-6].
 
     Never raises on bad scores: non-finite or wrongly shaped scores give NaN for the paths
     that use them, which :func:`total_cost` turns into a fallback to C_goal.
     """
 
-    kind: str = "sum"
+    kind: str = "neglog"
 
     def __post_init__(self) -> None:
         if self.kind not in ("sum", "neglog"):
@@ -431,7 +432,7 @@ class PlannerCosts:
         cfg = as_dict(cfg, "planner")
         return PlannerCosts(
             goal_cost=GoalCost.from_config(cfg.get("goal_cost") or {}),
-            proxy=ProxyCost(str(cfg.get("proxy", "sum"))),
+            proxy=ProxyCost(str(cfg.get("proxy", "neglog"))),
             alpha=float(cfg.get("alpha", 1.0)),
             beta=float(cfg.get("beta", 0.0)),
             global_planner=GlobalPlannerParams.from_config(cfg.get("global_planner")),
