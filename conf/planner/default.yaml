@@ -40,8 +40,8 @@ global_planner:
 # C_total = alpha·C_goal + beta·C_proxy (docs/concepts.md). beta = 0: Baseline ENav (C_goal only).
 # beta is in seconds per unit of C_proxy; variants set it (experiment configs).
 # proxy neglog: C_proxy = sum of -log(1 - p) over the path's poses (p clipped to 1 - 1e-6),
-# -log P(the path passes) if its poses fail independently, so one near-certain failure weighs
-# what it costs: the whole path (p = 0.5 adds 0.69 beta, p = 0.99 adds 4.6 beta, a 0/1
+# -log P(the path passes) if its poses fail independently: one near-certain failure rules the
+# path out and weighs accordingly (p = 0.5 adds 0.69 beta, p = 0.99 adds 4.6 beta, a 0/1
 # oracle's failing pose 13.8 beta). sum: sum of p, where a sure failure adds only beta.
 alpha: 1.0
 beta: 0.0

@@ -58,6 +58,7 @@ class Target:
     measured: str
     goal: str
     status: str
+    variants: tuple[str, ...] = ()  # the variants compared (measured / reference), if any
 
 
 Measure = Callable[[VariantRun, VariantRun, str], tuple[str, str]]
@@ -124,9 +125,9 @@ def _measured(
 ) -> Target:
     lacking = [n for n in needs if n not in by]
     if lacking:
-        return Target(name, cls, f"no {' or '.join(lacking)} run", goal, "n/a")
+        return Target(name, cls, f"no {' or '.join(lacking)} run", goal, "n/a", needs)
     measured, status = measure(by[needs[0]], by[needs[1]], cls)
-    return Target(name, cls, measured, goal, status)
+    return Target(name, cls, measured, goal, status, needs)
 
 
 def pair_targets(
