@@ -50,7 +50,7 @@ release: $(STAMP)
 
 # The fast suite; `make test-slow` runs the few long end-to-end tests (marked slow: the DVC
 # pipeline at scale=test, the Ray backend), one test file per process so module fixtures run
-# once. CI (.ci/run) runs both.
+# once. CI (.ci/run) runs test, test-slow and lint.
 test: $(STAMP)
 	HF_HUB_OFFLINE=1 $(VENV)/bin/pytest -q -n 2 -m "not slow"
 
