@@ -405,9 +405,8 @@ def generated_blocks(inp: Inputs) -> dict[str, str]:
     compact = table2.headline_table(text) if text else None
     # MLNav†'s targets (and Oracle†'s figures beside them); the fail-first variants' are in
     # the targets table.
-    headline_targets = [
-        t for t in inp.targets if t.variants[:1] in (("mlnav_dagger",), ("oracle_dagger",))
-    ]
+    pair = ("mlnav_dagger", "oracle_dagger")
+    headline_targets = [t for t in inp.targets if t.variants and t.variants[0] in pair]
     headline = [
         about,
         "Success rate (%) and ACE checks per planning cycle: our mean, the paper's (1,500 "
